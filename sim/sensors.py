@@ -20,6 +20,7 @@ from sim.airframe import AirframeState
 from sim.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint
 from sim.records import BaroSample, GpsFix, SensorSample
 from sim.rotation import rotation_from_quat_into
+from sim.sensor_failures import SensorFailures
 
 # ISA troposphere (ICAO standard atmosphere below 11 km).
 ISA_SEA_LEVEL_PRESSURE_PA = 101325.0
@@ -176,6 +177,9 @@ class SensorSuite:
         self._draws = self.draws_per_sample()
         self._draw_flags = self.draw_flags()
         self._bias_source: tuple | None = None
+        #: Injected faults (``sim.sensor_failures``); none unless a test or the vehicle's
+        #: failure injection sets them.
+        self.failures = SensorFailures()
 
     def sample(self, time_s: float, state: AirframeState, accel_ned: np.ndarray) -> SensorSample:
         """Readings at ``time_s`` (s) of vehicles in ``state`` accelerating at ``accel_ned``.
@@ -224,9 +228,10 @@ class SensorSuite:
                 fix_type=np.full(n, p.gps_fix_type, dtype=np.int64),
                 satellites_visible=np.full(n, p.gps_satellites, dtype=np.int64),
             )
-        return SensorSample(
+        out = SensorSample(
             time_s=time_s, gyro=gyro, accel=accel, mag=mag, baro=baro_sample, gps=gps
         )
+        return self.failures.apply(out) if self.failures else out
 
     def _packed_biases(self) -> np.ndarray:
         source = (self.gyro_bias, self.accel_bias)

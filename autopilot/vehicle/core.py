@@ -9,13 +9,19 @@ loops the lockstep scheduler calls at their own rates:
 
 What the rotors do depends on ``motors``: ``OFF`` (disarmed, stopped), ``IDLE`` (armed on
 the ground, spinning at a low thrust that cannot lift the airframe, controllers held in
-reset) or ``FLYING`` (closed loop on ``setpoint``). Ground truth reaches the flight stack
-only through the sensors; ``truth`` is exposed for logs and tests.
+reset) or ``FLYING`` (closed loop on ``setpoint``, or on ``attitude_target`` when offboard
+attitude or rate setpoints fly it). Ground truth reaches the flight stack only through the
+sensors; ``truth`` is exposed for logs and tests.
+
+Injected failures act here as they would on a real airframe: a failed motor
+(``failed_motors``) stops whatever the mixer asks of it, and the sensors' faults
+(``sensors.failures``) change what the estimator is given.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import math
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -35,6 +41,7 @@ from sim.airframe import Airframe, AirframeParams, AirframeState, ExternalLoads,
 from sim.disturbance import DisturbanceParams, Disturbances
 from sim.geodesy import GeoPoint
 from sim.records import GpsFix
+from sim.rotation import wrap_pi_scalar
 from sim.sensors import SensorParams, SensorSuite
 
 PHYSICS_HZ = 500.0
@@ -45,10 +52,32 @@ POSITION_HZ = 50.0
 IDLE_THRUST_FRACTION = 0.05
 
 
+#: Offboard thrust that holds a hover, 0..1: the thrust setpoint is the fraction of the
+#: four rotors' full thrust, linear in thrust as PX4's normalised thrust with
+#: THR_MDL_FAC = 0, and this airframe's thrust-to-weight ratio is 2.
+HOVER_THRUST = 0.5
+#: How far (rad) an integrated rate setpoint may lead the estimated roll/pitch.
+RATE_LEASH_RAD = 0.3
+
+
 class Motors(Enum):
     OFF = "off"
     IDLE = "idle"
     FLYING = "flying"
+
+
+@dataclass
+class AttitudeTarget:
+    """An offboard attitude setpoint: ``euler`` = Z-Y-X [roll, pitch, yaw] (rad) and
+    collective ``thrust`` as a fraction 0..1 of full thrust (``HOVER_THRUST`` hovers).
+
+    With ``body_rates`` (rad/s, FRD) the vehicle turns at those rates instead: they are
+    integrated into ``euler`` at the control rate, which the PIDA attitude loops track.
+    """
+
+    euler: np.ndarray
+    thrust: float
+    body_rates: np.ndarray | None = None
 
 
 class FlightCore:
@@ -102,8 +131,10 @@ class FlightCore:
         self.collective_thrust_n = 0.0
         self.contact = True
         self.last_gps: GpsFix | None = None
-        #: Injected GPS failure (MAV_CMD_INJECT_FAILURE): the receiver's fixes never arrive.
-        self.gps_failed = False
+        #: Rotors (0-based, Eq 7 order) that an injected failure has stopped.
+        self.failed_motors: set[int] = set()
+        #: Offboard attitude/rate setpoint; None while the position stack flies.
+        self.attitude_target: AttitudeTarget | None = None
         self.setpoint = FlightSetpoint(np.zeros(3), 0.0)
         self._attitude_sp: AttitudeAltitudeSetpoint | None = None
         self.estimate: VehicleEstimate = self.estimator.update(
@@ -139,6 +170,9 @@ class FlightCore:
         """Horizontal cascade: setpoint position -> roll and pitch (50 Hz)."""
         if self._motors is not Motors.FLYING:
             return
+        if self.attitude_target is not None:
+            self.position.reset()
+            return
         est = self.estimate
         sp = self.setpoint
         if not sp.horizontal:
@@ -162,7 +196,11 @@ class FlightCore:
 
     def step_control(self) -> None:
         """PIDA attitude and altitude loops and the mixer (250 Hz)."""
-        if self._motors is Motors.FLYING:
+        if self._motors is Motors.FLYING and self.attitude_target is not None:
+            torque, thrust = self._fly_attitude_target()
+            torque = self._yaw_last(torque, thrust)
+            fractions = self.mixer.mix(torque, thrust)
+        elif self._motors is Motors.FLYING:
             if self._attitude_sp is None:
                 self.step_position()
             est = self.estimate
@@ -179,6 +217,28 @@ class FlightCore:
         self.thrust_fraction = fractions[0]
         self.collective_thrust_n = float(fractions.sum() * self.model.max_rotor_thrust)
         self._rotor_cmd = self.airframe.motor_command_to_speed(fractions)
+        for rotor in self.failed_motors:
+            self._rotor_cmd[0, rotor] = 0.0
+
+    def _fly_attitude_target(self) -> tuple[np.ndarray, np.ndarray]:
+        """The PIDA angle loops on ``attitude_target``; the collective thrust is the
+        setpoint's, so the altitude channel is held (zero error) meanwhile."""
+        target = self.attitude_target
+        est = self.estimate
+        euler = est.euler[0]
+        if target.body_rates is not None:
+            target.euler = _integrate_body_rates(
+                target.euler, euler, target.body_rates, self.control_dt
+            )
+        sp = AttitudeAltitudeSetpoint(
+            np.array([target.euler[0]]),
+            np.array([target.euler[1]]),
+            np.array([target.euler[2]]),
+            -est.position_ned[:, 2],
+        )
+        torque, _ = self.attitude.step(sp, est.euler, -est.position_ned[:, 2])
+        thrust = min(max(target.thrust, 0.0), 1.0) * 4.0 * self.model.max_rotor_thrust
+        return torque, np.array([thrust])
 
     def _yaw_last(self, torque: np.ndarray, thrust: np.ndarray) -> np.ndarray:
         """Yaw torque cut to what the rotors can add on top of thrust and roll/pitch.
@@ -221,10 +281,7 @@ class FlightCore:
         accel = (self.state.velocity - v_before) / dt
         sample = self.sensors.sample(self.time_s, self.state, accel)
         if sample.gps is not None:
-            if self.gps_failed:
-                sample = dataclasses.replace(sample, gps=None)
-            else:
-                self.last_gps = sample.gps
+            self.last_gps = sample.gps
         self.estimate = self.estimator.update(sample)
 
     # -- ground truth (for logs and tests, never for control) -----------------------------
@@ -232,3 +289,28 @@ class FlightCore:
     @property
     def truth_position_ned(self) -> np.ndarray:
         return self.state.position[0].copy()
+
+
+def _integrate_body_rates(
+    target: np.ndarray, estimate: np.ndarray, rates: np.ndarray, dt: float
+) -> np.ndarray:
+    """Advance Z-Y-X Euler ``target`` (rad) by body ``rates`` (rad/s, FRD) for ``dt`` s.
+
+    The Euler rates are those of the body rates at the estimated attitude; roll and pitch
+    stay within ``RATE_LEASH_RAD`` of the estimate, so a vehicle that cannot turn as fast
+    as asked does not wind the setpoint up.
+    """
+    roll, pitch = float(estimate[0]), float(estimate[1])
+    p, q, r = (float(v) for v in rates)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp = max(math.cos(pitch), 0.1)
+    tp = math.sin(pitch) / cp
+    d_roll = p + (q * sr + r * cr) * tp
+    d_pitch = q * cr - r * sr
+    d_yaw = (q * sr + r * cr) / cp
+    out = np.array(target, dtype=float)
+    for i, d in enumerate((d_roll, d_pitch)):
+        lo, hi = float(estimate[i]) - RATE_LEASH_RAD, float(estimate[i]) + RATE_LEASH_RAD
+        out[i] = min(max(out[i] + d * dt, lo), hi)
+    out[2] = wrap_pi_scalar(out[2] + d_yaw * dt)
+    return out
