@@ -4,7 +4,8 @@
 
     status [--watch]              mode, armed, landed state, position, battery, health
     arm | disarm [--force]
-    takeoff [--alt M] [--wait]    M above home (default MIS_TAKEOFF_ALT)
+    takeoff [--alt M] [--arm] [--wait]  M above home (default MIS_TAKEOFF_ALT); --arm
+                                  arms after it, as QGC does
     land [--wait] | rtl [--wait] | hold
     goto NORTH EAST UP [--wait]   metres from home (local NED, up positive)
     mode NAME                     hold, position, altitude, land, rtl, takeoff, mission, ...
@@ -172,15 +173,24 @@ def cmd_takeoff(client: MavlinkClient, args) -> None:
     if args.alt is not None:
         alt = _home(client).altitude * 1e-3 + args.alt
     _command(client, "takeoff", mavlink.MAV_CMD_NAV_TAKEOFF, _nan, 0, 0, _nan, _nan, _nan, alt)
+    if args.arm:
+        # QGC's order: the vehicle waits in Takeoff mode and climbs as soon as it is armed.
+        cmd_arm(client, args)
     if args.wait:
         hold = (4 << 16) | (3 << 24)
-        _wait_for(
+        armed_flag = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        msg = _wait_for(
             client,
             "HEARTBEAT",
-            lambda m: m.get_srcComponent() == 1 and m.custom_mode == hold,
+            lambda m: (
+                m.get_srcComponent() == 1
+                and (m.custom_mode == hold or not m.base_mode & armed_flag)
+            ),
             args.timeout,
             "the takeoff to finish",
         )
+        if not msg.base_mode & armed_flag:
+            raise GcsError("takeoff: the vehicle is not armed (or disarmed itself)", EXIT_REFUSED)
 
 
 def cmd_land(client: MavlinkClient, args) -> None:
@@ -298,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=cmd_disarm)
     s = sub.add_parser("takeoff")
     s.add_argument("--alt", type=float, help="metres above home")
+    s.add_argument("--arm", action="store_true", help="arm after the takeoff command")
     s.add_argument("--wait", action="store_true")
     s.set_defaults(fn=cmd_takeoff)
     for name, fn in (("land", cmd_land), ("rtl", cmd_rtl)):

@@ -1,3 +1,2 @@
-"""Shared fixtures: the SITL vehicle processes of the integration tests."""
-
-pytest_plugins = ["groundstation.pytest_plugin"]
+"""Shared fixtures come from the project's pytest plugin (``groundstation.pytest_plugin``),
+which the package registers through the ``pytest11`` entry point."""
