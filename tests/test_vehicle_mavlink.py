@@ -302,7 +302,8 @@ def test_mission_protocol_upload_download_clear_set_current(client):
                 # Say nothing: the vehicle asks again for the same item.
                 again = client.recv("MISSION_REQUEST_INT", 2.0)
                 assert again is not None and again.seq == 1
-            client.conn.mav.send(_mission_item(client, expected, mission_type=mission_type))
+            command = 16 if mission_type == 0 else 5100  # waypoints, rally points
+            client.conn.mav.send(_mission_item(client, expected, command, mission_type=mission_type))
         ack = client.recv("MISSION_ACK", 2.0)
         assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type
 

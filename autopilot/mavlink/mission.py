@@ -1,14 +1,21 @@
 """The MAVLink mission protocol (INT variant) over the vehicle's mission store.
 
 Upload (vehicle receives): MISSION_COUNT -> MISSION_REQUEST_INT for seq 0, 1, ... one at a
-time -> MISSION_ITEM_INT each -> MISSION_ACK ACCEPTED after the last; a request not
-answered within ``RETRY_S`` (wall clock) is sent again, up to ``RETRIES`` times, then the
-transfer is abandoned with MISSION_ACK ERROR. A new MISSION_COUNT restarts the transfer;
-the client's MISSION_ACK (e.g. OPERATION_CANCELLED) ends it. The new plan takes effect
-only when complete. Download: MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_ITEM_INT for
-each MISSION_REQUEST_INT (or legacy MISSION_REQUEST). MISSION_CLEAR_ALL empties a plan;
-MISSION_SET_CURRENT is answered by MISSION_CURRENT at once. Plans of types 0 (mission),
-1 (geofence) and 2 (rally) are stored; only the mission is flown.
+time -> MISSION_ITEM_INT each -> MISSION_ACK ACCEPTED after the last. Each item is checked
+as it arrives (``autopilot.navigator.mission_check``) and the plan as a whole after the
+last: an item the vehicle cannot fly ends the transfer with the MISSION_ACK result PX4
+gives (UNSUPPORTED, UNSUPPORTED_FRAME, INVALID_PARAMx ...) and a status text, and the plan
+that was there is kept. A request not answered within ``RETRY_S`` (wall clock) is sent
+again, up to ``RETRIES`` times, then the transfer is abandoned with MISSION_ACK ERROR (a
+partial upload never replaces a plan). Repeated items (a client's retries) are ignored;
+a repeated MISSION_COUNT before any item restarts the requests; the client's MISSION_ACK
+(OPERATION_CANCELLED) ends the transfer; a second client starting an upload while one is
+running is DENIED.
+
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_ITEM_INT for each
+MISSION_REQUEST_INT (or legacy MISSION_REQUEST), every field as uploaded.
+MISSION_CLEAR_ALL empties a plan; MISSION_SET_CURRENT is answered by MISSION_CURRENT at
+once. Plans of types 0 (mission), 1 (geofence) and 2 (rally) are stored.
 """
 
 from __future__ import annotations
@@ -19,10 +26,12 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.navigator.mission import MissionItem
+from autopilot.navigator.mission_check import Rejection, check_item, check_plan
 
 RETRY_S = 0.5
 RETRIES = 5
 MAX_ITEMS = 1000
+_NAMES = {0: "Mission", 1: "Geofence", 2: "Rally points"}
 
 
 @dataclass
@@ -57,6 +66,9 @@ class MissionService:
         up.link.send(up.link.mav.mission_request_int_encode(*up.src, seq, up.mission_type), up.addr)
         up.last_request_s = time.monotonic()
 
+    def _say(self, severity: int, text: str) -> None:
+        self.vehicle.commander.say(severity, text)
+
     # -- inbound --------------------------------------------------------------------------
 
     def handle(self, msg, addr, link) -> bool:
@@ -65,27 +77,20 @@ class MissionService:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         store = self.vehicle.missions
         if kind == "MISSION_COUNT":
-            mtype = self._type(msg)
-            if mtype not in store.plans:
-                self._ack(link, addr, src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
-            elif msg.count > MAX_ITEMS:
-                self._ack(link, addr, src, mavlink.MAV_MISSION_NO_SPACE, mtype)
-            elif msg.count == 0:
-                self._commit(mtype, [])
-                self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
-            else:
-                self._upload = _Upload(link, addr, src, mtype, int(msg.count))
-                self._request(self._upload)
+            self._count(msg, addr, link, src)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            self._item(msg, kind)
+            self._item(msg, kind, src)
         elif kind == "MISSION_ACK":
             up = self._upload
-            if up is not None and addr == up.addr:
+            if up is not None and src == up.src:
                 self._upload = None  # the client ended (or cancelled) the upload
         elif kind == "MISSION_REQUEST_LIST":
             mtype = self._type(msg)
-            count = len(store.items(mtype))
-            link.send(link.mav.mission_count_encode(*src, count, mtype), addr)
+            if mtype not in store.plans:
+                self._ack(link, addr, src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            else:
+                count = len(store.items(mtype))
+                link.send(link.mav.mission_count_encode(*src, count, mtype), addr)
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             items = store.items(self._type(msg))
             if 0 <= msg.seq < len(items):
@@ -99,43 +104,84 @@ class MissionService:
                     self._commit(t, [])
             elif mtype in store.plans:
                 self._commit(mtype, [])
+            else:
+                self._ack(link, addr, src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+                return True
             self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
         elif kind == "MISSION_SET_CURRENT":
-            self.vehicle.mission.set_current(int(msg.seq))
+            if not self.vehicle.mission.set_current(int(msg.seq)):
+                self._say(4, f"Mission set current {msg.seq} refused: no such item")
             self.endpoint.send_mission_current()
         else:
             return False
         return True
 
-    def _item(self, msg, kind: str) -> None:
+    def _count(self, msg, addr, link, src) -> None:
+        mtype = self._type(msg)
+        store = self.vehicle.missions
         up = self._upload
-        if up is None or msg.seq != len(up.items) or self._type(msg) != up.mission_type:
-            if up is not None and msg.seq < len(up.items):
-                self._request(up)  # a repeat of an item we have: ask for the next again
+        if up is not None and src != up.src and not self._stale(up):
+            self._ack(link, addr, src, mavlink.MAV_MISSION_DENIED, mtype)
             return
+        if mtype not in store.plans:
+            self._ack(link, addr, src, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+        elif msg.count > MAX_ITEMS:
+            self._ack(link, addr, src, mavlink.MAV_MISSION_NO_SPACE, mtype)
+        elif msg.count == 0:
+            self._upload = None
+            self._commit(mtype, [])
+            self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        else:
+            # A new transfer, or the client's repeat of its COUNT: ask from item 0 again.
+            self._upload = _Upload(link, addr, src, mtype, int(msg.count))
+            self._request(self._upload)
+
+    @staticmethod
+    def _stale(up: _Upload) -> bool:
+        return time.monotonic() - up.last_request_s > RETRY_S * (RETRIES + 1)
+
+    def _item(self, msg, kind: str, src) -> None:
+        up = self._upload
+        if up is None or src != up.src or self._type(msg) != up.mission_type:
+            return
+        if msg.seq != len(up.items):
+            return  # a repeat (or one out of order): the retry timer asks again if needed
         x, y = msg.x, msg.y
         if kind == "MISSION_ITEM" and msg.frame != 2:  # float variant: degrees
             x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-        up.items.append(
-            MissionItem(
-                int(msg.seq), int(msg.frame), int(msg.command), int(msg.current),
-                int(msg.autocontinue), float(msg.param1), float(msg.param2),
-                float(msg.param3), float(msg.param4), int(x), int(y), float(msg.z),
-                up.mission_type,
-            )
+        item = MissionItem(
+            int(msg.seq), int(msg.frame), int(msg.command), int(msg.current),
+            int(msg.autocontinue), float(msg.param1), float(msg.param2),
+            float(msg.param3), float(msg.param4), int(x), int(y), float(msg.z),
+            up.mission_type,
         )  # fmt: skip
+        rejection = check_item(item, up.mission_type)
+        if rejection is not None:
+            self._reject(up, rejection)
+            return
+        up.items.append(item)
         up.retries = 0
-        if len(up.items) == up.count:
-            self._commit(up.mission_type, up.items)
-            self._ack(up.link, up.addr, up.src, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
-            self._upload = None
-        else:
+        if len(up.items) < up.count:
             self._request(up)
+            return
+        rejection = check_plan(up.items, up.mission_type)
+        if rejection is not None:
+            self._reject(up, rejection)
+            return
+        self._commit(up.mission_type, up.items)
+        self._ack(up.link, up.addr, up.src, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
+        self._upload = None
+
+    def _reject(self, up: _Upload, rejection: Rejection) -> None:
+        self._upload = None
+        self._ack(up.link, up.addr, up.src, int(rejection.result), up.mission_type)
+        name = _NAMES.get(up.mission_type, "Plan")
+        self._say(3, f"{name} rejected, {rejection.reason}")
 
     def _commit(self, mission_type: int, items: list[MissionItem]) -> None:
         self.vehicle.missions.replace(mission_type, items)
-        if mission_type == 0:
-            self.vehicle.commander.say(6, f"Mission with {len(items)} items received")
+        name = _NAMES.get(mission_type, "Plan")
+        self._say(6, f"{name} with {len(items)} items received")
 
     @staticmethod
     def _item_message(link, src, item: MissionItem):
@@ -154,6 +200,8 @@ class MissionService:
         if up.retries >= RETRIES:
             self._ack(up.link, up.addr, up.src, mavlink.MAV_MISSION_ERROR, up.mission_type)
             self._upload = None
+            name = _NAMES.get(up.mission_type, "Plan")
+            self._say(4, f"{name} upload timed out at item {len(up.items)}, plan unchanged")
             return
         up.retries += 1
         self._request(up)

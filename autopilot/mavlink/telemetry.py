@@ -77,13 +77,12 @@ def base_mode(vehicle: Vehicle) -> int:
 
 
 def heartbeat(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    status = mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY
     return mav.heartbeat_encode(
         mavlink.MAV_TYPE_QUADROTOR,
         mavlink.MAV_AUTOPILOT_PX4,
         base_mode(v),
         v.mode.custom_mode,
-        status,
+        int(v.system_status),  # MAV_STATE: standby, active, critical, emergency, ...
     )
 
 
@@ -92,10 +91,13 @@ def sys_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     bits = sum(bit for name, bit in SENSOR_BITS.items() if getattr(health, name))
     if not health.failures():
         bits |= PREARM
-    # Health bits mean "no error": no fence is enforced yet, so none is breached. MAVProxy's
-    # fence module announces a breach when this bit is clear.
-    bits |= mavlink.MAV_SYS_STATUS_GEOFENCE
+    # Health bits mean "no error": the geofence bit is clear only while it is breached
+    # (MAVProxy's fence module announces a breach when it is clear).
     present = SENSORS_PRESENT
+    if v.fence_enabled:
+        present |= mavlink.MAV_SYS_STATUS_GEOFENCE
+    if not v.fence_breach:
+        bits |= mavlink.MAV_SYS_STATUS_GEOFENCE
     if v.rc_available:
         present |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
         bits |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
@@ -269,11 +271,29 @@ def hil_state_quaternion(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_me
     )
 
 
+def fence_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """FENCE_STATUS, once a fence or a fence limit exists (none before)."""
+    f = v.failsafes
+    if not (v.fence_enabled or f.breach_count):
+        return None
+    return mav.fence_status_encode(
+        int(bool(v.fence_breach)),
+        min(f.breach_count, 65535),
+        int(v.fence_breach),
+        int(f.breach_time_s * 1000),
+        mavlink.FENCE_MITIGATE_NONE,
+    )
+
+
 def mission_current(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     m = v.mission
     m.has_mission()  # bring the state up to date with the store
     # After the last item PX4 keeps reporting the last one (with state COMPLETE).
-    return mav.mission_current_encode(min(m.current, max(m.total - 1, 0)), m.total, int(m.state))
+    # mission_mode: 1 in a mode that flies the mission, 2 suspended (any other mode).
+    mission_mode = 1 if v.mode is FlightMode.MISSION else 2
+    return mav.mission_current_encode(
+        min(m.current, max(m.total - 1, 0)), m.total, int(m.state), mission_mode
+    )
 
 
 def system_time(mav: mavlink.MAVLink, v: Vehicle, unix_start_s: float) -> mavlink.MAVLink_message:
@@ -316,6 +336,7 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     mavlink.MAVLINK_MSG_ID_ALTITUDE: ("ALTITUDE", altitude),
     mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: ("HIL_STATE_QUATERNION", hil_state_quaternion),
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", mission_current),
+    mavlink.MAVLINK_MSG_ID_FENCE_STATUS: ("FENCE_STATUS", fence_status),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.

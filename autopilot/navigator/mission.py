@@ -1,47 +1,63 @@
 """Missions: the stored plans (mission, geofence, rally) and the executor of the mission.
 
 Items are kept exactly as uploaded (MAVLink MISSION_ITEM_INT fields), so a download
-returns them unchanged. The executor walks the mission's items in AUTO.MISSION, PX4
-style for a multicopter:
+returns them unchanged; ``mission_check`` decides what may be stored. The executor walks
+the mission's items in AUTO.MISSION, PX4 style for a multicopter:
 
-- NAV_WAYPOINT: fly there, hold ``param1`` seconds, next (acceptance ``param2`` or
-  NAV_ACC_RAD horizontally, NAV_MC_ALT_RAD vertically);
-- NAV_TAKEOFF: climb to its altitude (from the ground: a takeoff);
-- NAV_LAND: fly over its position (if it has one), land; NAV_RETURN_TO_LAUNCH: return;
-- NAV_DELAY / NAV_LOITER_TIME: wait ``param1`` seconds; DO_CHANGE_SPEED: ground speed;
-- anything else is passed over.
+- NAV_WAYPOINT: fly there facing the waypoint (or the heading ``param4``, deg), count it
+  reached within ``param2`` m (NAV_ACC_RAD if 0) horizontally and NAV_MC_ALT_RAD
+  vertically, hold ``param1`` s. With no hold time it is flown through: the vehicle keeps
+  the speed the turn to the next waypoint allows instead of stopping.
+- NAV_TAKEOFF: climb to its altitude; NAV_LAND: fly over its position (if it has one) and
+  land; NAV_RETURN_TO_LAUNCH: return and land.
+- NAV_LOITER_TIME: fly to its position and wait ``param1`` s; NAV_LOITER_UNLIM: fly there
+  and stay; NAV_DELAY: wait ``param1`` s where it is.
+- DO_CHANGE_SPEED: horizontal speed ``param2`` m/s (-1: back to MPC_XY_CRUISE);
+  DO_JUMP: to item ``param1``, ``param2`` times (negative: for ever), then on;
+  DO_SET_HOME: home here (``param1`` = 1) or at the item's position.
+- Camera and gimbal items are announced in a status text (there is no payload).
 
 A mission started on the ground with no takeoff item first climbs to MIS_TAKEOFF_ALT.
-After the last item the vehicle holds where it is (or stays landed) and the mission is
-COMPLETE. Frames: relative-altitude frames (3, 6) are metres above home, global frames
-(0, 5) metres AMSL, terrain frames (10, 11) are taken as relative (flat ground).
+After the last item the vehicle holds where the mission left it (or stays landed) and the
+mission is COMPLETE. Altitudes: frames 0/5 are AMSL, 3/6 above home, 10/11 above the
+terrain, which is flat at home altitude here.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Protocol
 
 import numpy as np
 
+from autopilot.navigator import mission_check as mc
+from autopilot.navigator.mission_check import (
+    DO_CHANGE_SPEED,
+    DO_JUMP,
+    DO_SET_HOME,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+)
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.registry import ParamRegistry
 from sim.geodesy import GeoPoint, geodetic_to_ned
 
-NAV_WAYPOINT = 16
-NAV_LOITER_TIME = 19
-NAV_RETURN_TO_LAUNCH = 20
-NAV_LAND = 21
-NAV_TAKEOFF = 22
-NAV_DELAY = 93
-DO_CHANGE_SPEED = 178
-
-_RELATIVE_FRAMES = {3, 6, 10, 11}
-_GLOBAL_FRAMES = {0, 5}
 #: Frame 2 (MAV_FRAME_MISSION) keeps x/y as plain integers rather than degE7.
-FRAME_MISSION = 2
+FRAME_MISSION = mc.FRAME_MISSION
+#: A waypoint this close (m, horizontally) is not worth turning to face.
+FACE_MIN_DISTANCE_M = 2.0
+#: Items that take no time, done in one navigation tick at most (a DO_JUMP loop of
+#: such items otherwise never yields).
+MAX_INSTANT_ITEMS = 16
 
 
 class MissionState(IntEnum):
@@ -75,7 +91,12 @@ class MissionItem:
 
     @property
     def has_position(self) -> bool:
-        return self.frame != FRAME_MISSION and (self.x != 0 or self.y != 0)
+        return (
+            self.frame != FRAME_MISSION
+            and (self.x != 0 or self.y != 0)
+            and abs(self.x) <= 900_000_000
+            and abs(self.y) <= 1_800_000_000
+        )
 
 
 class MissionStore:
@@ -85,9 +106,12 @@ class MissionStore:
         self.plans: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
         #: Incremented on every change of the mission (type 0) plan.
         self.version = 0
+        #: Incremented on every change of each plan, by mission type.
+        self.versions: dict[int, int] = {0: 0, 1: 0, 2: 0}
 
     def replace(self, mission_type: int, items: list[MissionItem]) -> None:
         self.plans[mission_type] = list(items)
+        self.versions[mission_type] = self.versions.get(mission_type, 0) + 1
         if mission_type == 0:
             self.version += 1
 
@@ -95,16 +119,35 @@ class MissionStore:
         return self.plans.get(mission_type, [])
 
 
+class MissionActions(Protocol):
+    """What mission items ask of the rest of the vehicle."""
+
+    def change_speed(self, speed: float) -> object:
+        """Horizontal speed in m/s; negative or NaN: back to the default."""
+
+    def set_home(self, use_current: bool, lat: float, lon: float, alt_amsl: float) -> object:
+        """Home here, or at ``lat``/``lon`` (deg) and ``alt_amsl`` (m)."""
+
+
 class MissionExecutor:
     """Progress through the mission plan (see module docstring)."""
 
-    def __init__(self, store: MissionStore, params: ParamRegistry) -> None:
+    def __init__(
+        self,
+        store: MissionStore,
+        params: ParamRegistry,
+        say: Callable[[int, str], None] | None = None,
+    ) -> None:
         self.store = store
         self.params = params
+        self.say = say or (lambda severity, text: None)
         self.current = 0
         self.state = MissionState.NO_MISSION
         self.reached: deque[int] = deque(maxlen=64)  # seqs reached, for MISSION_ITEM_REACHED
+        #: True from entering AUTO.MISSION until leaving it.
+        self.engaged = False
         self._version = -1
+        self._jumps: dict[int, int] = {}  # DO_JUMP seq -> jumps done
         self._item_started = False
         self._hold_until: float | None = None
         self._phase = ""  # sub-step of the current item ("goto", "land", ...)
@@ -116,9 +159,15 @@ class MissionExecutor:
         if self._version != self.store.version:
             self._version = self.store.version
             self.current = 0
+            self._jumps.clear()
             self._item_started = False
-            items = self.store.items()
-            self.state = MissionState.NOT_STARTED if items else MissionState.NO_MISSION
+            if not self.store.items():
+                self.state = MissionState.NO_MISSION
+            elif self.engaged:
+                # A new mission while flying one: PX4 flies the new one from its start.
+                self.state = MissionState.ACTIVE
+            else:
+                self.state = MissionState.NOT_STARTED
 
     @property
     def total(self) -> int:
@@ -129,26 +178,31 @@ class MissionExecutor:
         return self.total > 0
 
     def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the next item flown (MISSION_SET_CURRENT); False if out of range."""
         self._sync()
-        if not 0 <= seq < max(self.total, 1):
+        if not 0 <= seq < self.total:
             return False
         self.current = seq
         self._item_started = False
         if self.state is MissionState.COMPLETE:
-            self.state = MissionState.NOT_STARTED
+            self.state = MissionState.ACTIVE if self.engaged else MissionState.PAUSED
         return True
 
     def pause(self) -> None:
+        """Leave AUTO.MISSION; the current item is flown again on resuming."""
         self._sync()
+        self.engaged = False
         if self.state is MissionState.ACTIVE:
             self.state = MissionState.PAUSED
             self._item_started = False
 
     def start(self) -> None:
-        """Enter (or resume) the mission; a finished one starts over."""
+        """Enter AUTO.MISSION: resume at the current item; a finished mission starts over."""
         self._sync()
+        self.engaged = True
         if self.state is MissionState.COMPLETE:
             self.current = 0
+            self._jumps.clear()
         if self.total:
             self.state = MissionState.ACTIVE
         self._item_started = False
@@ -163,27 +217,30 @@ class MissionExecutor:
         home: GeoPoint,
         home_ned: np.ndarray,
         origin: GeoPoint,
-        change_speed,
+        actions: MissionActions,
     ) -> None:
-        """Advance the mission; drives ``nav`` (call in AUTO.MISSION while armed)."""
+        """Advance the mission; drives ``nav`` (call in AUTO.MISSION while armed).
+
+        ``position`` is the estimate (local NED about ``origin``, m); ``home_ned`` is home
+        in the same frame.
+        """
         self._sync()
         if self.state is not MissionState.ACTIVE:
             return
         items = self.store.items()
-        # Items that take no time are done at once; at most a handful per tick.
-        for _ in range(8):
+        for _ in range(MAX_INSTANT_ITEMS):
             if self.current >= len(items):
                 self.state = MissionState.COMPLETE
-                if nav.phase is not Phase.GROUND:
-                    nav.hold(position)
+                self.current = len(items) - 1
+                self.say(6, "Mission finished")
                 return
             item = items[self.current]
             if not self._item_started:
                 self._item_started = True
                 self._hold_until = None
-                if not self._begin(item, nav, position, home, home_ned, origin, change_speed):
-                    self._next()
-                    continue
+                ctx = (nav, position, home, home_ned, origin, actions)
+                if not self._begin(item, items, *ctx):
+                    continue  # done at once (DO_* items); _begin moved on
             if self._progress(item, time_s, nav, position):
                 self._next()
                 continue
@@ -197,23 +254,28 @@ class MissionExecutor:
     def _item_target(
         self, item: MissionItem, position: np.ndarray, home: GeoPoint, origin: GeoPoint
     ) -> np.ndarray:
+        """Where ``item`` is (local NED, m); the current position where it has none."""
         target = np.array(position, dtype=float)
         if item.has_position:
             lat, lon = item.x * 1e-7, item.y * 1e-7
             target[:2] = geodetic_to_ned(lat, lon, origin.alt_amsl_m, origin)[:2]
-        if math.isfinite(item.z):
-            if item.frame in _GLOBAL_FRAMES:
+        if math.isfinite(item.z) and item.frame in mc.GLOBAL_FRAMES:
+            if item.frame in mc.AMSL_FRAMES:
                 target[2] = origin.alt_amsl_m - item.z
-            elif item.frame in _RELATIVE_FRAMES:
+            else:
                 target[2] = origin.alt_amsl_m - (home.alt_amsl_m + item.z)
         return target
 
-    def _begin(self, item, nav, position, home, home_ned, origin, change_speed) -> bool:
-        """Start an item; False if it needs no further time."""
+    def _begin(self, item, items, nav, position, home, home_ned, origin, actions) -> bool:
+        """Start an item; False if it took no time (and the executor has moved on)."""
         self._target = self._item_target(item, position, home, origin)
         cmd = item.command
-        on_ground = nav.phase is Phase.GROUND
-        if on_ground and cmd not in (NAV_TAKEOFF, DO_CHANGE_SPEED):
+        if nav.phase is Phase.GROUND and cmd in (
+            NAV_WAYPOINT,
+            NAV_LOITER_TIME,
+            NAV_LOITER_UNLIM,
+            NAV_LAND,
+        ):
             # PX4 climbs to MIS_TAKEOFF_ALT first when a mission starts on the ground.
             self._phase = "auto takeoff"
             down = float(home_ned[2]) - float(self.params["MIS_TAKEOFF_ALT"])
@@ -221,10 +283,17 @@ class MissionExecutor:
             return True
         if cmd == NAV_WAYPOINT:
             self._phase = "goto"
-            nav.goto(self._target, _yaw(item.param4))
+            nav.goto(
+                self._target,
+                self._heading(item, position),
+                self._pass_speed(item, items, position, home, origin) * nav.cruise_speed,
+            )
+        elif cmd in (NAV_LOITER_TIME, NAV_LOITER_UNLIM):
+            self._phase = "goto"
+            nav.goto(self._target, self._heading(item, position))
         elif cmd == NAV_TAKEOFF:
             self._phase = "takeoff"
-            if on_ground:
+            if nav.phase is Phase.GROUND:
                 nav.takeoff(position, self._target[2])
             else:
                 nav.goto(np.array([position[0], position[1], self._target[2]]))
@@ -237,17 +306,85 @@ class MissionExecutor:
                 nav.land(position)
         elif cmd == NAV_RETURN_TO_LAUNCH:
             self._phase = "return"
-            nav.return_to_launch(position, home_ned)
-        elif cmd in (NAV_DELAY, NAV_LOITER_TIME):
+            if nav.phase is not Phase.GROUND:
+                nav.return_to_launch(position, home_ned)
+        elif cmd == NAV_DELAY:
             self._phase = "wait"
-            self._hold_until = math.nan  # set on the first progress call
-        elif cmd == DO_CHANGE_SPEED:
-            if item.param2 > 0:
-                change_speed(item.param2)
+        elif cmd == DO_JUMP:
+            self._jump(item)
             return False
         else:
+            self._instant(item, home, origin, actions)
+            self._next()
             return False
         return True
+
+    def _jump(self, item: MissionItem) -> None:
+        done = self._jumps.get(item.seq, 0)
+        repeat = int(item.param2)
+        self.reached.append(item.seq)
+        self._item_started = False
+        if repeat < 0 or done < repeat:
+            self._jumps[item.seq] = done + 1
+            self.current = int(item.param1)
+        else:
+            self.current += 1
+
+    def _instant(self, item: MissionItem, home: GeoPoint, origin: GeoPoint, actions) -> None:
+        """Items that take no time: speed, home, payload."""
+        cmd = item.command
+        if cmd == DO_CHANGE_SPEED:
+            if int(item.param1) in (0, 1):  # air or ground speed; climb/descent types ignored
+                actions.change_speed(item.param2 if item.param2 > 0 else -1.0)
+        elif cmd == DO_SET_HOME:
+            if item.param1 == 1 or not item.has_position:
+                actions.set_home(True, math.nan, math.nan, math.nan)
+            else:
+                lat, lon, alt = self._item_geodetic(item, home)
+                actions.set_home(False, lat, lon, alt)
+        elif cmd in mc.PAYLOAD_COMMANDS:
+            params = [p for p in (item.param1, item.param2, item.param3) if math.isfinite(p)]
+            shown = ", ".join(f"{p:g}" for p in params)
+            self.say(6, f"Mission item {item.seq}: {mc.PAYLOAD_COMMANDS[cmd]} ({shown})")
+
+    @staticmethod
+    def _item_geodetic(item: MissionItem, home: GeoPoint) -> tuple[float, float, float]:
+        """Latitude, longitude (deg) and altitude AMSL (m) of a positioned item."""
+        alt = home.alt_amsl_m
+        if math.isfinite(item.z):
+            alt = item.z if item.frame in mc.AMSL_FRAMES else home.alt_amsl_m + item.z
+        return item.x * 1e-7, item.y * 1e-7, alt
+
+    def _heading(self, item: MissionItem, position: np.ndarray) -> float | None:
+        """The item's yaw (param4, deg) or, without one, towards the target (rad)."""
+        if math.isfinite(item.param4):
+            return math.radians(item.param4)
+        d = self._target[:2] - np.asarray(position[:2], dtype=float)
+        if float(np.hypot(*d)) < FACE_MIN_DISTANCE_M:
+            return None
+        return math.atan2(float(d[1]), float(d[0]))
+
+    def _pass_speed(self, item, items, position, home: GeoPoint, origin: GeoPoint) -> float:
+        """Fraction of the cruise speed to keep through a waypoint with no hold time: the
+        cosine of the turn to the next waypoint (0 for a right angle or more)."""
+        if math.isfinite(item.param1) and item.param1 > 0:
+            return 0.0
+        nxt = None
+        for later in items[item.seq + 1 :]:
+            if later.command == NAV_WAYPOINT and later.has_position:
+                nxt = later
+                break
+            if later.command not in (DO_CHANGE_SPEED, *mc.PAYLOAD_COMMANDS):
+                return 0.0
+        if nxt is None:
+            return 0.0
+        leg_in = self._target[:2] - np.asarray(position[:2], dtype=float)
+        leg_out = self._item_target(nxt, self._target, home, origin)[:2] - self._target[:2]
+        n_in, n_out = float(np.hypot(*leg_in)), float(np.hypot(*leg_out))
+        if n_in < 1.0 or n_out < 1.0:
+            return 0.0
+        cos_turn = float(np.dot(leg_in, leg_out)) / (n_in * n_out)
+        return max(cos_turn, 0.0)
 
     def _progress(self, item, time_s: float, nav: Navigator, position: np.ndarray) -> bool:
         """Whether the current item is done."""
@@ -259,20 +396,28 @@ class MissionExecutor:
         if phase == "takeoff":
             return nav.takeoff_done and self._at(self._target, position, vertical_only=True)
         if phase == "goto":
+            if item.command == NAV_WAYPOINT:
+                radius = item.param2 if math.isfinite(item.param2) else 0.0
+                wait = item.param1
+            else:
+                radius, wait = 0.0, item.param1
             if self._hold_until is None:
-                if not self._at(self._target, position, radius=item.param2):
+                if not self._at(self._target, position, radius=radius):
                     return False
-                self._hold_until = time_s + max(item.param1, 0.0)
+                if item.command == NAV_LOITER_UNLIM:
+                    self._hold_until = math.inf
+                else:
+                    self._hold_until = time_s + (wait if math.isfinite(wait) and wait > 0 else 0)
             return time_s >= self._hold_until
         if phase == "land approach":
-            if self._at(self._target, position, vertical_only=False, horizontal_only=True):
+            if self._at(self._target, position, horizontal_only=True):
                 self._phase = "land"
                 nav.land(position)
             return False
         if phase in ("land", "return"):
             return nav.phase is Phase.GROUND
         if phase == "wait":
-            if self._hold_until is not None and math.isnan(self._hold_until):
+            if self._hold_until is None:
                 self._hold_until = time_s + max(item.param1, 0.0)
             return time_s >= self._hold_until
         return True
@@ -294,7 +439,3 @@ class MissionExecutor:
         if horizontal_only:
             return ok_xy
         return ok_xy and ok_z
-
-
-def _yaw(deg: float) -> float | None:
-    return math.radians(deg) if math.isfinite(deg) else None

@@ -65,6 +65,9 @@ class Navigator:
         self.yaw_target: float | None = None
         #: Offboard velocity setpoint (NED, m/s), None for position setpoints.
         self.offboard_velocity: np.ndarray | None = None
+        #: Horizontal speed (m/s) to keep on reaching the target: a mission waypoint that
+        #: is flown through rather than stopped at.
+        self.pass_speed = 0.0
 
     # -- starting phases ------------------------------------------------------------------
 
@@ -73,6 +76,7 @@ class Navigator:
             self.setpoint.position_ned = np.array(position, dtype=float)
         self.phase = phase
         self.target = np.array(target, dtype=float)
+        self.pass_speed = 0.0
 
     def on_ground(self, position: np.ndarray, yaw: float) -> None:
         self.phase = Phase.GROUND
@@ -88,8 +92,11 @@ class Navigator:
         self._start(Phase.HOLD, position, position)
         self.setpoint.position_ned = np.array(position, dtype=float)
 
-    def goto(self, target: np.ndarray, yaw: float | None = None) -> None:
+    def goto(self, target: np.ndarray, yaw: float | None = None, pass_speed: float = 0.0) -> None:
+        """Fly to ``target`` (NED, m) and hold there; ``pass_speed`` (m/s) is the speed to
+        arrive with when another target follows at once (0: stop there)."""
         self._start(Phase.HOLD, self.setpoint.position_ned, target)
+        self.pass_speed = max(float(pass_speed), 0.0)
         if yaw is not None and np.isfinite(yaw):
             self.yaw_target = float(yaw)
 
@@ -168,7 +175,7 @@ class Navigator:
         # ACCEL_XY, not beyond the leash.
         d_xy = self.target[:2] - sp[:2]
         dist = float(np.hypot(*d_xy))
-        speed = _braking_speed(self.cruise_speed, dist, ACCEL_XY)
+        speed = _braking_speed(self.cruise_speed, dist, ACCEL_XY, self.pass_speed)
         v_want = d_xy / dist * speed if dist > 1e-9 else np.zeros(2)
         v_prev = self.setpoint.velocity_ne
         dv = v_want - v_prev
@@ -178,7 +185,8 @@ class Navigator:
         v = v_prev + dv
         move = v * dt
         if float(np.hypot(*move)) >= dist:
-            move, v = d_xy.copy(), np.zeros(2)
+            # At the target: stop, unless passing through (the next target follows).
+            move, v = d_xy.copy(), (v if self.pass_speed > 0 else np.zeros(2))
         if float(np.hypot(*(sp[:2] + move - position[:2]))) > LEASH_XY_M:
             move, v = np.zeros(2), np.zeros(2)
         sp[:2] += move
@@ -253,6 +261,6 @@ class Navigator:
         return self.phase is not Phase.TAKEOFF
 
 
-def _braking_speed(v_max: float, distance: float, accel: float) -> float:
-    """Speed from which ``accel`` stops in ``distance``, at most ``v_max`` (and never 0)."""
-    return min(v_max, float(np.sqrt(2.0 * accel * distance)))
+def _braking_speed(v_max: float, distance: float, accel: float, end_speed: float = 0.0) -> float:
+    """Speed from which ``accel`` slows to ``end_speed`` in ``distance``, at most ``v_max``."""
+    return min(v_max, float(np.sqrt(end_speed**2 + 2.0 * accel * distance)))

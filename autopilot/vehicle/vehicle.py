@@ -8,6 +8,10 @@ give, each answered with an ``Outcome``; its properties are what telemetry repor
 Frames: the estimator's local NED origin is the ``--home`` point the process was started
 with; the vehicle's home (HOME_POSITION, where RTL returns to) is set from the position
 estimate when it first becomes valid and again at every arming, as PX4 does.
+
+Failsafes (``autopilot.commander.failsafe``: battery, ground-station link, offboard loss,
+geofence) are checked every navigation step and carried out here; failures injected with
+MAV_CMD_INJECT_FAILURE act on the simulated sensors, motors and battery.
 """
 
 from __future__ import annotations
@@ -27,6 +31,14 @@ from autopilot.commander.commander import (
     Result,
     Severity,
 )
+from autopilot.commander.failsafe import (
+    Action,
+    BatteryLevel,
+    Decision,
+    Failsafes,
+    SystemStatus,
+)
+from autopilot.commander.geofence import BreachType, Geofence, check_breach
 from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.modes import FlightMode
 from autopilot.navigator.mission import MissionExecutor, MissionStore
@@ -34,13 +46,26 @@ from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamRegistry
 from autopilot.vehicle.battery import Battery
-from autopilot.vehicle.core import FlightCore, Motors
+from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
+from sim.sensor_failures import Fault
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
-#: MAVLink FAILURE_UNIT / FAILURE_TYPE values the vehicle simulates.
-FAILURE_UNIT_GPS = 4
+#: MAVLink FAILURE_UNIT values the vehicle simulates: sensors, battery and motors.
+FAILURE_SENSOR_UNITS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}
+FAILURE_UNIT_BATTERY = 100
+FAILURE_UNIT_MOTOR = 101
+#: MAVLink FAILURE_TYPE_OK and FAILURE_TYPE_OFF (the others are ``sim.sensor_failures.Fault``).
 FAILURE_OK, FAILURE_OFF = 0, 1
+#: Tilt (rad) beyond which the attitude counts as lost (PX4's FD_FAIL_R / FD_FAIL_P).
+ATTITUDE_FAILURE_TILT = math.radians(60.0)
+_FAILSAFE_MODES = {
+    Action.POSCTL: FlightMode.POSCTL,
+    Action.ALTCTL: FlightMode.ALTCTL,
+    Action.HOLD: FlightMode.HOLD,
+    Action.RTL: FlightMode.RTL,
+    Action.LAND: FlightMode.LAND,
+}
 
 #: Airframe defaults applied over the registry's (see the file's header).
 AIRFRAME_PARAMS = Path(__file__).with_name("airframes") / "pida_quad.params"
@@ -60,16 +85,29 @@ def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
 
 @dataclass(frozen=True)
 class OffboardSetpoint:
-    """The latest offboard setpoint: position and/or velocity (local NED, m, m/s; None if
-    not given, NaN components keep the current value), yaw (rad) or None, and the
-    simulated time it arrived. ``attitude_only`` marks attitude/thrust setpoints, which
-    keep offboard alive but cannot be flown by the position stack."""
+    """The latest offboard setpoint and the simulated time it arrived (s).
+
+    Position stack: position, velocity and/or acceleration (local NED, m, m/s, m/s^2; None
+    if not given; NaN position components keep the current value), yaw (rad) or yaw rate
+    (rad/s), each None if not given. A position with a velocity is flown to as a position.
+
+    Attitude stack (SET_ATTITUDE_TARGET): ``thrust`` 0..1 (not None marks these), with
+    ``attitude`` = Z-Y-X [roll, pitch, yaw] (rad) or ``body_rates`` (rad/s, FRD).
+    """
 
     time_s: float
     position: np.ndarray | None = None
     velocity: np.ndarray | None = None
     yaw: float | None = None
-    attitude_only: bool = False
+    acceleration: np.ndarray | None = None
+    yaw_rate: float | None = None
+    attitude: np.ndarray | None = None
+    body_rates: np.ndarray | None = None
+    thrust: float | None = None
+
+    @property
+    def is_attitude(self) -> bool:
+        return self.thrust is not None
 
 
 @dataclass(frozen=True)
@@ -110,13 +148,21 @@ class Vehicle:
         self.navigator = Navigator(self.params)
         self.land_detector = LandDetector()
         self.missions = MissionStore()
-        self.mission = MissionExecutor(self.missions, self.params)
+        self.mission = MissionExecutor(self.missions, self.params, say=self.commander.say)
         self.home: GeoPoint | None = None
         self.home_ned = np.zeros(3)
         #: Incremented whenever home changes, so telemetry can re-send HOME_POSITION.
         self.home_version = 0
         self._takeoff_height: float | None = None  # m above home, for a pending takeoff
         self._offboard: OffboardSetpoint | None = None
+        self._accel_velocity: np.ndarray | None = None  # integrated acceleration setpoint
+        self.failsafes = Failsafes(self.params)
+        self._failsafe_action: Action | None = None  # the action now under way, if any
+        self._position_failsafe = False
+        self._attitude_failure = False
+        self.terminated = False
+        self._fence_items: object = None
+        self._fence = Geofence()
         self._manual: ManualInput | None = None
         self._sticks_active = False
         self._was_landed = True
@@ -182,6 +228,39 @@ class Vehicle:
         """Mean rotor thrust command, 0..1."""
         return float(np.mean(self.core.thrust_fraction))
 
+    @property
+    def system_status(self) -> SystemStatus:
+        """HEARTBEAT.system_status: critical while a failsafe holds, emergency when the
+        attitude is lost or the battery is at its emergency level, as PX4 reports them."""
+        if self.terminated:
+            return SystemStatus.FLIGHT_TERMINATION
+        if not self.commander.armed:
+            return SystemStatus.STANDBY
+        if self._attitude_failure or self.failsafes.battery is BatteryLevel.EMERGENCY:
+            return SystemStatus.EMERGENCY
+        if self.failsafes.active or self._position_failsafe:
+            return SystemStatus.CRITICAL
+        return SystemStatus.ACTIVE
+
+    @property
+    def geofence(self) -> Geofence:
+        """The fence uploaded as mission type 1 (empty if none)."""
+        items = self.missions.items(1)
+        if items is not self._fence_items:
+            self._fence_items = items
+            self._fence = Geofence.from_items(items, self.origin)
+        return self._fence
+
+    @property
+    def fence_enabled(self) -> bool:
+        """A fence is uploaded or a GF_MAX_* distance limit is set."""
+        p = self.params
+        return bool(self.geofence) or bool(p["GF_MAX_HOR_DIST"]) or bool(p["GF_MAX_VER_DIST"])
+
+    @property
+    def fence_breach(self) -> BreachType:
+        return self.failsafes.breach
+
     def health(self) -> Health:
         est = self.core.estimate
         gps = self.core.last_gps
@@ -216,6 +295,13 @@ class Vehicle:
         est = core.estimate
         pos = est.position_ned[0]
         vel = est.velocity_ned[0]
+        if not (self.commander.armed and self.commander.mode is FlightMode.OFFBOARD):
+            core.attitude_target = None
+        if core.attitude_target is not None:
+            # Thrust below hover is the attitude setpoint's way of pushing down.
+            below = 1.0 if core.attitude_target.thrust < HOVER_THRUST else 0.0
+        else:
+            below = float(core.setpoint.position_ned[2] - pos[2])
         landed = self.land_detector.update(
             dt,
             self.commander.armed,
@@ -223,7 +309,7 @@ class Vehicle:
             (float(vel[0]), float(vel[1]), float(vel[2])),
             core.collective_thrust_n,
             core.weight_n,
-            setpoint_below_m=float(core.setpoint.position_ned[2] - pos[2]),
+            setpoint_below_m=below,
             horizontal_valid=bool(est.position_valid[0]),
         )
         if self.home is None and not self.commander.armed and bool(est.position_valid[0]):
@@ -238,7 +324,10 @@ class Vehicle:
             # Failsafe, as PX4 without a position estimate: land where it is.
             self.commander.say(Severity.CRITICAL, "Position estimate lost: landing")
             self.commander.set_mode(FlightMode.LAND)
+            self._position_failsafe = True
+            self._failsafe_action = Action.LAND
             nav.land(pos)
+        self._check_failsafes(pos, landed)
         touched_down = landed and not self._was_landed
         self._was_landed = landed
         if not self.commander.armed:
@@ -253,9 +342,7 @@ class Vehicle:
         if self.commander.armed and self.commander.mode in (FlightMode.POSCTL, FlightMode.ALTCTL):
             self._follow_sticks(pos, float(est.euler[0, 2]))
         if self.commander.armed and self.commander.mode is FlightMode.MISSION and self.home:
-            self.mission.update(
-                self.time_s, nav, pos, self.home, self.home_ned, self.origin, self.change_speed
-            )
+            self.mission.update(self.time_s, nav, pos, self.home, self.home_ned, self.origin, self)
         self.commander.update(dt, landed, taking_off=nav.phase is Phase.TAKEOFF)
         if not self.commander.armed:
             core.motors = Motors.OFF
@@ -271,16 +358,86 @@ class Vehicle:
             self.commander.set_mode(FlightMode.HOLD)
         core.step_position()
 
+    # -- failsafes ------------------------------------------------------------------------
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived (the data-link failsafe watches these)."""
+        self.failsafes.gcs_heartbeat(self.time_s)
+
+    def _check_failsafes(self, pos: np.ndarray, landed: bool) -> None:
+        est = self.core.estimate
+        armed = self.commander.armed
+        if self.fence_enabled:
+            breach = check_breach(
+                self.geofence,
+                pos,
+                self.home_ned if self.home is not None else None,
+                float(self.params["GF_MAX_HOR_DIST"]),
+                float(self.params["GF_MAX_VER_DIST"]),
+            )
+            if not bool(est.position_valid[0]):
+                breach = self.failsafes.breach  # nothing new to judge by
+        else:
+            breach = BreachType.NONE
+        decisions = self.failsafes.update(
+            self.time_s, armed, self.battery.remaining, breach, self.time_scale
+        )
+        for decision in decisions:
+            self._apply_failsafe(decision, pos)
+        roll, pitch = float(est.euler[0, 0]), float(est.euler[0, 1])
+        tilted = max(abs(roll), abs(pitch)) > ATTITUDE_FAILURE_TILT
+        if armed and not landed and tilted and not self._attitude_failure:
+            self.commander.say(Severity.EMERGENCY, "Attitude failure detected")
+        self._attitude_failure = armed and (self._attitude_failure or (tilted and not landed))
+        if not armed:
+            self._failsafe_action = None
+            self._position_failsafe = False
+        elif bool(est.position_valid[0]) and self.commander.mode is not FlightMode.LAND:
+            self._position_failsafe = False
+
+    def _apply_failsafe(self, decision: Decision, pos: np.ndarray) -> None:
+        """Announce ``decision`` and carry out its action, unless a stronger one is under
+        way (see ``autopilot.commander.failsafe``)."""
+        self.commander.say(decision.severity, decision.text)
+        action = decision.action
+        if action <= Action.WARN or not self.commander.armed:
+            return
+        under_way = self._failsafe_action
+        if under_way is not None and action <= under_way:
+            return
+        self._failsafe_action = action
+        if action is Action.TERMINATE:
+            self.terminate()
+        elif action is Action.DISARM:
+            self.commander.disarm(landed=True, force=True, why="failsafe")
+        else:
+            mode = _FAILSAFE_MODES[action]
+            if mode is FlightMode.RTL and self.home is None:
+                mode = FlightMode.LAND
+            if mode is not FlightMode.ALTCTL and not bool(self.core.estimate.position_valid[0]):
+                mode = FlightMode.LAND
+            self._enter(mode)
+
+    def terminate(self) -> Outcome:
+        """Flight termination (PX4): motors off at once, wherever the vehicle is."""
+        self.commander.say(Severity.EMERGENCY, "Flight termination")
+        self.terminated = True
+        return self.commander.disarm(landed=True, force=True, why="flight termination")
+
     # -- offboard -------------------------------------------------------------------------
 
     def offboard_setpoint(self, setpoint: OffboardSetpoint) -> None:
         """A SET_POSITION_TARGET_* / SET_ATTITUDE_TARGET arrived (any mode, as PX4)."""
         self._offboard = setpoint
 
+    @property
+    def latest_offboard_setpoint(self) -> OffboardSetpoint | None:
+        return self._offboard
+
     def offboard_ready(self) -> bool:
-        """A flyable setpoint arrived within COM_OF_LOSS_T (scaled to the speed factor)."""
+        """A setpoint arrived within COM_OF_LOSS_T (scaled to the speed factor)."""
         sp = self._offboard
-        if sp is None or sp.attitude_only:
+        if sp is None:
             return False
         timeout = float(self.params["COM_OF_LOSS_T"]) * max(self.time_scale, 1.0)
         return self.time_s - sp.time_s <= max(timeout, 0.1)
@@ -288,21 +445,73 @@ class Vehicle:
     def _follow_offboard(self, pos: np.ndarray) -> None:
         nav = self.navigator
         if not self.offboard_ready():
-            self.commander.say(Severity.CRITICAL, "Offboard control lost: holding")
-            self.commander.set_mode(FlightMode.HOLD)
-            if nav.phase is not Phase.GROUND:
-                nav.hold(pos)
+            self.core.attitude_target = None
+            self._apply_failsafe(self.failsafes.offboard_loss(self.rc_available), pos)
+            if self.commander.mode is FlightMode.OFFBOARD:
+                # The action was milder than one under way: at least stop following.
+                self._enter(FlightMode.HOLD)
             return
         sp = self._offboard
+        if sp.is_attitude:
+            self._follow_attitude(sp, pos)
+            return
+        self.core.attitude_target = None
+        velocity = sp.velocity
+        if sp.acceleration is not None and velocity is None:
+            velocity = self._integrate_acceleration(sp.acceleration)
+        else:
+            self._accel_velocity = None
+        target = sp.position
+        if target is not None and np.isfinite(target).any():
+            velocity = None  # flown to as a position; the navigator sets the speed
         if nav.phase is Phase.GROUND:
             climb = (
-                sp.position is not None
-                and math.isfinite(sp.position[2])
-                and sp.position[2] < pos[2] - 0.3
-            ) or (sp.velocity is not None and sp.velocity[2] < -0.1)
+                target is not None and math.isfinite(target[2]) and target[2] < pos[2] - 0.3
+            ) or (velocity is not None and velocity[2] < -0.1)
             if not climb:
                 return
-        nav.offboard(pos, sp.position, sp.velocity, sp.yaw)
+        nav.offboard(pos, target, velocity, sp.yaw)
+        if sp.yaw is None and sp.yaw_rate is not None and math.isfinite(sp.yaw_rate):
+            step = sp.yaw_rate * self.core.position_dt
+            nav.yaw_target = float((nav.setpoint.yaw + step + math.pi) % (2 * math.pi) - math.pi)
+
+    def _integrate_acceleration(self, accel: np.ndarray) -> np.ndarray:
+        """Acceleration setpoint (NED, m/s^2) -> the velocity it builds up, within the
+        MPC_* speed limits, starting from the estimated velocity."""
+        if self._accel_velocity is None:
+            self._accel_velocity = np.array(self.core.estimate.velocity_ned[0], dtype=float)
+        v = self._accel_velocity + np.nan_to_num(accel) * self.core.position_dt
+        v_xy_max = float(self.params["MPC_XY_VEL_MAX"])
+        speed = float(np.hypot(v[0], v[1]))
+        if speed > v_xy_max:
+            v[:2] *= v_xy_max / speed
+        up, down = float(self.params["MPC_Z_VEL_MAX_UP"]), float(self.params["MPC_Z_VEL_MAX_DN"])
+        v[2] = min(max(v[2], -up), down)
+        self._accel_velocity = v
+        return v
+
+    def _follow_attitude(self, sp: OffboardSetpoint, pos: np.ndarray) -> None:
+        """SET_ATTITUDE_TARGET: the attitude loops fly it; on the ground the vehicle stays
+        at idle until the thrust exceeds hover."""
+        core, nav = self.core, self.navigator
+        thrust = float(sp.thrust)
+        if nav.phase is Phase.GROUND:
+            if thrust <= HOVER_THRUST:
+                core.attitude_target = None
+                return
+            nav.offboard(pos, pos, None, None)  # airborne; its setpoint is not flown
+        target = core.attitude_target
+        if sp.body_rates is not None:
+            if target is None or target.body_rates is None:
+                euler = np.array(core.estimate.euler[0], dtype=float)
+            else:
+                euler = target.euler
+            core.attitude_target = AttitudeTarget(euler, thrust, np.array(sp.body_rates))
+        else:
+            euler = np.array(sp.attitude, dtype=float)
+            if not math.isfinite(euler[2]):
+                euler[2] = float(core.estimate.euler[0, 2])
+            core.attitude_target = AttitudeTarget(euler, thrust)
 
     # -- manual input ---------------------------------------------------------------------
 
@@ -385,19 +594,30 @@ class Vehicle:
     def arm(self, force: bool = False) -> Outcome:
         was_armed = self.commander.armed
         outcome = self.commander.arm(self.health(), self.land_detector.landed, force)
-        if outcome.accepted and not was_armed and bool(self.core.estimate.position_valid[0]):
-            self._set_home_here()
+        if outcome.accepted and not was_armed:
+            self.terminated = False
+            self._attitude_failure = False
+            if bool(self.core.estimate.position_valid[0]):
+                self._set_home_here()
         return outcome
 
     def disarm(self, force: bool = False) -> Outcome:
         return self.commander.disarm(self.land_detector.landed, force)
 
     def set_mode(self, mode: FlightMode) -> Outcome:
+        sp = self._offboard
         outcome = self.commander.check_mode(
-            mode, self.health(), self.mission.has_mission(), self.offboard_ready()
+            mode,
+            self.health(),
+            self.mission.has_mission(),
+            self.offboard_ready(),
+            offboard_attitude=sp is not None and sp.is_attitude,
         )
         if not outcome.accepted:
             return outcome
+        # The pilot takes over: a failsafe under way no longer stands in the way of others.
+        self._failsafe_action = None
+        self.failsafes.offboard_lost = False
         if mode is FlightMode.TAKEOFF:
             return self.takeoff(None)
         self._enter(mode)
@@ -492,24 +712,51 @@ class Vehicle:
             self.navigator.speed_override = min(max(speed, 0.5), limit)
         return ACCEPTED
 
-    def inject_failure(self, unit: int, kind: int) -> Outcome:
-        """MAV_CMD_INJECT_FAILURE for the GPS (unit 4): type 0 restores it, 1 turns it off.
+    def inject_failure(self, unit: int, kind: int, instance: int = 0) -> Outcome:
+        """MAV_CMD_INJECT_FAILURE: ``unit`` (FAILURE_UNIT), ``kind`` (FAILURE_TYPE, 0 restores),
+        ``instance`` (0: all; motors 1-4 in Eq 7 order: rear, left, front, right).
 
-        Refused unless SYS_FAILURE_EN is 1, as PX4 does; other units and types are
-        UNSUPPORTED.
+        Refused unless SYS_FAILURE_EN is 1, as PX4 does. Simulated: gyro and accelerometer
+        stuck/garbage/wrong; magnetometer, barometer and GPS off/stuck/garbage/wrong (see
+        ``sim.sensor_failures``); motors off; battery off (reads empty) and wrong (reads
+        the critical level, BAT_CRIT_THR). Anything else is UNSUPPORTED.
         """
         if int(self.params["SYS_FAILURE_EN"]) != 1:
             return self.commander._refuse(
                 Result.DENIED, "Failure injection disabled (SYS_FAILURE_EN=0)"
             )
-        if unit != FAILURE_UNIT_GPS or kind not in (FAILURE_OK, FAILURE_OFF):
-            return Outcome(Result.UNSUPPORTED, "failure not simulated")
-        self.core.gps_failed = kind == FAILURE_OFF
-        if self.core.gps_failed:
-            self.core.last_gps = None
-        self.commander.say(
-            Severity.WARNING, "Failure injected: GPS off" if self.core.gps_failed else "GPS ok"
-        )
+        unsupported = Outcome(Result.UNSUPPORTED, "failure not simulated")
+        if unit in FAILURE_SENSOR_UNITS:
+            sensor = FAILURE_SENSOR_UNITS[unit]
+            try:
+                fault = None if kind == FAILURE_OK else Fault(kind)
+            except ValueError:
+                return unsupported
+            if not self.core.sensors.failures.inject(sensor, fault):
+                return unsupported
+            if sensor == "gps" and fault is Fault.OFF:
+                self.core.last_gps = None
+            what = f"{sensor} {fault.name.lower()}" if fault else f"{sensor} ok"
+        elif unit == FAILURE_UNIT_MOTOR and kind in (FAILURE_OK, FAILURE_OFF):
+            if not 0 <= instance <= 4:
+                return unsupported
+            rotors = set(range(4)) if instance == 0 else {instance - 1}
+            if kind == FAILURE_OFF:
+                self.core.failed_motors |= rotors
+            else:
+                self.core.failed_motors -= rotors
+            which = "all motors" if instance == 0 else f"motor {instance}"
+            what = f"{which} {'off' if kind == FAILURE_OFF else 'ok'}"
+        elif unit == FAILURE_UNIT_BATTERY and kind in (FAILURE_OK, FAILURE_OFF, Fault.WRONG.value):
+            levels = {FAILURE_OK: None, FAILURE_OFF: 0.0}
+            levels[Fault.WRONG.value] = float(self.params["BAT_CRIT_THR"])
+            self.battery.injected_remaining = levels[kind]
+            what = {FAILURE_OK: "battery ok", FAILURE_OFF: "battery empty"}.get(
+                kind, "battery at critical level"
+            )
+        else:
+            return unsupported
+        self.commander.say(Severity.WARNING, f"Failure injected: {what}")
         return ACCEPTED
 
     def on_param_changed(self, name: str) -> None:
