@@ -303,7 +303,8 @@ def test_mission_protocol_upload_download_clear_set_current(client):
                 again = client.recv("MISSION_REQUEST_INT", 2.0)
                 assert again is not None and again.seq == 1
             command = 16 if mission_type == 0 else 5100  # waypoints, rally points
-            client.conn.mav.send(_mission_item(client, expected, command, mission_type=mission_type))
+            item = _mission_item(client, expected, command, mission_type=mission_type)
+            client.conn.mav.send(item)
         ack = client.recv("MISSION_ACK", 2.0)
         assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type
 
