@@ -159,8 +159,12 @@ class Commander:
         health: Health,
         has_mission: bool = False,
         offboard_ready: bool = False,
+        offboard_attitude: bool = False,
     ) -> Outcome:
-        """Whether ``mode`` may be entered now; refusals are also queued as status text."""
+        """Whether ``mode`` may be entered now; refusals are also queued as status text.
+
+        OFFBOARD needs a fresh setpoint stream, and a position estimate unless the
+        setpoints are attitudes (``offboard_attitude``), which need only the attitude."""
         if mode is self.mode:
             return ACCEPTED
         name = mode.name
@@ -170,6 +174,10 @@ class Commander:
             return self._refuse(Result.DENIED, "Switching to MISSION denied: no valid mission")
         if mode is FlightMode.OFFBOARD and not offboard_ready:
             return self._refuse(Result.DENIED, "Switching to OFFBOARD denied: no setpoints")
+        if mode is FlightMode.OFFBOARD and offboard_attitude:
+            if not health.attitude:
+                return self._refuse(Result.DENIED, "Switching to OFFBOARD denied: no attitude")
+            return ACCEPTED
         if mode is FlightMode.READY:
             return self._refuse(Result.DENIED, "Switching to READY denied")
         if mode is FlightMode.ALTCTL:

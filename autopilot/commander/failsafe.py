@@ -48,6 +48,16 @@ class Action(IntEnum):
     DISARM = 8
 
 
+class SystemStatus(IntEnum):
+    """HEARTBEAT.system_status, numbered as MAVLink's MAV_STATE."""
+
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    FLIGHT_TERMINATION = 8
+
+
 class BatteryLevel(IntEnum):
     """As MAVLink's MAV_BATTERY_CHARGE_STATE (OK 1, LOW 2, CRITICAL 3, EMERGENCY 4)."""
 
@@ -129,6 +139,9 @@ class Failsafes:
     offboard_lost: bool = False
     #: Failsafes whose condition holds now (what HEARTBEAT.system_status reports).
     active: set[Failsafe] = field(default_factory=set)
+    #: Geofence breaches so far and the simulated time (s) of the last one (FENCE_STATUS).
+    breach_count: int = 0
+    breach_time_s: float = 0.0
     _last_gcs_s: float | None = None
 
     def gcs_heartbeat(self, time_s: float) -> None:
@@ -151,7 +164,7 @@ class Failsafes:
         """
         decisions = [*self._battery(battery_remaining, armed)]
         decisions += self._data_link(time_s, armed, link_timeout_scale)
-        decisions += self._geofence(breach, armed)
+        decisions += self._geofence(time_s, breach, armed)
         self.active = {
             f
             for f, on in (
@@ -211,10 +224,12 @@ class Failsafes:
         text = describe("Failsafe: no connection to the ground station", action)
         return [Decision(Failsafe.DATA_LINK, action, Severity.CRITICAL, text)]
 
-    def _geofence(self, breach: BreachType, armed: bool) -> list[Decision]:
+    def _geofence(self, time_s: float, breach: BreachType, armed: bool) -> list[Decision]:
         previous, self.breach = self.breach, breach
         if breach is BreachType.NONE or previous is not BreachType.NONE:
             return []
+        self.breach_count += 1
+        self.breach_time_s = time_s
         action = _GF_ACTION.get(int(self.params["GF_ACTION"]), Action.WARN)
         if action is Action.NONE:
             return []

@@ -165,8 +165,7 @@ class CommandService:
     def _terminate(self, cmd: Command, _link):
         if cmd.params[0] < 0.5:
             return mavlink.MAV_RESULT_ACCEPTED, None
-        self.vehicle.commander.say(0, "Flight termination")
-        return self._result(self.vehicle.disarm(force=True))
+        return self._result(self.vehicle.terminate())
 
     def _run_prearm_checks(self, _cmd: Command, _link):
         failures = self.vehicle.health().failures()
@@ -175,10 +174,11 @@ class CommandService:
         return mavlink.MAV_RESULT_ACCEPTED, None
 
     def _inject_failure(self, cmd: Command, _link):
-        unit, kind = cmd.params[0], cmd.params[1]
+        unit, kind, instance = cmd.params[0], cmd.params[1], cmd.params[2]
         if not (_finite(unit) and _finite(kind)):
             return mavlink.MAV_RESULT_DENIED, None
-        return self._result(self.vehicle.inject_failure(int(unit), int(kind)))
+        instance = int(instance) if _finite(instance) else 0
+        return self._result(self.vehicle.inject_failure(int(unit), int(kind), instance))
 
     # -- messages and streams -------------------------------------------------------------
 

@@ -35,6 +35,7 @@ GCS_REMOTE_PORT = 14550
 _STATE_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_SYS_STATUS,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    mavlink.MAVLINK_MSG_ID_FENCE_STATUS,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT,
 )
 
@@ -129,7 +130,10 @@ class MavlinkEndpoint:
 
     def _state_signature(self) -> tuple:
         v = self.vehicle
-        return (v.armed, v.mode, v.landed_state, not v.health().failures())
+        return (
+            v.armed, v.mode, v.landed_state, not v.health().failures(), v.system_status,
+            v.fence_breach,
+        )  # fmt: skip
 
     def tick(self, wall_s: float | None = None) -> None:
         """Send what is due at the vehicle's simulated time.
@@ -242,6 +246,8 @@ class MavlinkEndpoint:
             )  # fmt: skip
         elif kind in offboard.DECODERS:
             self.vehicle.offboard_setpoint(offboard.DECODERS[kind](msg, self.vehicle))
+        elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
+            self.vehicle.gcs_heartbeat()
         # HEARTBEAT from ground stations, REQUEST_DATA_STREAM (legacy; the default streams
         # stay on) and anything else need no answer.
 

@@ -2,10 +2,18 @@
 
 Decoded into the vehicle's ``OffboardSetpoint`` (local NED about the estimator's origin).
 ``type_mask`` bits say which fields to ignore (MAVLink POSITION_TARGET_TYPEMASK): 1|2|4
-position, 8|16|32 velocity, 64|128|256 acceleration (never used here), 1024 yaw, 2048 yaw
-rate. Body frames (BODY_NED, BODY_OFFSET_NED) are rotated by the current heading, offset
-frames added to the current position. Setpoints are accepted in any mode, as PX4 does;
-they only steer the vehicle in OFFBOARD.
+position, 8|16|32 velocity, 64|128|256 acceleration, 1024 yaw, 2048 yaw rate (bit 512,
+force, is not used: accelerations are accelerations). Body frames (BODY_NED,
+BODY_OFFSET_NED) are rotated by the current heading, offset frames added to the current
+position. Setpoints are accepted in any mode, as PX4 does; they only steer the vehicle in
+OFFBOARD.
+
+SET_ATTITUDE_TARGET (ATTITUDE_TARGET_TYPEMASK: 1|2|4 ignore the body roll/pitch/yaw rates,
+64 ignore thrust, 128 ignore the attitude): the quaternion ``q`` (w, x, y, z, body FRD to
+NED) with ``thrust``, or body rates (rad/s, FRD) with ``thrust``; thrust 0..1 is the
+fraction of full collective thrust (``autopilot.vehicle.core.HOVER_THRUST`` hovers). An
+ignored rate axis is held at zero; an ignored thrust keeps the previous one (hover at
+first).
 """
 
 from __future__ import annotations
@@ -15,12 +23,20 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.vehicle import OffboardSetpoint, Vehicle
 from sim.geodesy import geodetic_to_ned
+from sim.rotation import euler_from_quat
 
 IGNORE_POSITION = 0b111
 IGNORE_VELOCITY = 0b111 << 3
+IGNORE_ACCELERATION = 0b111 << 6
 IGNORE_YAW = 1 << 10
+IGNORE_YAW_RATE = 1 << 11
+#: ATTITUDE_TARGET_TYPEMASK bits.
+IGNORE_BODY_RATES = 0b111
+IGNORE_THRUST = 1 << 6
+IGNORE_ATTITUDE = 1 << 7
 
 _BODY_FRAMES = {mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED}
 _OFFSET_FRAMES = {mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED}
@@ -54,8 +70,16 @@ def local_ned(msg, vehicle: Vehicle) -> OffboardSetpoint:
         v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
         v[[bool(mask & (1 << (i + 3))) for i in range(3)]] = 0.0
         velocity = _rotate_yaw(v, yaw_now) if frame in _BODY_FRAMES else v
+    acceleration = None
+    if mask & IGNORE_ACCELERATION != IGNORE_ACCELERATION:
+        a = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
+        a[[bool(mask & (1 << (i + 6))) for i in range(3)]] = 0.0
+        acceleration = _rotate_yaw(a, yaw_now) if frame in _BODY_FRAMES else a
     yaw = None if mask & IGNORE_YAW else float(msg.yaw)
-    return OffboardSetpoint(vehicle.time_s, position, velocity, yaw)
+    yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
+    return OffboardSetpoint(
+        vehicle.time_s, position, velocity, yaw, acceleration=acceleration, yaw_rate=yaw_rate
+    )
 
 
 def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
@@ -75,8 +99,23 @@ def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
     return OffboardSetpoint(vehicle.time_s, position, velocity, yaw)
 
 
-def attitude(_msg, vehicle: Vehicle) -> OffboardSetpoint:
-    return OffboardSetpoint(vehicle.time_s, attitude_only=True)
+def attitude(msg, vehicle: Vehicle) -> OffboardSetpoint:
+    mask = int(msg.type_mask)
+    previous = vehicle.latest_offboard_setpoint
+    thrust = float(msg.thrust)
+    if mask & IGNORE_THRUST or not math.isfinite(thrust):
+        thrust = previous.thrust if previous is not None and previous.is_attitude else None
+        thrust = HOVER_THRUST if thrust is None else thrust
+    if not mask & IGNORE_ATTITUDE:
+        q = np.array(msg.q, dtype=float)
+        norm = float(np.linalg.norm(q))
+        if math.isfinite(norm) and norm > 0.5:
+            return OffboardSetpoint(
+                vehicle.time_s, attitude=euler_from_quat(q / norm), thrust=thrust
+            )
+    rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float)
+    rates[[bool(mask & (1 << i)) for i in range(3)]] = 0.0
+    return OffboardSetpoint(vehicle.time_s, body_rates=np.nan_to_num(rates), thrust=thrust)
 
 
 DECODERS = {

@@ -33,6 +33,8 @@ class Battery:
         self.params = params or BatteryParams()
         self.consumed_mah = 0.0
         self.current_a = self.params.avionics_current_a
+        #: State of charge an injected battery failure reports instead of the true one.
+        self.injected_remaining: float | None = None
 
     def update(self, dt: float, thrust_n: float) -> None:
         """Draw current for ``dt`` seconds while the rotors make ``thrust_n`` newtons."""
@@ -42,14 +44,19 @@ class Battery:
         self.consumed_mah = min(self.consumed_mah + self.current_a * dt / 3.6, p.capacity_mah)
 
     @property
-    def remaining(self) -> float:
-        """State of charge, 0..1."""
+    def charge(self) -> float:
+        """True state of charge, 0..1."""
         return max(0.0, 1.0 - self.consumed_mah / self.params.capacity_mah)
+
+    @property
+    def remaining(self) -> float:
+        """Reported state of charge, 0..1 (the true one unless a failure is injected)."""
+        return self.charge if self.injected_remaining is None else self.injected_remaining
 
     @property
     def open_circuit_v(self) -> float:
         p = self.params
-        return p.cells * (p.cell_empty_v + (p.cell_full_v - p.cell_empty_v) * self.remaining)
+        return p.cells * (p.cell_empty_v + (p.cell_full_v - p.cell_empty_v) * self.charge)
 
     @property
     def voltage_v(self) -> float:
