@@ -327,3 +327,18 @@ def test_mission_protocol_upload_download_clear_set_current(client):
     mav.mission_request_list_send(client.target, 1, 0)
     assert client.recv("MISSION_COUNT", 2.0).count == 0
     assert client.set_mode(4, 4).result == mavlink.MAV_RESULT_DENIED  # nothing to fly
+
+
+def test_legacy_request_data_stream_accepted_and_streams_stay_on(vehicle, client):
+    """MAVProxy asks for streams with REQUEST_DATA_STREAM; PX4's default streams keep going,
+    whatever it asks (start or stop), and the vehicle keeps answering commands."""
+    for start_stop in (1, 0):
+        client.conn.mav.request_data_stream_send(
+            vehicle.sysid, 1, mavlink.MAV_DATA_STREAM_ALL, 4, start_stop
+        )
+        client.drain()
+        for kind in ("ATTITUDE", "GLOBAL_POSITION_INT", "SYS_STATUS"):
+            assert client.recv(kind, timeout=3.0) is not None, kind
+    assert vehicle.alive()
+    ack = client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
