@@ -10,6 +10,7 @@
     goto NORTH EAST UP [--wait]   metres from home (local NED, up positive)
     mode NAME                     hold, position, altitude, land, rtl, takeoff, mission, ...
     param get NAME | param set NAME VALUE | param list
+    param save FILE [--format mavproxy|qgc] | param load FILE   (both formats load)
 
 By default it talks to the GCS link of instance N (it sends to UDP 18570+N, so the
 vehicle learns it as a peer and a QGC on 14550 keeps working). Refusals print the
@@ -248,19 +249,96 @@ def _param_value(msg) -> str:
     return f"{msg.param_value:g}"
 
 
+def _download_params(client: MavlinkClient) -> list:
+    """Every PARAM_VALUE of the vehicle's full list, in index order."""
+    client.conn.mav.param_request_list_send(client.target, 1)
+    seen: dict[int, object] = {}
+    count = None
+    while count is None or len(seen) < count:
+        msg = client.recv("PARAM_VALUE", 3.0)
+        if msg is None:
+            raise GcsError("parameter list incomplete: timed out", EXIT_TIMEOUT)
+        count = msg.param_count
+        seen[msg.param_index] = msg
+    return [msg for _, msg in sorted(seen.items())]
+
+
+def _save_params(client: MavlinkClient, path: str, fmt: str) -> None:
+    """Write the vehicle's parameters as MAVProxy (``NAME VALUE``) or QGC (tab) lines."""
+    params = _download_params(client)
+    if fmt == "qgc":
+        lines = [
+            f"# Onboard parameters for Vehicle {client.target}",
+            "#",
+            "# Stack: PX4 Pro",
+            "# Vehicle: Multi-Rotor",
+            "#",
+            "# Vehicle-Id Component-Id Name Value Type",
+            *(
+                f"{client.target}\t1\t{m.param_id}\t{_param_value(m)}\t{m.param_type}"
+                for m in params
+            ),
+        ]
+    else:
+        lines = [f"{m.param_id:<16} {_param_value(m)}" for m in params]
+    try:
+        with open(path, "w") as f:
+            f.write("\n".join(lines) + "\n")
+    except OSError as exc:
+        raise GcsError(f"cannot write {path}: {exc.strerror}", EXIT_REFUSED) from None
+    print(f"saved {len(params)} parameters to {path}")
+
+
+def _load_params(client: MavlinkClient, path: str) -> None:
+    """Set every parameter of a MAVProxy or QGC file that differs from the vehicle's."""
+    from autopilot.params.registry import ParamError, read_param_file
+
+    try:
+        wanted = read_param_file(path)
+    except ParamError as exc:
+        raise GcsError(str(exc), EXIT_USAGE) from None
+    current = {m.param_id: m for m in _download_params(client)}
+    unknown = [name for name in wanted if name not in current]
+    refused, changed = [], 0
+    for name, value in wanted.items():
+        msg = current.get(name)
+        if msg is None:
+            continue
+        int_type = msg.param_type == mavlink.MAV_PARAM_TYPE_INT32
+        if int_type and value != int(value):
+            refused.append(name)
+            continue
+        wire = int_as_float(int(value)) if int_type else float(value)
+        if struct.pack("<f", msg.param_value) == struct.pack("<f", wire):
+            continue
+        echo = client.param_set(name, wire, msg.param_type)
+        if echo is None or struct.pack("<f", echo.param_value) != struct.pack("<f", wire):
+            refused.append(name)
+        else:
+            changed += 1
+    print(f"loaded {path}: {changed} changed, {len(wanted) - changed - len(refused) - len(unknown)}"
+          " already set")  # fmt: skip
+    problems = []
+    if unknown:
+        problems.append(f"unknown {', '.join(unknown)}")
+    if refused:
+        problems.append(f"refused {', '.join(refused)}")
+    if problems:
+        raise GcsError(f"param load: {'; '.join(problems)}", EXIT_REFUSED)
+
+
 def cmd_param(client: MavlinkClient, args) -> None:
     if args.action == "list":
-        client.conn.mav.param_request_list_send(client.target, 1)
-        seen: dict[int, object] = {}
-        count = None
-        while count is None or len(seen) < count:
-            msg = client.recv("PARAM_VALUE", 3.0)
-            if msg is None:
-                raise GcsError("parameter list incomplete: timed out", EXIT_TIMEOUT)
-            count = msg.param_count
-            seen[msg.param_index] = msg
-        for _, msg in sorted(seen.items()):
+        for msg in _download_params(client):
             print(f"{msg.param_id} {_param_value(msg)}")
+        return
+    if args.action in ("save", "load"):
+        if args.name is None:
+            raise GcsError(f"param {args.action} needs a FILE", EXIT_USAGE)
+        if args.action == "save":
+            _save_params(client, args.name, args.format)
+        else:
+            _load_params(client, args.name)
         return
     if args.name is None:
         raise GcsError(f"param {args.action} needs a NAME", EXIT_USAGE)
@@ -326,9 +404,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--wait", action="store_true")
     s.set_defaults(fn=cmd_goto)
     s = sub.add_parser("param")
-    s.add_argument("action", choices=("get", "set", "list"))
-    s.add_argument("name", nargs="?")
+    s.add_argument("action", choices=("get", "set", "list", "save", "load"))
+    s.add_argument("name", nargs="?", help="parameter NAME (get, set) or FILE (save, load)")
     s.add_argument("value", nargs="?")
+    s.add_argument("--format", choices=("mavproxy", "qgc"), default="mavproxy", help="for save")
     s.set_defaults(fn=cmd_param)
     return p
 

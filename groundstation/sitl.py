@@ -94,6 +94,8 @@ def _start(instance: int, speed_factor: float, extra: list[str]) -> SitlVehicle 
         str(instance),
         "--speed-factor",
         str(speed_factor),
+        # A test or demo starts from the defaults unless it names a parameter file.
+        *([] if "--params" in extra else ["--ephemeral-params"]),
         *extra,
     ]
     t0 = time.monotonic()

@@ -1,12 +1,17 @@
 """``pida-sitl``: run one simulated vehicle that MAVLink clients fly like a PX4 SITL.
 
     pida-sitl [--instance N] [--speed-factor F] [--home LAT,LON,ALT] [--seed S]
-              [--log-dir DIR] [--params FILE]
+              [--log-dir DIR] [--params FILE | --ephemeral-params]
 
 Instance N binds UDP 14580+N (API link, sending to 14540+N) and 18570+N (GCS link, sending
 to 14550), with MAVLink system id N+1. One line on stdout says when it is ready; SIGINT or
 SIGTERM stops it cleanly and a last line on stderr reports the speed factor achieved. Bad
 options or a port in use end it at once with exit status 2 and a one-line message.
+
+Parameters persist as PX4 SITL's do: read at start from the instance's parameter file
+(``--params FILE``, or ``autopilot.params.persistence.default_param_file(N)``) and written
+back atomically after every change; ``--ephemeral-params`` starts from the defaults and
+saves nothing.
 """
 
 from __future__ import annotations
@@ -74,8 +79,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of sensor noise and disturbances")
     p.add_argument("--log-dir", default=None, help="write a .tlog of all MAVLink traffic here")
-    p.add_argument(
-        "--params", default=None, help="parameter file (NAME VALUE lines) applied at start"
+    files = p.add_mutually_exclusive_group()
+    files.add_argument(
+        "--params",
+        default=None,
+        help="the instance's parameter file: read at start, rewritten after every change",
+    )
+    files.add_argument(
+        "--ephemeral-params", action="store_true", help="start from defaults, save nothing"
     )
     p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to first")
     return p
@@ -84,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from autopilot.mavlink.endpoint import link_ports
+    from autopilot.params.persistence import default_param_file
     from autopilot.params.registry import ParamError
     from autopilot.vehicle.process import SitlProcess
 
@@ -95,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             log_dir=args.log_dir,
             remote_host=args.remote_host,
-            params_file=args.params,
+            params_file=None
+            if args.ephemeral_params
+            else (args.params or default_param_file(args.instance)),
         )
     except ParamError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")

@@ -2,7 +2,9 @@
 
 ``SitlProcess`` is what ``pida-sitl`` runs and what tests can run in-process: it binds the
 links (raising ``OSError`` if a port is taken), sends the first heartbeats, then steps
-the simulation, paced to ``speed_factor``, until ``stop()``.
+the simulation, paced to ``speed_factor``, until ``stop()``. With a ``params_file`` the
+parameters are read from it at start and written back after every change a client makes
+(``autopilot.params.persistence``).
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import threading
 import time
 from pathlib import Path
 
+from autopilot.commander.commander import Severity
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.tlog import TlogWriter
+from autopilot.params.persistence import ParamFile
 from autopilot.vehicle.core import CONTROL_HZ, PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.scheduler import LockstepScheduler
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
@@ -35,8 +39,12 @@ class SitlProcess:
         params_file: Path | None = None,
     ) -> None:
         self.instance = instance
-        params = vehicle_registry(params_file)
+        params = vehicle_registry()
         params.set("MAV_SYS_ID", instance + 1)
+        self.param_file: ParamFile | None = None
+        if params_file is not None:
+            self.param_file = ParamFile(params, Path(params_file))
+            self.param_file.load()
         self.vehicle = Vehicle(origin=home, seed=seed, params=params)
         self.unix_start_s = time.time()
         self.tlog: TlogWriter | None = None
@@ -53,6 +61,9 @@ class SitlProcess:
             on_packet=self.tlog.write if self.tlog is not None else None,
         )
         self.endpoint.unix_start_s = self.unix_start_s
+        if self.param_file is not None:
+            self._apply_param = self.endpoint.params.on_change
+            self.endpoint.params.on_change = self._param_changed
         self._fds = self.endpoint.fileno_list()
         self._stop = threading.Event()
         v = self.vehicle
@@ -62,6 +73,16 @@ class SitlProcess:
         self.scheduler.every("control", CONTROL_HZ, v.control_tick)
         self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
+
+    def _param_changed(self, name: str) -> None:
+        """A client set ``name``: the vehicle takes it, then the file is rewritten."""
+        self._apply_param(name)
+        try:
+            self.param_file.save()
+        except OSError as exc:
+            self.vehicle.commander.say(
+                Severity.ERROR, f"Parameters not saved to {self.param_file.path}: {exc.strerror}"
+            )
 
     def _mavlink_tick(self) -> None:
         self.vehicle.time_scale = self.scheduler.recent_speed_factor
