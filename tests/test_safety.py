@@ -1,0 +1,503 @@
+"""Geofence geometry, failsafe decisions and sensor faults, then failsafes and injected
+failures acting on a vehicle flown in-process (its three loops stepped directly, no
+sockets): each test flies the situation it names and checks what the vehicle does."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.commander.commander import Severity
+from autopilot.commander.failsafe import Action, BatteryLevel, Failsafes, SystemStatus
+from autopilot.commander.geofence import (
+    FENCE_CIRCLE_EXCLUSION,
+    FENCE_CIRCLE_INCLUSION,
+    FENCE_POLYGON_EXCLUSION,
+    FENCE_POLYGON_INCLUSION,
+    BreachType,
+    Circle,
+    Geofence,
+    Polygon,
+    check_breach,
+)
+from autopilot.commander.modes import FlightMode
+from autopilot.navigator.mission import MissionItem
+from autopilot.params.definitions import default_registry
+from autopilot.vehicle.core import PHYSICS_HZ
+from autopilot.vehicle.vehicle import Vehicle
+from sim.airframe import AirframeParams, initial_state
+from sim.geodesy import PX4_SITL_HOME, ned_to_geodetic
+from sim.sensor_failures import Fault
+from sim.sensors import SensorSuite
+
+FAILURE_MOTOR, FAILURE_BATTERY, FAILURE_GPS, FAILURE_BARO = 101, 100, 4, 3
+OFF, OK, WRONG = 1, 0, 4
+
+# -- geofence geometry ---------------------------------------------------------------------
+
+
+def _square(half: float, inclusion: bool, centre=(0.0, 0.0)) -> Polygon:
+    n, e = centre
+    v = [(n - half, e - half), (n - half, e + half), (n + half, e + half), (n + half, e - half)]
+    return Polygon(np.array(v), inclusion)
+
+
+def test_polygon_contains_points_inside_and_not_outside():
+    square = _square(10.0, True)
+    assert square.contains(0.0, 0.0)
+    assert square.contains(9.9, -9.9)
+    assert not square.contains(10.1, 0.0)
+    assert not square.contains(0.0, -30.0)
+
+
+def test_concave_polygon_excludes_its_notch():
+    # A "U": the notch between the arms (north of 0, |east| < 2) is outside.
+    u = Polygon(
+        np.array([(-5, -5), (-5, 5), (5, 5), (5, 2), (0, 2), (0, -2), (5, -2), (5, -5)], float),
+        True,
+    )
+    assert u.contains(3.0, 4.0) and u.contains(3.0, -4.0) and u.contains(-3.0, 0.0)
+    assert not u.contains(3.0, 0.0)
+
+
+def test_circle_contains_within_radius():
+    c = Circle(10.0, -5.0, 3.0, True)
+    assert c.contains(10.0, -5.0) and c.contains(12.9, -5.0)
+    assert not c.contains(13.1, -5.0)
+
+
+def test_inside_means_in_one_inclusion_and_no_exclusion():
+    fence = Geofence(
+        (
+            _square(10.0, True),
+            Circle(50.0, 0.0, 5.0, True),
+            Circle(5.0, 5.0, 2.0, False),
+            _square(1.0, False, centre=(-5.0, -5.0)),
+        )
+    )
+    assert fence.contains(0.0, 0.0)  # first inclusion
+    assert fence.contains(52.0, 0.0)  # second inclusion
+    assert not fence.contains(30.0, 0.0)  # in none
+    assert not fence.contains(5.5, 5.5)  # excluded circle inside an inclusion
+    assert not fence.contains(-5.2, -4.9)  # excluded square
+    only_exclusion = Geofence((Circle(0.0, 0.0, 5.0, False),))
+    assert only_exclusion.contains(100.0, 0.0) and not only_exclusion.contains(1.0, 1.0)
+
+
+def _item(seq: int, command: int, north: float, east: float, param1: float) -> MissionItem:
+    lat, lon, _ = ned_to_geodetic(np.array([north, east, 0.0]), PX4_SITL_HOME)
+    return MissionItem(
+        seq, 5, command, 0, 0, param1, 0.0, 0.0, 0.0, round(lat * 1e7), round(lon * 1e7), 0.0, 1
+    )
+
+
+def test_fence_items_become_zones_in_local_metres():
+    items = [
+        _item(i, FENCE_POLYGON_INCLUSION, n, e, 4)
+        for i, (n, e) in enumerate([(-20, -20), (-20, 20), (20, 20), (20, -20)])
+    ]
+    items.append(_item(4, FENCE_CIRCLE_EXCLUSION, 10, 10, 3.0))
+    items += [
+        _item(5 + i, FENCE_POLYGON_EXCLUSION, n, e, 3)
+        for i, (n, e) in enumerate([(-15, -15), (-15, -10), (-10, -15)])
+    ]
+    items.append(_item(8, FENCE_CIRCLE_INCLUSION, 100, 0, 5.0))
+    fence = Geofence.from_items(items, PX4_SITL_HOME)
+    kinds = [(type(z).__name__, z.inclusion) for z in fence.zones]
+    assert kinds == [("Polygon", True), ("Circle", False), ("Polygon", False), ("Circle", True)]
+    np.testing.assert_allclose(fence.zones[0].vertices[2], [20.0, 20.0], atol=0.01)
+    assert fence.zones[1].north == pytest.approx(10.0, abs=0.01)
+    assert fence.zones[1].radius == 3.0
+    assert fence.contains(0.0, 0.0) and fence.contains(101.0, 2.0)
+    assert not fence.contains(10.5, 10.5) and not fence.contains(-14.0, -14.0)
+
+
+def test_polygon_with_missing_vertices_is_dropped():
+    items = [_item(0, FENCE_POLYGON_INCLUSION, 0, 0, 4), _item(1, FENCE_POLYGON_INCLUSION, 5, 0, 4)]
+    assert not Geofence.from_items(items, PX4_SITL_HOME)
+
+
+def test_breach_of_distance_limits_and_fence():
+    home = np.array([0.0, 0.0, 0.0])
+    none = Geofence()
+    assert check_breach(none, np.array([30.0, 40.0, -10.0]), home, 49.0, 0.0) is BreachType.BOUNDARY
+    assert check_breach(none, np.array([30.0, 40.0, -10.0]), home, 51.0, 0.0) is BreachType.NONE
+    assert check_breach(none, np.array([0.0, 0.0, -21.0]), home, 0.0, 20.0) is BreachType.MAXALT
+    assert check_breach(none, np.array([0.0, 0.0, -21.0]), None, 0.0, 20.0) is BreachType.NONE
+    fence = Geofence((Circle(0.0, 0.0, 10.0, True),))
+    assert check_breach(fence, np.array([11.0, 0.0, -5.0]), home, 0, 0) is BreachType.BOUNDARY
+
+
+# -- failsafe decisions ----------------------------------------------------------------------
+
+
+def test_battery_thresholds_and_low_battery_action():
+    params = default_registry()
+    params.set("COM_LOW_BAT_ACT", 3)  # return at critical, land at emergency
+    f = Failsafes(params)
+    no = BreachType.NONE
+    assert f.update(0.0, True, 0.5, no) == []
+    (low,) = f.update(1.0, True, 0.14, no)
+    assert low.action is Action.WARN and "Low battery" in low.text
+    (crit,) = f.update(2.0, True, 0.06, no)
+    assert crit.action is Action.RTL and crit.severity is Severity.CRITICAL
+    assert f.battery is BatteryLevel.CRITICAL
+    (emer,) = f.update(3.0, True, 0.04, no)
+    assert emer.action is Action.LAND and emer.severity is Severity.EMERGENCY
+    assert f.update(4.0, True, 0.03, no) == []  # announced once
+    params.set("COM_LOW_BAT_ACT", 0)
+    warn_only = Failsafes(params)
+    (d,) = warn_only.update(0.0, True, 0.06, no)
+    assert d.action is Action.WARN
+
+
+def test_data_link_loss_after_timeout_and_regain():
+    params = default_registry()
+    params.set("NAV_DLL_ACT", 2)
+    params.set("COM_DL_LOSS_T", 5.0)
+    f = Failsafes(params)
+    assert f.update(100.0, True, 1.0, BreachType.NONE) == []  # never connected: no failsafe
+    f.gcs_heartbeat(100.0)
+    assert f.update(104.0, True, 1.0, BreachType.NONE) == []
+    (lost,) = f.update(105.5, True, 1.0, BreachType.NONE)
+    assert lost.action is Action.RTL and f.link_lost
+    f.gcs_heartbeat(106.0)
+    (back,) = f.update(106.1, True, 1.0, BreachType.NONE)
+    assert back.action is Action.NONE and not f.link_lost
+
+
+@pytest.mark.parametrize(
+    "gf_action, expected",
+    [(1, Action.WARN), (2, Action.HOLD), (3, Action.RTL), (4, Action.TERMINATE), (5, Action.LAND)],
+)
+def test_geofence_action_follows_gf_action(gf_action, expected):
+    params = default_registry()
+    params.set("GF_ACTION", gf_action)
+    f = Failsafes(params)
+    (d,) = f.update(1.0, True, 1.0, BreachType.BOUNDARY)
+    assert d.action is expected and f.breach_count == 1
+    assert f.update(2.0, True, 1.0, BreachType.BOUNDARY) == []  # once per breach
+
+
+def test_offboard_loss_stick_modes_fall_back_to_hold_without_sticks():
+    params = default_registry()
+    f = Failsafes(params)
+    assert f.offboard_loss(sticks=False).action is Action.HOLD  # default 0: Position
+    assert f.offboard_loss(sticks=True).action is Action.POSCTL
+    params.set("COM_OBL_RC_ACT", 4)
+    assert f.offboard_loss(sticks=False).action is Action.LAND
+
+
+# -- sensor faults ---------------------------------------------------------------------------
+
+
+def _suite_samples(inject=None, steps=500):
+    suite = SensorSuite(1, rng=np.random.default_rng(3))
+    state = initial_state(1, AirframeParams(), hovering=False)
+    out = []
+    for k in range(1, steps + 1):
+        if inject is not None and k == steps // 2:
+            inject(suite)
+        out.append(suite.sample(k / PHYSICS_HZ, state, np.zeros((1, 3))))
+    return out
+
+
+def test_healthy_stream_unchanged_by_a_fault_set_and_cleared():
+    plain = _suite_samples()
+
+    def set_and_clear(suite):
+        suite.failures.inject("gyro", Fault.GARBAGE)
+        suite.failures.inject("gyro", None)
+
+    touched = _suite_samples(set_and_clear)
+    for a, b in zip(plain, touched, strict=True):
+        if a.gyro is not None:
+            np.testing.assert_array_equal(a.gyro, b.gyro)
+
+
+def test_gps_off_baro_stuck_gyro_garbage():
+    def inject(suite):
+        suite.failures.inject("gps", Fault.OFF)
+        suite.failures.inject("baro", Fault.STUCK)
+        suite.failures.inject("gyro", Fault.GARBAGE)
+
+    samples = _suite_samples(inject, steps=1000)
+    before, after = samples[:499], samples[500:]
+    assert any(s.gps is not None for s in before)
+    assert all(s.gps is None for s in after)
+    stuck = {float(s.baro.pressure_pa[0]) for s in after if s.baro is not None}
+    assert len(stuck) == 1
+    gyro_before = np.std([s.gyro[0] for s in before if s.gyro is not None])
+    gyro_after = np.std([s.gyro[0] for s in after if s.gyro is not None])
+    assert gyro_after > 20 * gyro_before
+
+
+def test_imu_cannot_be_switched_off_alone():
+    suite = SensorSuite(1)
+    assert not suite.failures.inject("gyro", Fault.OFF)
+    assert suite.failures.inject("accel", Fault.WRONG)
+
+
+# -- in-process flights ----------------------------------------------------------------------
+
+
+class Flight:
+    """A vehicle stepped in-process: navigation 50 Hz, control 250 Hz, physics 500 Hz."""
+
+    def __init__(self, **params) -> None:
+        self.v = Vehicle()
+        for name, value in params.items():
+            self.v.params.set(name, value)
+        self.texts: list[str] = []
+        self.statuses: set[SystemStatus] = set()
+
+    def run(self, seconds: float, each=None) -> None:
+        v = self.v
+        for k in range(int(round(seconds * PHYSICS_HZ))):
+            if k % 10 == 0:
+                if each is not None:
+                    each(v)
+                v.navigation_tick()
+                while v.messages:
+                    self.texts.append(v.messages.popleft()[1])
+                self.statuses.add(v.system_status)
+            if k % 2 == 0:
+                v.control_tick()
+            v.physics_tick()
+
+    def run_until(self, done, max_seconds: float, each=None) -> bool:
+        """Step in 0.1 s slices until ``done()``; whether it came true in time."""
+        for _ in range(int(max_seconds * 10)):
+            self.run(0.1, each)
+            if done():
+                return True
+        return False
+
+    def hover(self, height: float = 10.0, each=None) -> None:
+        self.run(3.0, each)
+        self.v.params.set("MIS_TAKEOFF_ALT", height)
+        assert self.v.arm().accepted and self.v.takeoff(None).accepted
+        self.run(height / 1.5 + 6.0, each)
+        assert self.v.mode is FlightMode.HOLD and abs(self.height - height) < 0.5
+
+    @property
+    def height(self) -> float:
+        """True height above the ground, m."""
+        return -float(self.v.core.truth_position_ned[2])
+
+    def said(self, words: str) -> bool:
+        return any(words in t for t in self.texts)
+
+
+def test_failure_injection_refused_while_sys_failure_en_is_0():
+    f = Flight()
+    f.hover(5.0)
+    outcome = f.v.inject_failure(FAILURE_MOTOR, OFF, 1)
+    assert outcome.result.name == "DENIED"
+    f.run(2.0)
+    assert not f.v.core.failed_motors and abs(f.height - 5.0) < 0.5
+
+
+def test_motor_off_makes_the_vehicle_fall_and_report_emergency():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.hover(10.0)
+    assert f.v.inject_failure(FAILURE_MOTOR, OFF, 1).accepted
+    f.run(6.0)
+    assert f.height < 0.5  # on the ground
+    assert f.said("Attitude failure detected")
+    assert SystemStatus.EMERGENCY in f.statuses
+
+
+def test_motor_restored_before_a_fall_keeps_it_flying():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.hover(10.0)
+    assert f.v.inject_failure(FAILURE_MOTOR, OFF, 3).accepted
+    f.run(0.05)
+    assert f.v.inject_failure(FAILURE_MOTOR, OK, 3).accepted
+    f.run(5.0)
+    assert not f.v.core.failed_motors and f.height > 7.0
+
+
+def test_gps_off_lands_the_vehicle():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.hover(8.0)
+    assert f.v.inject_failure(FAILURE_GPS, OFF, 0).accepted
+    f.run(3.0)
+    assert f.v.mode is FlightMode.LAND and f.said("Position estimate lost")
+    assert SystemStatus.CRITICAL in f.statuses
+    f.run(25.0)
+    assert not f.v.armed and f.height < 0.3
+
+
+def test_baro_stuck_misleads_the_height_estimate():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.hover(5.0)
+    assert f.v.inject_failure(FAILURE_BARO, 2, 0).accepted  # STUCK
+    lat, lon, alt = f.v.geodetic
+    f.v.reposition(lat, lon, alt + 5.0, math.nan)
+    f.run(25.0)
+    estimate = -float(f.v.estimate.position_ned[0, 2])
+    # The stuck barometer holds the estimate down, so the vehicle climbs far past 10 m
+    # while it believes itself near there.
+    assert f.height > 15.0 and estimate < 12.0
+
+
+def test_battery_critical_returns_and_empty_lands():
+    f = Flight(SYS_FAILURE_EN=1, COM_LOW_BAT_ACT=3)
+    f.hover(6.0)
+    lat, lon, alt = f.v.geodetic
+    f.v.reposition(lat + 15.0 / 111_195.0, lon, alt, math.nan)
+    f.run(8.0)
+    assert f.v.inject_failure(FAILURE_BATTERY, WRONG, 0).accepted
+    f.run(0.5)
+    assert f.v.mode is FlightMode.RTL and f.said("Critical battery")
+    assert f.v.inject_failure(FAILURE_BATTERY, OFF, 0).accepted
+    f.run(0.5)
+    assert f.v.mode is FlightMode.LAND and f.said("Emergency battery")
+    assert SystemStatus.EMERGENCY in f.statuses
+
+
+def test_geofence_breach_returns_home():
+    f = Flight(GF_ACTION=3, RTL_RETURN_ALT=8.0)
+    items = [_item(0, FENCE_CIRCLE_INCLUSION, 0.0, 0.0, 12.0)]
+    f.v.missions.replace(1, items)
+    f.hover(5.0)
+    lat, lon, alt = f.v.geodetic
+    f.v.reposition(lat + 25.0 / 111_195.0, lon, alt, math.nan)
+    assert f.run_until(lambda: f.v.fence_breach is BreachType.BOUNDARY, 10.0)
+    assert f.said("Geofence breached") and f.v.mode is FlightMode.RTL
+    assert f.v.failsafes.breach_count == 1
+    f.run(40.0)
+    assert not f.v.armed
+    pos = f.v.core.truth_position_ned
+    assert math.hypot(pos[0], pos[1]) < 1.5 and f.v.fence_breach is BreachType.NONE
+
+
+def test_max_height_breach_holds():
+    f = Flight(GF_ACTION=2, GF_MAX_VER_DIST=8.0)
+    f.hover(5.0)
+    lat, lon, alt = f.v.geodetic
+    f.v.reposition(lat, lon, alt + 10.0, math.nan)
+    f.run(10.0)
+    # Asked for 15 m; the breach at 8 m stops the climb there.
+    assert f.said("Geofence breached (maximum altitude): holding") and f.v.mode is FlightMode.HOLD
+    assert 7.0 < f.height < 9.5
+
+
+def test_data_link_loss_lands():
+    f = Flight(NAV_DLL_ACT=3, COM_DL_LOSS_T=5.0)
+    f.hover(5.0, each=lambda v: v.gcs_heartbeat())
+    f.run(4.0)
+    assert f.v.mode is FlightMode.HOLD  # not yet 5 s
+    f.run(2.0)
+    assert f.said("no connection to the ground station") and f.v.mode is FlightMode.LAND
+    assert SystemStatus.CRITICAL in f.statuses
+
+
+def _stream(setpoint):
+    def each(v):
+        v.offboard_setpoint(setpoint(v))
+
+    return each
+
+
+def test_offboard_loss_action_lands():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight(COM_OBL_RC_ACT=4)
+    f.hover(5.0)
+    hold_here = _stream(lambda v: OffboardSetpoint(v.time_s, position=np.array([0.0, 0.0, -5.0])))
+    f.run(0.1, each=hold_here)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    f.run(2.0, each=hold_here)
+    assert f.v.mode is FlightMode.OFFBOARD
+    f.run(1.5)  # the stream stops: COM_OF_LOSS_T is 1 s
+    assert f.said("offboard control lost: landing") and f.v.mode is FlightMode.LAND
+
+
+def test_offboard_attitude_tilts_and_moves_the_vehicle():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight()
+    f.hover(10.0)
+    pitch = math.radians(-15.0)
+    forward = _stream(
+        lambda v: OffboardSetpoint(v.time_s, attitude=np.array([0.0, pitch, 0.0]), thrust=0.53)
+    )
+    f.run(0.1, each=forward)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    start = f.v.core.truth_position_ned
+    f.run(3.0, each=forward)
+    euler = f.v.estimate.euler[0]
+    moved = f.v.core.truth_position_ned - start
+    assert abs(math.degrees(euler[1] - pitch)) < 2.0 and abs(math.degrees(euler[0])) < 2.0
+    assert moved[0] > 5.0 and abs(moved[1]) < 1.0  # nose down flies north (heading 0)
+
+
+def test_offboard_body_rates_turn_the_vehicle():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight()
+    f.hover(10.0)
+    turn = _stream(
+        lambda v: OffboardSetpoint(v.time_s, body_rates=np.array([0.0, 0.0, 0.5]), thrust=0.5)
+    )
+    f.run(0.1, each=turn)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    yaw0 = float(f.v.estimate.euler[0, 2])
+    f.run(2.0, each=turn)
+    turned = (float(f.v.estimate.euler[0, 2]) - yaw0 + math.pi) % (2 * math.pi) - math.pi
+    assert turned == pytest.approx(1.0, abs=0.15)  # 0.5 rad/s for 2 s
+
+
+def test_offboard_attitude_takes_off_from_the_ground_and_lands():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight(COM_DISARM_PRFLT=-1.0)
+    f.run(3.0)
+    thrust = {"value": 0.0}
+    climb = _stream(
+        lambda v: OffboardSetpoint(v.time_s, attitude=np.zeros(3), thrust=thrust["value"])
+    )
+    f.run(0.1, each=climb)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted and f.v.arm().accepted
+    thrust["value"] = 0.7
+    f.run(3.0, each=climb)
+    assert f.height > 3.0
+    thrust["value"] = 0.45  # below hover (0.5): it comes down
+    assert f.run_until(lambda: f.height < 0.2, 30.0, each=climb)
+    thrust["value"] = 0.0
+    f.run(6.0, each=climb)
+    assert not f.v.armed and f.height < 0.3 and f.said("Landing detected")
+
+
+def test_offboard_body_velocity_with_yaw_rate():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight()
+    f.hover(5.0)
+    # set_velocity_body: 2 m/s forward, yaw rate 0.3 rad/s; forward is rotated by the
+    # heading when each setpoint is decoded, here at heading 0: north.
+    body = _stream(
+        lambda v: OffboardSetpoint(v.time_s, velocity=np.array([2.0, 0.0, 0.0]), yaw_rate=0.3)
+    )
+    f.run(0.1, each=body)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    f.run(4.0, each=body)
+    assert float(f.v.estimate.velocity_ned[0, 0]) == pytest.approx(2.0, abs=0.3)
+    assert float(f.v.estimate.euler[0, 2]) == pytest.approx(1.2, abs=0.2)
+
+
+def test_offboard_acceleration_builds_up_velocity():
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight()
+    f.hover(5.0)
+    east = _stream(lambda v: OffboardSetpoint(v.time_s, acceleration=np.array([0.0, 1.0, 0.0])))
+    f.run(0.1, each=east)
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    f.run(3.0, each=east)
+    assert float(f.v.estimate.velocity_ned[0, 1]) == pytest.approx(3.0, abs=0.6)
+    assert abs(f.height - 5.0) < 0.5
