@@ -1,0 +1,271 @@
+"""Ray caster for box worlds: one ray per pixel, textured, shaded, with depth and face ids.
+
+Pinhole cameras in the OpenCV convention (x right, y down, z along the optical axis). The
+ray of pixel ``(u, v)`` (integer column and row, the pixel's centre) has camera-frame
+direction ``((u - c_u) / f_u, (v - c_v) / f_v, 1)``, so the hit distance along it is the
+depth ``z`` itself, and a point at camera coordinates ``(x, y, z)`` projects to
+``u = c_u + f_u x / z``, ``v = c_v + f_v y / z`` (the inverse of Eq 44-46).
+
+:func:`render_views` renders several cameras of one world in one compiled call (numba,
+cached): RGB as float32 in [0, 255], depth in metres (``inf`` where no surface) and the
+id ``6 * box + face`` of the surface seen in each pixel (-1 for none).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_EPS = 1e-9
+
+
+@numba.njit(cache=True, inline="always")
+def _sample(atlas, tex, s, t, tiled):
+    size = atlas.shape[1]
+    if tiled:
+        s = s - np.floor(s)
+        t = t - np.floor(t)
+    else:
+        s = min(max(s, 0.0), 1.0)
+        t = min(max(t, 0.0), 1.0)
+    x = s * (size - 1)
+    y = t * (size - 1)
+    x0 = int(x)
+    y0 = int(y)
+    x1 = min(x0 + 1, size - 1)
+    y1 = min(y0 + 1, size - 1)
+    fx = x - x0
+    fy = y - y0
+    w00 = (1 - fx) * (1 - fy)
+    w01 = fx * (1 - fy)
+    w10 = (1 - fx) * fy
+    w11 = fx * fy
+    return (
+        w00 * atlas[tex, y0, x0, 0]
+        + w01 * atlas[tex, y0, x1, 0]
+        + w10 * atlas[tex, y1, x0, 0]
+        + w11 * atlas[tex, y1, x1, 0],
+        w00 * atlas[tex, y0, x0, 1]
+        + w01 * atlas[tex, y0, x1, 1]
+        + w10 * atlas[tex, y1, x0, 1]
+        + w11 * atlas[tex, y1, x1, 1],
+        w00 * atlas[tex, y0, x0, 2]
+        + w01 * atlas[tex, y0, x1, 2]
+        + w10 * atlas[tex, y1, x0, 2]
+        + w11 * atlas[tex, y1, x1, 2],
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _slab(o, d, h, axis, t_near, t_far, near_face, far_face):
+    """One axis of the slab test; ``ok`` False once the ray misses the box."""
+    if abs(d) < _EPS:
+        return abs(o) <= h, t_near, t_far, near_face, far_face
+    t1 = (-h - o) / d
+    t2 = (h - o) / d
+    if d > 0:
+        lo, hi, f_lo, f_hi = t1, t2, 2 * axis, 2 * axis + 1
+    else:
+        lo, hi, f_lo, f_hi = t2, t1, 2 * axis + 1, 2 * axis
+    if lo > t_near:
+        t_near = lo
+        near_face = f_lo
+    if hi < t_far:
+        t_far = hi
+        far_face = f_hi
+    return t_near <= t_far and t_far > 1e-4, t_near, t_far, near_face, far_face
+
+
+@numba.njit(cache=True)
+def _render_one(origin, rot, fu, fv, cu, cv, geom, tex, tint, atlas, light, rgb, depth, ids):
+    height, width = depth.shape
+    n_boxes = geom.shape[0]
+    for v in range(height):
+        for u in range(width):
+            dc0 = (u - cu) / fu
+            dc1 = (v - cv) / fv
+            d = (
+                rot[0, 0] * dc0 + rot[0, 1] * dc1 + rot[0, 2],
+                rot[1, 0] * dc0 + rot[1, 1] * dc1 + rot[1, 2],
+                rot[2, 0] * dc0 + rot[2, 1] * dc1 + rot[2, 2],
+            )
+            best_t = np.inf
+            best_box = -1
+            best_face = -1
+            for b in range(n_boxes):
+                cy = geom[b, 6]
+                sy = geom[b, 7]
+                ox = origin[0] - geom[b, 0]
+                oy = origin[1] - geom[b, 1]
+                t_near = -np.inf
+                t_far = np.inf
+                near_face = -1
+                far_face = -1
+                ok, t_near, t_far, near_face, far_face = _slab(
+                    cy * ox + sy * oy,
+                    cy * d[0] + sy * d[1],
+                    geom[b, 3],
+                    0,
+                    t_near,
+                    t_far,
+                    near_face,
+                    far_face,
+                )
+                if not ok:
+                    continue
+                ok, t_near, t_far, near_face, far_face = _slab(
+                    -sy * ox + cy * oy,
+                    -sy * d[0] + cy * d[1],
+                    geom[b, 4],
+                    1,
+                    t_near,
+                    t_far,
+                    near_face,
+                    far_face,
+                )
+                if not ok:
+                    continue
+                ok, t_near, t_far, near_face, far_face = _slab(
+                    origin[2] - geom[b, 2],
+                    d[2],
+                    geom[b, 5],
+                    2,
+                    t_near,
+                    t_far,
+                    near_face,
+                    far_face,
+                )
+                if not ok:
+                    continue
+                if geom[b, 9] > 0.5:
+                    t, face = t_far, far_face
+                else:
+                    t, face = t_near, near_face
+                if 1e-4 < t < best_t:
+                    best_t = t
+                    best_box = b
+                    best_face = face
+            if best_box < 0:
+                rgb[v, u, :] = 0.0
+                depth[v, u] = np.inf
+                ids[v, u] = -1
+                continue
+            b = best_box
+            cy = geom[b, 6]
+            sy = geom[b, 7]
+            px = origin[0] + best_t * d[0] - geom[b, 0]
+            py = origin[1] + best_t * d[1] - geom[b, 1]
+            lx = cy * px + sy * py
+            ly = -sy * px + cy * py
+            lz = origin[2] + best_t * d[2] - geom[b, 2]
+            hx, hy, hz = geom[b, 3], geom[b, 4], geom[b, 5]
+            tile = geom[b, 8]
+            tiled = tile > 0.0
+            axis = best_face // 2
+            positive = best_face % 2 == 1
+            # Texture axes: horizontal as a viewer outside the face sees it, vertical down.
+            if axis == 0:
+                s_m = (hy - ly) if positive else (ly + hy)
+                t_m = lz + hz
+                span_s, span_t = 2 * hy, 2 * hz
+            elif axis == 1:
+                s_m = (lx + hx) if positive else (hx - lx)
+                t_m = lz + hz
+                span_s, span_t = 2 * hx, 2 * hz
+            else:
+                s_m = lx + hx
+                t_m = ly + hy
+                span_s, span_t = 2 * hx, 2 * hy
+            if tiled:
+                s, t = s_m / tile, t_m / tile
+            else:
+                s, t = s_m / span_s, t_m / span_t
+            colour = _sample(atlas, tex[b, best_face], s, t, tiled)
+            # World-frame normal facing the viewer.
+            sign = 1.0 if positive else -1.0
+            if geom[b, 9] > 0.5:
+                sign = -sign
+            if axis == 0:
+                n = (sign * cy, sign * sy, 0.0)
+            elif axis == 1:
+                n = (-sign * sy, sign * cy, 0.0)
+            else:
+                n = (0.0, 0.0, sign)
+            lambert = -(n[0] * light[0] + n[1] * light[1] + n[2] * light[2])
+            shade = light[4] * (light[3] + (1.0 - light[3]) * max(lambert, 0.0))
+            rgb[v, u, 0] = colour[0] * tint[b, 0] * shade
+            rgb[v, u, 1] = colour[1] * tint[b, 1] * shade
+            rgb[v, u, 2] = colour[2] * tint[b, 2] * shade
+            depth[v, u] = best_t
+            ids[v, u] = 6 * b + best_face
+
+
+@numba.njit(cache=True)
+def _render_views(origins, rots, fu, fv, cu, cv, geom, tex, tint, atlas, light, rgb, depth, ids):
+    for i in range(origins.shape[0]):
+        _render_one(
+            origins[i],
+            rots[i],
+            fu,
+            fv,
+            cu,
+            cv,
+            geom,
+            tex,
+            tint,
+            atlas,
+            light,
+            rgb[i],
+            depth[i],
+            ids[i],
+        )
+
+
+def render_views(
+    origins_ned: np.ndarray,
+    cam_to_ned: np.ndarray,
+    intrinsics: tuple[float, float, float, float],
+    size: tuple[int, int],
+    world_arrays: tuple[np.ndarray, np.ndarray, np.ndarray],
+    atlas: np.ndarray,
+    light: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render ``C`` cameras.
+
+    Args:
+        origins_ned: ``(C, 3)`` camera centres, NED metres.
+        cam_to_ned: ``(C, 3, 3)`` rotations taking camera-frame vectors to NED.
+        intrinsics: ``(f_u, f_v, c_u, c_v)`` in pixels.
+        size: ``(width, height)`` in pixels.
+        world_arrays: :attr:`sim.world.World.arrays`.
+        atlas: the texture atlas ``(T, S, S, 3)`` uint8.
+        light: :meth:`sim.world.World.light_vector`.
+
+    Returns:
+        ``rgb (C, H, W, 3)`` float32 in [0, 255] before clipping, ``depth (C, H, W)``
+        float32 metres along each optical axis, ``ids (C, H, W)`` int32.
+    """
+    width, height = size
+    n = origins_ned.shape[0]
+    rgb = np.empty((n, height, width, 3), np.float32)
+    depth = np.empty((n, height, width), np.float32)
+    ids = np.empty((n, height, width), np.int32)
+    geom, tex, tint = world_arrays
+    fu, fv, cu, cv = (float(x) for x in intrinsics)
+    _render_views(
+        np.ascontiguousarray(origins_ned, np.float64),
+        np.ascontiguousarray(cam_to_ned, np.float64),
+        fu,
+        fv,
+        cu,
+        cv,
+        geom,
+        tex,
+        tint,
+        atlas,
+        np.asarray(light, np.float64),
+        rgb,
+        depth,
+        ids,
+    )
+    return rgb, depth, ids
