@@ -11,6 +11,8 @@
     mode NAME                     hold, position, altitude, land, rtl, takeoff, mission, ...
     param get NAME | param set NAME VALUE | param list
     param save FILE [--format mavproxy|qgc] | param load FILE   (both formats load)
+    mission upload|download FILE.plan | mission start [--wait] | mission pause|clear
+                                  QGroundControl plans (see groundstation/mission_cli.py)
 
 By default it talks to the GCS link of instance N (it sends to UDP 18570+N, so the
 vehicle learns it as a peer and a QGC on 14550 keeps working). Refusals print the
@@ -26,6 +28,7 @@ import struct
 import sys
 import time
 
+from groundstation import mission_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
     float_as_int,
@@ -367,6 +370,13 @@ def cmd_param(client: MavlinkClient, args) -> None:
     print(f"{echo.param_id} {_param_value(echo)}")
 
 
+def cmd_mission(client: MavlinkClient, args) -> None:
+    try:
+        mission_cli.run(client, args)
+    except mission_cli.MissionCommandError as exc:
+        raise GcsError(str(exc), exc.code) from None
+
+
 # -- entry point -------------------------------------------------------------------------------
 
 
@@ -409,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("value", nargs="?")
     s.add_argument("--format", choices=("mavproxy", "qgc"), default="mavproxy", help="for save")
     s.set_defaults(fn=cmd_param)
+    s = sub.add_parser("mission")
+    mission_cli.add_arguments(s)
+    s.set_defaults(fn=cmd_mission)
     return p
 
 
