@@ -107,6 +107,8 @@ def _start(client: MavlinkClient, args) -> None:
     hb = client.wait_heartbeat(lambda m: True, 3.0)
     if hb is None:
         raise MissionCommandError("no heartbeat from the vehicle", EXIT_TIMEOUT)
+    if not transfer.count(client, 0):
+        raise MissionCommandError("mission start refused: no mission on the vehicle", EXIT_REFUSED)
     if not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
         _command(client, "arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     _command(client, "mission start", mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 4)

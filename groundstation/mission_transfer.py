@@ -86,6 +86,16 @@ def _item_message(client: MavlinkClient, seq: int, item: PlanItem, mission_type:
     )  # fmt: skip
 
 
+def count(client: MavlinkClient, mission_type: int) -> int:
+    """How many items the vehicle's plan of ``mission_type`` has."""
+    for _ in range(RETRIES + 1):
+        client.conn.mav.mission_request_list_send(client.target, 1, mission_type)
+        msg = client.recv("MISSION_COUNT", STEP_S, lambda m: m.mission_type == mission_type)
+        if msg is not None:
+            return msg.count
+    raise TransferTimeoutError("mission count: no answer from the vehicle")
+
+
 def download(client: MavlinkClient, mission_type: int) -> list[PlanItem]:
     """The vehicle's plan of ``mission_type``."""
     what = f"{TYPE_NAMES.get(mission_type, 'plan')} download"
