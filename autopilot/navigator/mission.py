@@ -6,8 +6,9 @@ the mission's items in AUTO.MISSION, PX4 style for a multicopter:
 
 - NAV_WAYPOINT: fly there facing the waypoint (or the heading ``param4``, deg), count it
   reached within ``param2`` m (NAV_ACC_RAD if 0) horizontally and NAV_MC_ALT_RAD
-  vertically, hold ``param1`` s. With no hold time it is flown through: the vehicle keeps
-  the speed the turn to the next waypoint allows instead of stopping.
+  vertically (and turned to ``param4`` if given), hold ``param1`` s. With no hold time
+  it is flown through: the vehicle keeps the speed the turn to the next waypoint allows
+  instead of stopping.
 - NAV_TAKEOFF: climb to its altitude; NAV_LAND: fly over its position (if it has one) and
   land; NAV_RETURN_TO_LAUNCH: return and land.
 - NAV_LOITER_TIME: fly to its position and wait ``param1`` s; NAV_LOITER_UNLIM: fly there
@@ -404,6 +405,8 @@ class MissionExecutor:
             if self._hold_until is None:
                 if not self._at(self._target, position, radius=radius):
                     return False
+                if math.isfinite(item.param4) and nav.yaw_target is not None:
+                    return False  # a heading was asked for: reached once turned to it
                 if item.command == NAV_LOITER_UNLIM:
                     self._hold_until = math.inf
                 else:
