@@ -178,6 +178,7 @@ def test_geofence_action_follows_gf_action(gf_action, expected):
     f = Failsafes(params)
     (d,) = f.update(1.0, True, 1.0, BreachType.BOUNDARY)
     assert d.action is expected and f.breach_count == 1
+    assert len(d.text) <= 50  # one STATUSTEXT
     assert f.update(2.0, True, 1.0, BreachType.BOUNDARY) == []  # once per breach
 
 
@@ -352,10 +353,10 @@ def test_battery_critical_returns_and_empty_lands():
     f.run(8.0)
     assert f.v.inject_failure(FAILURE_BATTERY, WRONG, 0).accepted
     f.run(0.5)
-    assert f.v.mode is FlightMode.RTL and f.said("Critical battery")
+    assert f.v.mode is FlightMode.RTL and f.said("Failsafe: battery critical (7%): returning")
     assert f.v.inject_failure(FAILURE_BATTERY, OFF, 0).accepted
     f.run(0.5)
-    assert f.v.mode is FlightMode.LAND and f.said("Emergency battery")
+    assert f.v.mode is FlightMode.LAND and f.said("Failsafe: battery emergency (0%): landing")
     assert SystemStatus.EMERGENCY in f.statuses
 
 
@@ -367,7 +368,7 @@ def test_geofence_breach_returns_home():
     lat, lon, alt = f.v.geodetic
     f.v.reposition(lat + 25.0 / 111_195.0, lon, alt, math.nan)
     assert f.run_until(lambda: f.v.fence_breach is BreachType.BOUNDARY, 10.0)
-    assert f.said("Geofence breached") and f.v.mode is FlightMode.RTL
+    assert f.said("Geofence boundary breached: returning") and f.v.mode is FlightMode.RTL
     assert f.v.failsafes.breach_count == 1
     f.run(40.0)
     assert not f.v.armed
@@ -382,7 +383,7 @@ def test_max_height_breach_holds():
     f.v.reposition(lat, lon, alt + 10.0, math.nan)
     f.run(10.0)
     # Asked for 15 m; the breach at 8 m stops the climb there.
-    assert f.said("Geofence breached (maximum altitude): holding") and f.v.mode is FlightMode.HOLD
+    assert f.said("Geofence altitude breached: holding") and f.v.mode is FlightMode.HOLD
     assert 7.0 < f.height < 9.5
 
 
@@ -392,7 +393,7 @@ def test_data_link_loss_lands():
     f.run(4.0)
     assert f.v.mode is FlightMode.HOLD  # not yet 5 s
     f.run(2.0)
-    assert f.said("no connection to the ground station") and f.v.mode is FlightMode.LAND
+    assert f.said("Failsafe: data link lost: landing") and f.v.mode is FlightMode.LAND
     assert SystemStatus.CRITICAL in f.statuses
 
 
@@ -414,7 +415,7 @@ def test_offboard_loss_action_lands():
     f.run(2.0, each=hold_here)
     assert f.v.mode is FlightMode.OFFBOARD
     f.run(1.5)  # the stream stops: COM_OF_LOSS_T is 1 s
-    assert f.said("offboard control lost: landing") and f.v.mode is FlightMode.LAND
+    assert f.said("Offboard control lost: landing") and f.v.mode is FlightMode.LAND
 
 
 def test_offboard_attitude_tilts_and_moves_the_vehicle():

@@ -209,7 +209,7 @@ def test_mavsdk_classic_geofence_breach_returns(sitl_factory):
     print(report)
     assert report["rtl"] is not None
     assert 14.0 < report["north_at_breach_m"] < 25.0  # turned back near the fence, not at 40 m
-    assert any("Geofence breached" in t for t in report["texts"])
+    assert any("Geofence boundary breached: returning" in t for t in report["texts"])
     assert report["landed_from_home_m"] < 1.5
 
 
@@ -240,7 +240,7 @@ def test_mavsdk_classic_critical_battery_returns(sitl_factory, tmp_path):
     print(report)
     assert report["rtl"] is not None
     assert report["remaining_pct"] <= 7.0  # BAT_CRIT_THR 0.07
-    assert any("Critical battery" in t for t in report["texts"])
+    assert any("battery critical" in t for t in report["texts"])
 
 
 def _wait(predicate, wall_timeout_s: float, what: str):

@@ -17,7 +17,8 @@ carries the action out. The actions and parameters are PX4's:
 - geofence: on crossing out of the fence or its limits, per ``GF_ACTION`` (0 none,
   1 warn, 2 hold, 3 return, 4 terminate, 5 land).
 
-Each trigger acts once, when the condition appears; the pilot may take over afterwards, as
+Status texts stay within one STATUSTEXT (50 characters). Each trigger acts once, when the
+condition appears; the pilot may take over afterwards, as
 PX4 allows. A milder action never replaces a stronger one already under way (a geofence
 hold does not stop a battery landing). Terminate is PX4's flight termination: motors off,
 the vehicle falls. Timeouts are in simulated seconds, already scaled by the caller for
@@ -26,7 +27,7 @@ inputs that arrive on the wall clock.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum, IntEnum
 
 from autopilot.commander.commander import Severity
@@ -137,8 +138,6 @@ class Failsafes:
     link_lost: bool = False
     breach: BreachType = BreachType.NONE
     offboard_lost: bool = False
-    #: Failsafes whose condition holds now (what HEARTBEAT.system_status reports).
-    active: set[Failsafe] = field(default_factory=set)
     #: Geofence breaches so far and the simulated time (s) of the last one (FENCE_STATUS).
     breach_count: int = 0
     breach_time_s: float = 0.0
@@ -165,7 +164,12 @@ class Failsafes:
         decisions = [*self._battery(battery_remaining, armed)]
         decisions += self._data_link(time_s, armed, link_timeout_scale)
         decisions += self._geofence(time_s, breach, armed)
-        self.active = {
+        return decisions
+
+    @property
+    def active(self) -> set[Failsafe]:
+        """Failsafes whose condition holds now (what HEARTBEAT.system_status reports)."""
+        return {
             f
             for f, on in (
                 (Failsafe.BATTERY, self.battery >= BatteryLevel.CRITICAL),
@@ -175,7 +179,6 @@ class Failsafes:
             )
             if on
         }
-        return decisions
 
     def offboard_loss(self, sticks: bool) -> Decision:
         """Offboard setpoints stopped (the vehicle decides when)."""
@@ -185,7 +188,7 @@ class Failsafes:
             Failsafe.OFFBOARD,
             action,
             Severity.CRITICAL,
-            describe("Failsafe: offboard control lost", action),
+            describe("Offboard control lost", action),
         )
 
     def _battery(self, remaining: float, armed: bool) -> list[Decision]:
@@ -193,17 +196,17 @@ class Failsafes:
         previous, self.battery = self.battery, level
         if level <= previous or level is BatteryLevel.OK:
             return []
-        pct = f"{remaining * 100:.0f}% remaining"
+        pct = f"{remaining * 100:.0f}%"
         if level is BatteryLevel.LOW:
-            text = f"Low battery, {pct}"
+            text = f"Low battery: {pct} remaining"
             return [Decision(Failsafe.BATTERY, Action.WARN, Severity.WARNING, text)]
         act = int(self.params["COM_LOW_BAT_ACT"])
         if level is BatteryLevel.CRITICAL:
             action = _LOW_BAT_CRITICAL.get(act, Action.WARN)
-            what, severity = f"Critical battery, {pct}", Severity.CRITICAL
+            what, severity = f"battery critical ({pct})", Severity.CRITICAL
         else:
             action = _LOW_BAT_EMERGENCY.get(act, Action.WARN)
-            what, severity = f"Emergency battery level, {pct}", Severity.EMERGENCY
+            what, severity = f"battery emergency ({pct})", Severity.EMERGENCY
         if not armed:
             action = Action.WARN
         return [Decision(Failsafe.BATTERY, action, severity, describe(f"Failsafe: {what}", action))]
@@ -221,7 +224,7 @@ class Failsafes:
         action = _NAV_DLL_ACT.get(int(self.params["NAV_DLL_ACT"]), Action.WARN)
         if not armed:
             action = Action.WARN if action is not Action.NONE else action
-        text = describe("Failsafe: no connection to the ground station", action)
+        text = describe("Failsafe: data link lost", action)
         return [Decision(Failsafe.DATA_LINK, action, Severity.CRITICAL, text)]
 
     def _geofence(self, time_s: float, breach: BreachType, armed: bool) -> list[Decision]:
@@ -235,6 +238,6 @@ class Failsafes:
             return []
         if not armed:
             action = Action.WARN
-        what = "maximum altitude" if breach is BreachType.MAXALT else "fence boundary"
-        text = describe(f"Geofence breached ({what})", action)
+        what = "altitude" if breach is BreachType.MAXALT else "boundary"
+        text = describe(f"Geofence {what} breached", action)
         return [Decision(Failsafe.GEOFENCE, action, Severity.CRITICAL, text)]
