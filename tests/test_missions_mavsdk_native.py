@@ -2,11 +2,13 @@
 the cases of PX4's ``test_multicopter_mission``: a square of three 20 m legs at 10 m with
 RTL after the mission until disarmed, tracked within a 5 m corridor; a straight
 fly-through mission with a speed change; download equal to upload; MISSION_SET_CURRENT
-onto a DO_JUMP. The binding's calls block; progress and positions arrive on callbacks.
+onto a DO_JUMP; and a QGroundControl plan imported by ``mission_raw`` and flown. The
+binding's calls block; progress and positions arrive on callbacks.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -243,3 +245,43 @@ def test_mavsdk_native_set_current_onto_do_jump(drone):
     # The jump sends the mission back to item 1 (reported as 2 once reached), then on.
     assert 3 in after and 2 in after[after.index(3) :]
     assert currents[-1] == 6
+
+
+def test_mavsdk_native_imports_qgc_plan_and_flies_it(drone, tmp_path):
+    def simple(n, command, frame, params):
+        return {"type": "SimpleItem", "command": command, "frame": frame, "params": params,
+                "doJumpId": n, "autoContinue": True}  # fmt: skip
+
+    corners = [list(drone.global_of(n, e)) for n, e in ((-60, -60), (60, -60), (60, 60), (-60, 60))]
+    plan = {
+        "fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+        "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2,
+                    "plannedHomePosition": [drone.lat, drone.lon, 488.0],
+                    "items": [simple(1, 22, 3, [0, 0, 0, None, *drone.global_of(0, 0), 5]),
+                              simple(2, 16, 3, [0, 1, 0, None, *drone.global_of(10, 5), 5]),
+                              simple(3, 21, 3, [0, 0, 0, None, *drone.global_of(10, 5), 0])]},
+        "geoFence": {"version": 2, "circles": [],
+                     "polygons": [{"inclusion": True, "polygon": corners, "version": 1}]},
+        "rallyPoints": {"version": 2, "points": [[*drone.global_of(-10, 0), 12.0]]},
+    }  # fmt: skip
+    path = tmp_path / "native.plan"
+    path.write_text(json.dumps(plan))
+    imported = drone.mission_raw.import_qgroundcontrol_mission(str(path))
+    counts = (len(imported.mission_items), len(imported.geofence_items), len(imported.rally_items))
+    assert counts == (3, 4, 1)
+    drone.mission_raw.upload_mission(imported.mission_items)
+    drone.mission_raw.upload_geofence(imported.geofence_items)
+    drone.mission_raw.upload_rally_points(imported.rally_items)
+
+    def fields(items):
+        return [(i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3), i.mission_type) for i in items]
+
+    assert fields(drone.mission_raw.download_mission()) == fields(imported.mission_items)
+    assert fields(drone.mission_raw.download_geofence()) == fields(imported.geofence_items)
+    assert fields(drone.mission_raw.download_rallypoints()) == fields(imported.rally_items)
+    drone.action.arm()
+    drone.mission_raw.start_mission()
+    _wait(drone.mission_raw.is_mission_finished, 120, "mission finished")
+    _wait(lambda: not drone.telemetry.armed(), 60, "landed and disarmed")
+    north, east, _ = drone.ned()
+    assert math.hypot(north - 10.0, east - 5.0) < 1.5  # landed where the plan says

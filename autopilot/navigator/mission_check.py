@@ -175,8 +175,10 @@ def _check_params(item) -> Rejection | None:
         if not _finite(p1) or p1 < 0:
             return Rejection(MissionResult.INVALID_PARAM1, seq, f"item {seq}: delay")
     elif cmd == DO_JUMP:
-        if not _finite(p1, p2) or p1 < 0 or p1 != int(p1):
+        if not _finite(p1) or p1 < 0 or p1 != int(p1):
             return Rejection(MissionResult.INVALID_PARAM1, seq, f"item {seq}: jump target")
+        if not _finite(p2):
+            return Rejection(MissionResult.INVALID_PARAM2, seq, f"item {seq}: repeat count")
     elif cmd == DO_CHANGE_SPEED:
         if not _finite(p2):
             return Rejection(MissionResult.INVALID_PARAM2, seq, f"item {seq}: speed")
