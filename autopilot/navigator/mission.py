@@ -335,7 +335,8 @@ class MissionExecutor:
         """Items that take no time: speed, home, payload."""
         cmd = item.command
         if cmd == DO_CHANGE_SPEED:
-            if int(item.param1) in (0, 1):  # air or ground speed; climb/descent types ignored
+            kind = int(item.param1) if math.isfinite(item.param1) else 1
+            if kind in (0, 1):  # air or ground speed; climb/descent types ignored
                 actions.change_speed(item.param2 if item.param2 > 0 else -1.0)
         elif cmd == DO_SET_HOME:
             if item.param1 == 1 or not item.has_position:

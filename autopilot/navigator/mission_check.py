@@ -73,6 +73,10 @@ POSITION_COMMANDS = {
     NAV_RALLY_POINT,
 }
 
+#: Markers PX4 keeps in a mission and passes over: DO_LAND_START (where a mission landing
+#: begins, for RTL types that use it).
+MARKER_COMMANDS = {189}
+
 MISSION_COMMANDS = {
     NAV_WAYPOINT,
     NAV_LOITER_UNLIM,
@@ -85,6 +89,7 @@ MISSION_COMMANDS = {
     DO_CHANGE_SPEED,
     DO_SET_HOME,
     *PAYLOAD_COMMANDS,
+    *MARKER_COMMANDS,
 }
 FENCE_COMMANDS = {
     NAV_FENCE_POLYGON_VERTEX_INCLUSION,
