@@ -47,13 +47,15 @@ def _output_file(text: str) -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="mission_action", required=True)
-    sub.add_parser("upload").add_argument("plan", type=_plan_file, metavar="FILE.plan")
-    sub.add_parser("download").add_argument("path", type=_output_file, metavar="FILE.plan")
-    s = sub.add_parser("start")
+    sub = parser.add_subparsers(dest="mission_action", metavar="ACTION", required=True)
+    s = sub.add_parser("upload", help="send a .plan (mission, geofence, rally points)")
+    s.add_argument("plan", type=_plan_file, metavar="FILE.plan")
+    s = sub.add_parser("download", help="write the vehicle's plans to a .plan")
+    s.add_argument("path", type=_output_file, metavar="FILE.plan")
+    s = sub.add_parser("start", help="arm if needed and fly the mission")
     s.add_argument("--wait", action="store_true", help="follow the mission until complete")
-    sub.add_parser("pause")
-    sub.add_parser("clear")
+    sub.add_parser("pause", help="hold; start resumes at the current item")
+    sub.add_parser("clear", help="empty the mission, geofence and rally points")
 
 
 def run(client: MavlinkClient, args) -> None:
