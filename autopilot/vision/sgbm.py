@@ -26,13 +26,14 @@ def sgbm_disparity(
         minDisparity=0,
         numDisparities=n_disp,
         blockSize=block_size,
-        P1=8 * 3 * block_size**2,
-        P2=32 * 3 * block_size**2,
+        # Light smoothness penalties: OpenCV's usual 8/32 erase a face a dozen pixels wide
+        # in front of a textured wall.
+        P1=2 * 3 * block_size**2,
+        P2=8 * 3 * block_size**2,
         disp12MaxDiff=1,
-        uniquenessRatio=10,
-        speckleWindowSize=50,
-        speckleRange=2,
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
+        uniquenessRatio=5,
+        speckleWindowSize=0,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
     )
     raw = matcher.compute(_grey(left), _grey(right)).astype(np.float32) / 16.0
     return np.where(raw > 0, raw, np.nan).astype(np.float32)
