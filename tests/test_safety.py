@@ -502,3 +502,35 @@ def test_offboard_acceleration_builds_up_velocity():
     f.run(3.0, each=east)
     assert float(f.v.estimate.velocity_ned[0, 1]) == pytest.approx(3.0, abs=0.6)
     assert abs(f.height - 5.0) < 0.5
+
+
+def test_geofence_terminate_cuts_the_motors():
+    f = Flight(GF_ACTION=4, GF_MAX_VER_DIST=7.0)
+    f.hover(5.0)
+    lat, lon, alt = f.v.geodetic
+    f.v.reposition(lat, lon, alt + 5.0, math.nan)
+    assert f.run_until(lambda: not f.v.armed, 10.0)
+    assert f.said("Geofence altitude breached: terminating flight")
+    assert f.v.system_status is SystemStatus.FLIGHT_TERMINATION
+    f.run(3.0)
+    assert f.height < 0.3  # fell
+
+
+def test_arming_refused_outside_the_fence():
+    f = Flight()
+    f.v.missions.replace(1, [_item(0, FENCE_CIRCLE_INCLUSION, 50.0, 0.0, 10.0)])
+    f.run(3.0)
+    assert f.v.fence_breach is BreachType.BOUNDARY
+    outcome = f.v.arm()
+    assert not outcome.accepted and "outside the geofence" in outcome.reason
+    f.v.missions.replace(1, [])
+    f.run(0.1)
+    assert f.v.arm().accepted
+
+
+def test_data_link_loss_with_nav_dll_act_0_only_warns():
+    f = Flight(COM_DL_LOSS_T=5.0)  # NAV_DLL_ACT 0: disabled
+    f.hover(5.0, each=lambda v: v.gcs_heartbeat())
+    f.run(7.0)
+    assert f.said("Data link lost") and f.v.mode is FlightMode.HOLD
+    assert f.v.system_status is SystemStatus.ACTIVE

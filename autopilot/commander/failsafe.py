@@ -168,13 +168,18 @@ class Failsafes:
 
     @property
     def active(self) -> set[Failsafe]:
-        """Failsafes whose condition holds now (what HEARTBEAT.system_status reports)."""
+        """Failsafes whose condition holds now and whose parameter asks for more than a
+        warning (what HEARTBEAT.system_status reports as critical)."""
+        p = self.params
         return {
             f
             for f, on in (
-                (Failsafe.BATTERY, self.battery >= BatteryLevel.CRITICAL),
-                (Failsafe.DATA_LINK, self.link_lost),
-                (Failsafe.GEOFENCE, self.breach is not BreachType.NONE),
+                (
+                    Failsafe.BATTERY,
+                    self.battery >= BatteryLevel.CRITICAL and int(p["COM_LOW_BAT_ACT"]) != 0,
+                ),
+                (Failsafe.DATA_LINK, self.link_lost and int(p["NAV_DLL_ACT"]) not in (0, 4)),
+                (Failsafe.GEOFENCE, bool(self.breach) and int(p["GF_ACTION"]) >= 2),
                 (Failsafe.OFFBOARD, self.offboard_lost),
             )
             if on
@@ -222,8 +227,10 @@ class Failsafes:
         if not lost:
             return [Decision(Failsafe.DATA_LINK, Action.NONE, Severity.INFO, "Data link regained")]
         action = _NAV_DLL_ACT.get(int(self.params["NAV_DLL_ACT"]), Action.WARN)
+        if action is Action.NONE:
+            return [Decision(Failsafe.DATA_LINK, action, Severity.WARNING, "Data link lost")]
         if not armed:
-            action = Action.WARN if action is not Action.NONE else action
+            action = Action.WARN
         text = describe("Failsafe: data link lost", action)
         return [Decision(Failsafe.DATA_LINK, action, Severity.CRITICAL, text)]
 

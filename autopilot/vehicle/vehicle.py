@@ -593,6 +593,8 @@ class Vehicle:
 
     def arm(self, force: bool = False) -> Outcome:
         was_armed = self.commander.armed
+        if not (was_armed or force) and self.failsafes.breach and int(self.params["GF_ACTION"]):
+            return self.commander._refuse(Result.DENIED, "Arming denied: outside the geofence")
         outcome = self.commander.arm(self.health(), self.land_detector.landed, force)
         if outcome.accepted and not was_armed:
             self.terminated = False
