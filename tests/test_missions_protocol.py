@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from groundstation.mavlink_client import MAVSDK_ID, MavlinkClient, mavlink
+from groundstation.mavlink_client import MAVSDK_ID, MavlinkClient, mavlink, px4_mode
 from groundstation.pytest_plugin import start_vehicle
 
 LAT0, LON0 = 473977420, 85455940
@@ -230,3 +230,21 @@ def test_set_current_echoes_mission_current_with_total_and_state(client):
     assert cur.mission_state == mavlink.MISSION_STATE_NO_MISSION
     for mission_type in (0, 1, 2):
         assert _download(client, mission_type) == []
+
+
+def test_mission_commands_set_current_and_start(client):
+    items = [_item(client, s) for s in range(3)]
+    assert _upload(client, items).type == mavlink.MAV_MISSION_ACCEPTED
+    ack = client.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 1, 0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert client.recv("MISSION_CURRENT", 2.0, lambda m: m.seq == 1) is not None
+    ack = client.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 7, 0)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    # MISSION_START switches to AUTO.MISSION (from item param1).
+    ack = client.command(mavlink.MAV_CMD_MISSION_START, 2, 0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    cur = client.recv("MISSION_CURRENT", 2.0, lambda m: m.mission_mode == 1)
+    assert cur is not None and cur.seq == 2
+    hb = client.wait_heartbeat(lambda m: m.custom_mode == px4_mode(4, 4), 3.0)
+    assert hb is not None
+    assert client.set_mode(4, 3).result == mavlink.MAV_RESULT_ACCEPTED  # back to Hold

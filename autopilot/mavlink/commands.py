@@ -96,6 +96,8 @@ class CommandService:
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
             mavlink.MAV_CMD_RUN_PREARM_CHECKS: self._run_prearm_checks,
             mavlink.MAV_CMD_INJECT_FAILURE: self._inject_failure,
+            mavlink.MAV_CMD_MISSION_START: self._mission_start,
+            mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
         }
 
     def execute(self, cmd: Command, link) -> tuple[int, FollowUp]:
@@ -161,6 +163,24 @@ class CommandService:
         if _finite(alt) and cmd.relative_alt:
             alt += self.endpoint.home_alt_amsl()
         return self._result(self.vehicle.set_home(cmd.params[0] == 1.0, cmd.lat, cmd.lon, alt))
+
+    def _mission_start(self, cmd: Command, _link):
+        """MAV_CMD_MISSION_START: AUTO.MISSION from item param1 (if given)."""
+        first = cmd.params[0]
+        if _finite(first) and first > 0 and not self.vehicle.mission.set_current(int(first)):
+            return mavlink.MAV_RESULT_DENIED, None
+        return self._result(self.vehicle.set_mode(FlightMode.MISSION))
+
+    def _set_mission_current(self, cmd: Command, _link):
+        """MAV_CMD_DO_SET_MISSION_CURRENT: param1 the item (-1: unchanged), param2 = 1
+        resets the DO_JUMP counters; MISSION_CURRENT follows at once."""
+        seq, reset = cmd.params[0], cmd.params[1]
+        mission = self.vehicle.mission
+        if _finite(seq) and seq >= 0 and not mission.set_current(int(seq)):
+            return mavlink.MAV_RESULT_DENIED, None
+        if reset == 1:
+            mission.reset_jumps()
+        return mavlink.MAV_RESULT_ACCEPTED, self.endpoint.send_mission_current
 
     def _terminate(self, cmd: Command, _link):
         if cmd.params[0] < 0.5:

@@ -189,6 +189,10 @@ class MissionExecutor:
             self.state = MissionState.ACTIVE if self.engaged else MissionState.PAUSED
         return True
 
+    def reset_jumps(self) -> None:
+        """Forget the DO_JUMP repeats done so far."""
+        self._jumps.clear()
+
     def pause(self) -> None:
         """Leave AUTO.MISSION; the current item is flown again on resuming."""
         self._sync()
