@@ -343,6 +343,8 @@ class Vehicle:
             self._follow_sticks(pos, float(est.euler[0, 2]))
         if self.commander.armed and self.commander.mode is FlightMode.MISSION and self.home:
             self.mission.update(self.time_s, nav, pos, self.home, self.home_ned, self.origin, self)
+        elif self.mission.engaged and self.commander.mode is not FlightMode.MISSION:
+            self.mission.pause()  # left AUTO.MISSION other than by a mode command (failsafe)
         self.commander.update(dt, landed, taking_off=nav.phase is Phase.TAKEOFF)
         if not self.commander.armed:
             core.motors = Motors.OFF
