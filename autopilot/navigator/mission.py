@@ -301,6 +301,8 @@ class MissionExecutor:
             if nav.phase is Phase.GROUND:
                 nav.takeoff(position, self._target[2])
             else:
+                # Airborne already: climb to the takeoff altitude if below it, never descend.
+                self._target[2] = min(self._target[2], float(position[2]))
                 nav.goto(np.array([position[0], position[1], self._target[2]]))
         elif cmd == NAV_LAND:
             if item.has_position:
