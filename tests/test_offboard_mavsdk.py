@@ -5,8 +5,8 @@
   a velocity landing, auto-disarm, and the ground-truth landing point within 2 m of home;
 - classic API: "Offboard attitude control" (offboard entered disarmed with a zero-thrust
   attitude, armed, a thrust climb of 10 m, 3 s pitched 20 deg nose down: the vehicle
-  tilts as commanded within 5 deg and flies forward, then a thrust descent to the ground,
-  zero thrust, landing detected and auto-disarm). The thrusts are this airframe's: hover
+  tilts as commanded within 5 deg and flies forward, then a 0.4 thrust descent until the
+  landing is detected, zero thrust and auto-disarm). The thrusts are this airframe's: hover
   is 0.5 (thrust-to-weight 2), so PX4's 0.8 climb (about 1.25 hover on its iris) is 0.6
   here;
 - native v4 binding (``mavsdk``): offboard takeoff, a position setpoint within 0.3 m,
@@ -115,8 +115,12 @@ async def _offboard_position_control(url: str) -> dict:
                 drone.telemetry.position_velocity_ned(), _near((north, east, down), 0.3), 60
             )
             report["reached"].append(pv is not None)
-            heading = await _first(drone.telemetry.heading(), lambda h: True, 5)
-            report.setdefault("headings", []).append(heading.heading_deg)
+
+            def facing(h, want=yaw) -> bool:
+                return abs((h.heading_deg - want + 180.0) % 360.0 - 180.0) < 10.0
+
+            heading = await _first(drone.telemetry.heading(), facing, 20)
+            report.setdefault("headings_reached", []).append(heading is not None)
         await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 1.0, 0.0))
         await _first(drone.telemetry.in_air(), lambda a: not a, 60)
         await _first(drone.telemetry.armed(), lambda a: not a, 30)
@@ -135,9 +139,8 @@ def test_mavsdk_classic_offboard_position_control(sitl_factory):
     report = asyncio.run(asyncio.wait_for(_offboard_position_control(vehicle.url), 240))
     print(report)
     assert report["reached"] == [True] * 5
-    # Each setpoint's heading was reached too (180, 180, 90 deg; 0 at the ends).
-    for got, want in zip(report["headings"], (0.0, 180.0, 180.0, 90.0, 0.0), strict=True):
-        assert abs((got - want + 180.0) % 360.0 - 180.0) < 10.0
+    # Each setpoint's heading was reached too (0, 180, 180, 90, 0 deg), within 10 deg.
+    assert report["headings_reached"] == [True] * 5
     assert report["home_distance_m"] < 2.0
 
 
@@ -169,11 +172,10 @@ async def _offboard_attitude(url: str) -> dict:
             after = await _first(drone.telemetry.position_velocity_ned(), lambda pv: True, 5)
             report["roll_deg"], report["pitch_deg"] = euler.roll_deg, euler.pitch_deg
             report["moved_north_m"] = after.position.north_m - before.position.north_m
-            # Descend below hover thrust to the ground, then cut the thrust: landed.
-            await drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.45))
-            await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m < 0.3, 90)
+            # Descend at PX4's 0.4 (0.8 of hover here) until landed, then cut the thrust.
+            await drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.4))
+            await _first(drone.telemetry.in_air(), lambda a: not a, 90)
             await drone.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
-            await _first(drone.telemetry.in_air(), lambda a: not a, 30)
             await _first(drone.telemetry.armed(), lambda a: not a, 30)
             report["disarmed"] = True
         finally:

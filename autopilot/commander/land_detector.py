@@ -3,7 +3,8 @@
 It reads the estimate (vertical and horizontal speed, height above the point it took off
 from) and the collective thrust it commands, never ground truth, in the spirit of PX4's
 ``land_detector``: flying becomes landed after ``LNDMC_TRIG_TIME`` of low thrust and near
-zero speed; landed becomes flying once the vehicle climbs clear of the ground.
+zero speed; landed becomes flying once the vehicle climbs clear of the ground with the
+rotors pushing.
 """
 
 from __future__ import annotations
@@ -56,7 +57,10 @@ class LandDetector:
             return self.landed
         if self.landed:
             height = self.ground_down_m - down_m
-            if height > p.takeoff_height_m and -vd > p.takeoff_climb_rate:
+            # Rotors below the low-thrust level cannot lift it: an estimate that settles
+            # upwards after a hard touchdown is not a takeoff.
+            lifting = thrust_n >= p.low_thrust_ratio * hover_thrust_n
+            if height > p.takeoff_height_m and -vd > p.takeoff_climb_rate and lifting:
                 self.landed = False
                 self._maybe_landed_s = 0.0
             else:
