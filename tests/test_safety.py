@@ -534,3 +534,16 @@ def test_data_link_loss_with_nav_dll_act_0_only_warns():
     f.run(7.0)
     assert f.said("Data link lost") and f.v.mode is FlightMode.HOLD
     assert f.v.system_status is SystemStatus.ACTIVE
+
+
+def test_land_detector_takes_no_settling_estimate_for_a_takeoff():
+    from autopilot.commander.land_detector import LandDetector
+
+    d = LandDetector()
+    weight = 10.0
+    d.update(0.02, True, 0.0, (0.0, 0.0, 0.0), 0.5, weight)  # armed, idle, on the ground
+    # The estimate creeps up 0.5 m at 0.3 m/s while the rotors idle: still landed.
+    for k in range(25):
+        assert d.update(0.02, True, -0.02 * k, (0.0, 0.0, -0.3), 0.5, weight)
+    # With the rotors lifting it, the same climb is a takeoff.
+    assert not d.update(0.02, True, -0.5, (0.0, 0.0, -0.3), 1.1 * weight, weight)
