@@ -547,3 +547,24 @@ def test_land_detector_takes_no_settling_estimate_for_a_takeoff():
         assert d.update(0.02, True, -0.02 * k, (0.0, 0.0, -0.3), 0.5, weight)
     # With the rotors lifting it, the same climb is a takeoff.
     assert not d.update(0.02, True, -0.5, (0.0, 0.0, -0.3), 1.1 * weight, weight)
+
+
+def _true_tilt_std_deg(f: Flight, seconds: float) -> float:
+    from sim.rotation import euler_from_quat
+
+    quats = []
+    f.run(seconds, each=lambda v: quats.append(v.core.state.quaternion[0].copy()))
+    e = euler_from_quat(np.array(quats))
+    return float(np.degrees(np.std(e[:, 0]) + np.std(e[:, 1])))
+
+
+def test_gyro_garbage_shakes_the_vehicle_and_ok_restores_it():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.hover(8.0)
+    healthy = _true_tilt_std_deg(f, 5.0)
+    assert f.v.inject_failure(0, 3, 0).accepted  # gyro, GARBAGE
+    faulty = _true_tilt_std_deg(f, 5.0)
+    assert faulty > 3.0 * healthy  # the attitude loops fly on the noisy rates
+    assert f.v.inject_failure(0, OK, 0).accepted
+    f.run(3.0)
+    assert _true_tilt_std_deg(f, 5.0) < 2.0 * healthy
