@@ -96,7 +96,8 @@ def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
     if mask & IGNORE_VELOCITY != IGNORE_VELOCITY:
         velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
     yaw = None if mask & IGNORE_YAW else float(msg.yaw)
-    return OffboardSetpoint(vehicle.time_s, position, velocity, yaw)
+    yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
+    return OffboardSetpoint(vehicle.time_s, position, velocity, yaw, yaw_rate=yaw_rate)
 
 
 def attitude(msg, vehicle: Vehicle) -> OffboardSetpoint:
