@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from bench import closed_loop_speed, sdsa_validation, vehicle_speed
+from bench import closed_loop_speed, sdsa_validation, vehicle_speed, vision
 
 
 def main() -> int:
@@ -13,6 +13,8 @@ def main() -> int:
     sdsa_validation.main([])
     print()
     vehicle_speed.main()
+    print()
+    vision.main([])
     return 0
 
 

@@ -38,7 +38,7 @@ from autopilot.vision.tracker import AntColonyTracker, TrackerConfig
 @dataclass(frozen=True)
 class PerceptionConfig:
     detect_every: int = 5
-    min_score: float = 0.5
+    min_score: float = 0.4
     max_detector_misses: int = 6
     depth_method: str = "sgbm"  # or "psmnet"
     max_disparity: int = 48

@@ -33,7 +33,7 @@ CROP = (160, 128)  # width, height
 class DetectorTraining:
     n_train: int = 1600
     n_eval: int = 300
-    epochs: int = 8
+    epochs: int = 6
     batch: int = 16
     lr: float = 3e-3
     seed: int = 1
