@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from sim.render import render_views
+from sim.render import finish_image, render_views
 from sim.rotation import quat_to_rotation
 from sim.world import World
 
@@ -78,7 +78,7 @@ class StereoRig:
     mount_body_m: tuple[float, float, float] = (0.1, 0.0, 0.0)
     tilt_rad: float = 0.0
     rate_hz: float = 15.0
-    noise_sigma: float = 2.0  # grey levels, white Gaussian per pixel and channel
+    noise_sigma: float = 2.0  # grey levels, white and near-Gaussian, per pixel and channel
     exposure_s: float = 0.008  # motion blur from the body rates over this time
 
     def cam_to_body(self) -> np.ndarray:
@@ -199,9 +199,8 @@ class StereoCamera:
                 for s in np.linspace(-0.5, 0.5, 2 * n):
                     kernel[round(c + s * dv), round(c + s * du)] += 1.0
                 rgb = cv2.filter2D(rgb, -1, kernel / kernel.sum(), borderType=cv2.BORDER_REFLECT)
-        if noise and self.rig.noise_sigma > 0:
-            rgb = rgb + self._rng.normal(0.0, self.rig.noise_sigma, rgb.shape).astype(np.float32)
-        return np.clip(rgb + 0.5, 0, 255).astype(np.uint8)
+        sigma = self.rig.noise_sigma if noise else 0.0
+        return finish_image(rgb, sigma, int(self._rng.integers(1 << 31)))
 
     def _target_box(self, origin, r_nc, ids) -> tuple[np.ndarray | None, float]:
         k = self.rig.intrinsics

@@ -269,3 +269,31 @@ def render_views(
         ids,
     )
     return rgb, depth, ids
+
+
+@numba.njit(cache=True)
+def _finish(rgb, sigma, seed, out):
+    # Noise: a sum of four 16-bit uniforms from xorshift64 (Irwin-Hall), unit variance;
+    # close to Gaussian and several times cheaper than numpy's normal per pixel.
+    state = np.uint64(seed) | np.uint64(1)
+    flat_in = rgb.reshape(-1)
+    flat_out = out.reshape(-1)
+    scale = sigma * np.sqrt(3.0) / 65535.0
+    for i in range(flat_in.size):
+        value = flat_in[i] + 0.5
+        if sigma > 0.0:
+            state ^= state << np.uint64(13)
+            state ^= state >> np.uint64(7)
+            state ^= state << np.uint64(17)
+            total = 0.0
+            for k in range(4):
+                total += float((state >> np.uint64(16 * k)) & np.uint64(0xFFFF))
+            value += scale * (total - 2.0 * 65535.0)
+        flat_out[i] = 0 if value < 0.0 else (255 if value >= 255.0 else np.uint8(value))
+
+
+def finish_image(rgb: np.ndarray, noise_sigma: float, seed: int) -> np.ndarray:
+    """Sensor output: white noise of ``noise_sigma`` grey levels, rounded, clipped to uint8."""
+    out = np.empty(rgb.shape, np.uint8)
+    _finish(np.ascontiguousarray(rgb, np.float32), float(noise_sigma), int(seed), out)
+    return out

@@ -2,7 +2,8 @@
 
 :func:`sample_views` draws camera poses in a world that look at, past or away from the
 target: distance 1.2-11 m from the face, the face anywhere in (or sometimes out of) the
-image, small roll and pitch as a flying airframe has. :func:`render_set` renders ``n``
+image, small roll and pitch as a flying airframe has; the stereo set comes closer and
+looks away more often, so that near surfaces (large disparities) are not rare. :func:`render_set` renders ``n``
 stereo frames over ``n / views_per_world`` random worlds (:func:`sim.world.random_world`)
 from one seed, so a seed names a data set exactly.
 """
@@ -34,13 +35,17 @@ class RenderedSet:
 
 
 def sample_pose(
-    world: World, rng: np.random.Generator, distance: float | None = None, look_away: float = 0.12
+    world: World,
+    rng: np.random.Generator,
+    distance: float | None = None,
+    look_away: float = 0.12,
+    distance_range: tuple[float, float] = (1.2, 11.0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """A body position (NED) and quaternion viewing the target's face (usually)."""
     geom = world.arrays[0][0]
     lo, hi = geom[:3] - geom[3:6] + 0.3, geom[:3] + geom[3:6] - 0.3
     face = world.target_face_center
-    d = rng.uniform(1.2, 11.0) if distance is None else distance
+    d = rng.uniform(*distance_range) if distance is None else distance
     bearing = world.target_yaw + rng.uniform(-1.1, 1.1)
     height = rng.uniform(0.5, min(6.0, -lo[2]))
     pos = np.array([face[0] + d * np.cos(bearing), face[1] + d * np.sin(bearing), -height])
@@ -64,6 +69,8 @@ def render_set(
     stereo: bool = False,
     views_per_world: int = 8,
     progress=None,
+    distance_range: tuple[float, float] = (1.2, 11.0),
+    look_away: float = 0.12,
 ) -> RenderedSet:
     """``n`` rendered frames from ``seed``; ``stereo`` keeps right images and disparity."""
     rng = np.random.default_rng(seed)
@@ -75,7 +82,7 @@ def render_set(
         if i % views_per_world == 0:
             world = random_world(rng)
             camera = StereoCamera(world, rig, seed=int(rng.integers(1 << 31)))
-        pos, q = sample_pose(world, rng)
+        pos, q = sample_pose(world, rng, look_away=look_away, distance_range=distance_range)
         rates = rng.normal(0, 0.6, 3) if rng.random() < 0.3 else None
         frame = camera.render(pos, q, body_rates=rates)
         lefts.append(frame.left)
