@@ -33,8 +33,9 @@ def udp_port_free(port: int) -> bool:
 
 
 def instance_ports(instance: int) -> tuple[int, int, int]:
-    """(API local, GCS local, API client) UDP ports of an instance."""
-    return 14580 + instance, 18570 + instance, 14540 + instance
+    """(API local, GCS local, API client) UDP ports of an instance; as PX4 SITL, instances
+    above 9 all send their API link to 14549."""
+    return 14580 + instance, 18570 + instance, 14540 + min(instance, 9)
 
 
 @dataclass
@@ -54,7 +55,7 @@ class SitlVehicle:
     @property
     def client_port(self) -> int:
         """The UDP port a client listens on (the vehicle sends its API link there)."""
-        return 14540 + self.instance
+        return instance_ports(self.instance)[2]
 
     @property
     def url(self) -> str:

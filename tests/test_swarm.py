@@ -1,0 +1,165 @@
+"""Several vehicles on one machine (``pida-swarm``), and several clients on one vehicle."""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from groundstation.mavlink_client import MavlinkClient, mavlink, mavutil
+from groundstation.sitl import instance_ports, udp_port_free
+
+# mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+COUNT = 3
+
+
+def _free_base(count: int) -> int:
+    """A first instance in 1..9 whose ``count`` instances all have free ports (instances
+    above 9 share API client port 14549, as in PX4 SITL, so a test keeps below it)."""
+    bases = list(range(1, 11 - count))
+    random.shuffle(bases)
+    for base in bases:
+        if all(udp_port_free(p) for i in range(count) for p in instance_ports(base + i)):
+            return base
+    raise RuntimeError("no free run of instances")
+
+
+def _start_swarm(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "autopilot.vehicle.swarm", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _read_until(proc: subprocess.Popen, text: str, timeout_s: float = 90.0) -> list[str]:
+    """Lines of ``proc``'s stdout up to the first containing ``text`` (read in a thread:
+    several lines can arrive at once, which ``select`` on a buffered pipe would miss)."""
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            seen.append(lines.get(timeout=0.2))
+        except queue.Empty:
+            if proc.poll() is not None and lines.empty():
+                break
+            continue
+        if text in seen[-1]:
+            return seen
+    raise AssertionError(f"no {text!r} line; got {seen}")
+
+
+def test_swarm_starts_vehicles_with_own_ids_ports_and_homes_and_stops_them():
+    base = _free_base(COUNT)
+    proc = _start_swarm(str(COUNT), "--first-instance", str(base), "--speed-factor", "5",
+                        "--ephemeral-params")  # fmt: skip
+    try:
+        lines = _read_until(proc, f"{COUNT} vehicles")
+        assert sum("pida-sitl: ready" in line for line in lines) == COUNT
+        longitudes = []
+        for k in range(COUNT):
+            conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{instance_ports(base + k)[2]}")
+            try:
+                hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+                assert hb is not None and hb.get_srcSystem() == base + k + 1
+                pos = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=10)
+                assert pos.get_srcSystem() == base + k + 1
+                longitudes.append(pos.lon * 1e-7)
+            finally:
+                conn.close()
+        # Homes 3 m apart eastwards (GPS noise is well under a metre).
+        east_m = [(lon - longitudes[0]) * 111320 * 0.6767 for lon in longitudes]
+        for k, e in enumerate(east_m):
+            assert e == pytest.approx(3.0 * k, abs=1.0)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0
+        proc.stdout.close()
+        proc.stderr.close()
+    assert all(udp_port_free(p) for k in range(COUNT) for p in instance_ports(base + k))
+
+
+def test_swarm_refuses_a_taken_instance_and_stops_the_others():
+    base = _free_base(2)
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("0.0.0.0", instance_ports(base + 1)[0]))
+    try:
+        proc = _start_swarm("2", "--first-instance", str(base), "--ephemeral-params")
+        _out, err = proc.communicate(timeout=90)
+    finally:
+        blocker.close()
+    assert proc.returncode == 2
+    (error,) = [line for line in err.splitlines() if line.startswith("pida-swarm: error")]
+    assert error.startswith("pida-swarm: error: vehicle 1:") and "in use" in error
+    assert all(udp_port_free(p) for p in instance_ports(base))
+
+
+async def _mavsdk_takeoff_and_land(url: str) -> float:
+    """Classic MAVSDK: arm, take off to 5 m, land; returns the highest altitude seen."""
+    from test_vehicle_mavsdk import _connected, _first, _ready_to_fly
+
+    async with _connected(url) as drone:
+        await _first(drone.telemetry.health(), _ready_to_fly, 30)
+        await drone.action.set_takeoff_altitude(5.0)
+        await drone.action.arm()
+        await drone.action.takeoff()
+        top = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 4.7, 30)
+        await drone.action.land()
+        await _first(drone.telemetry.armed(), lambda a: not a, 60)
+        return top.relative_altitude_m
+
+
+def test_mavsdk_and_a_ground_station_on_one_vehicle_at_once(sitl_factory):
+    """MAVSDK flies on the API link while a GCS on the GCS link downloads all parameters,
+    sets one and asks for the home position: each gets its own answers."""
+    pytest.importorskip("mavsdk_grpc")
+    vehicle = sitl_factory(speed_factor=5.0)
+    gcs = MavlinkClient(
+        f"udpout:127.0.0.1:{instance_ports(vehicle.instance)[1]}",
+        vehicle.sysid,
+        ids=(255, 190),
+        connect_timeout=10.0,
+    )
+
+    def ground_station() -> dict:
+        gcs.conn.mav.param_request_list_send(vehicle.sysid, 1)
+        seen, count = set(), None
+        deadline = time.monotonic() + 20
+        while (count is None or len(seen) < count) and time.monotonic() < deadline:
+            msg = gcs.recv("PARAM_VALUE", 2.0)
+            if msg is not None:
+                count = msg.param_count
+                seen.add(msg.param_index)
+        echo = gcs.param_set("RTL_RETURN_ALT", 25.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        ack = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        home = gcs.recv("HOME_POSITION", 5.0)
+        return {"count": count, "seen": len(seen), "echo": echo, "ack": ack, "home": home}
+
+    async def both():
+        flight = asyncio.ensure_future(_mavsdk_takeoff_and_land(vehicle.url))
+        station = await asyncio.get_running_loop().run_in_executor(None, ground_station)
+        return await flight, station
+
+    try:
+        top, station = asyncio.run(both())
+    finally:
+        gcs.close()
+    assert top > 4.7
+    assert station["count"] is not None and station["seen"] == station["count"]
+    assert station["echo"] is not None and station["echo"].param_value == 25.0
+    assert station["ack"].result == mavlink.MAV_RESULT_ACCEPTED
+    assert station["home"] is not None
+    assert vehicle.alive()
