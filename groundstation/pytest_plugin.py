@@ -1,19 +1,34 @@
-"""pytest plugin: start real ``pida-sitl`` vehicle processes for integration tests.
+"""pytest plugin: real ``pida-sitl`` vehicle processes for integration tests.
 
-Fixtures:
+Installed with the package (entry point ``pytest11``), so any project's tests can use it:
 
-- ``sitl_factory``: call it (``sitl_factory(speed_factor=20)``) to start a vehicle; every
-  vehicle started is stopped when the test ends.
-- ``sitl_vehicle``: one vehicle at speed factor 10, started for the test.
+- ``sitl``: vehicles started for the test and stopped after it, configured with a marker::
 
-Each vehicle gets a free SITL instance number: instances 1..9 are tried from a random
-start, skipping any whose vehicle ports (14580+N, 18570+N) or client port (14540+N) are
-taken, so test runs side by side (or a developer's own SITL on instance 0) do not collide;
-if the vehicle still loses a race for a port it is started on the next instance.
-Use it from a ``conftest.py`` with ``pytest_plugins = ["groundstation.pytest_plugin"]``.
+      @pytest.mark.sitl(speed_factor=20, count=2, home="47.3977,8.5456,488",
+                        params={"MIS_TAKEOFF_ALT": 10})
+      def test_two(sitl):
+          sitl.url              # MAVSDK URL of the first vehicle ("udpin://0.0.0.0:1454N")
+          sitl[1].pymavlink_url # the second vehicle; each has .instance, .sysid, .tlog_dir
+
+  Defaults: one vehicle at ``--sitl-speed-factor`` (10), PX4's default home, default
+  parameters. ``params`` is a ``{NAME: value}`` dict or a parameter file path.
+  Each vehicle logs MAVLink to a ``.tlog``; when the test fails, its tlog and a plot of
+  its flight (trajectory, attitude) are kept under ``--sitl-artifacts`` (default
+  ``sitl-artifacts/`` beside the ``--junitxml`` report, else in the rootdir), one folder
+  per test, and the terminal summary says where.
+- ``sitl_factory``: call it (``sitl_factory(speed_factor=20, extra=[...])``) to start
+  vehicles one by one inside a test; all are stopped when the test ends.
+- ``sitl_vehicle``: one vehicle at speed factor 10.
+
+Each vehicle gets a free SITL instance number (``groundstation.sitl.start_vehicle``), so
+test runs side by side do not collide.
 """
 
 from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -23,6 +38,122 @@ from groundstation.sitl import (  # noqa: F401 - re-exported for tests
     start_vehicle,
     udp_port_free,
 )
+
+_REPORT_KEY = pytest.StashKey[dict]()
+_KEPT_KEY = pytest.StashKey[list]()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("pida-sitl")
+    group.addoption(
+        "--sitl-speed-factor", type=float, default=10.0, help="speed factor of `sitl` vehicles"
+    )
+    group.addoption(
+        "--sitl-artifacts", default=None, help="where failed tests keep their vehicles' logs"
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "sitl(speed_factor, count, home, params): vehicles for the `sitl` fixture"
+    )
+    config.stash[_KEPT_KEY] = []
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item: pytest.Item, call):
+    report = yield
+    item.stash.setdefault(_REPORT_KEY, {})[report.when] = report
+    return report
+
+
+class SitlFleet(list):
+    """The vehicles of one test; attributes not found here are the first vehicle's."""
+
+    def __getattr__(self, name: str):
+        if not self:
+            raise AttributeError(name)
+        return getattr(self[0], name)
+
+
+def _artifacts_root(config: pytest.Config) -> Path:
+    chosen = config.getoption("--sitl-artifacts")
+    if chosen:
+        return Path(chosen)
+    junit = config.getoption("--junitxml", default=None)
+    base = Path(junit).resolve().parent if junit else Path(config.rootpath)
+    return base / "sitl-artifacts"
+
+
+def _keep(vehicle: SitlVehicle, folder: Path) -> list[Path]:
+    """Copy the vehicle's tlogs to ``folder`` and plot the last one there."""
+    folder.mkdir(parents=True, exist_ok=True)
+    kept = []
+    for tlog in sorted(Path(vehicle.tlog_dir).glob("*.tlog")):
+        kept.append(Path(shutil.copy2(tlog, folder / tlog.name)))
+    if kept:
+        try:
+            from groundstation.flight_log import read_tlog
+            from groundstation.flight_plots import plot_flight
+
+            kept += plot_flight(read_tlog(kept[-1], sysid=vehicle.sysid), folder)
+        except (ImportError, ValueError) as exc:  # no matplotlib, or nothing flown yet
+            (folder / "plot-skipped.txt").write_text(f"{exc}\n")
+    return kept
+
+
+def _param_args(params, folder: Path, k: int) -> list[str]:
+    if params is None:
+        return []
+    if isinstance(params, dict):
+        path = folder / f"vehicle{k}.params"
+        path.write_text("".join(f"{name} {value}\n" for name, value in params.items()))
+    else:
+        path = folder / f"vehicle{k}.params"
+        shutil.copy2(params, path)  # the vehicle rewrites its file; keep the user's intact
+    return ["--params", str(path)]
+
+
+@pytest.fixture
+def sitl(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+    marker = request.node.get_closest_marker("sitl")
+    options = dict(marker.kwargs) if marker else {}
+    unknown = set(options) - {"speed_factor", "count", "home", "params"}
+    if unknown:
+        raise pytest.UsageError(f"sitl marker: unknown options {sorted(unknown)}")
+    speed = float(options.get("speed_factor", request.config.getoption("--sitl-speed-factor")))
+    work = tmp_path_factory.mktemp("sitl")
+    fleet = SitlFleet()
+    try:
+        for k in range(int(options.get("count", 1))):
+            log_dir = work / f"vehicle{k}"
+            log_dir.mkdir()
+            extra = ["--log-dir", str(log_dir), "--seed", str(k)]
+            extra += _param_args(options.get("params"), work, k)
+            if "home" in options:
+                extra += ["--home", str(options["home"])]
+            vehicle = start_vehicle(speed, extra)
+            vehicle.tlog_dir = log_dir
+            fleet.append(vehicle)
+        yield fleet
+    finally:
+        for vehicle in fleet:
+            vehicle.stop()
+        reports = request.node.stash.get(_REPORT_KEY, {})
+        if any(r.failed for r in reports.values()):
+            name = re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid)
+            folder = _artifacts_root(request.config) / name
+            for k, vehicle in enumerate(fleet):
+                _keep(vehicle, folder / f"vehicle{k}")
+            request.config.stash[_KEPT_KEY].append((request.node.nodeid, folder))
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
+    kept = config.stash.get(_KEPT_KEY, [])
+    if kept:
+        terminalreporter.section("pida-sitl: flights of failed tests")
+        for nodeid, folder in kept:
+            terminalreporter.write_line(f"{nodeid}: tlog and plots in {folder}")
 
 
 @pytest.fixture

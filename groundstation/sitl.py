@@ -18,6 +18,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 READY_TIMEOUT_S = 60.0
 INSTANCES = range(1, 10)
@@ -47,6 +48,8 @@ class SitlVehicle:
     ready_line: str
     started_wall_s: float
     stderr_lines: list[str] = field(default_factory=list)
+    #: Where its ``.tlog`` goes, when it was started with ``--log-dir``.
+    tlog_dir: Path | None = None
 
     @property
     def sysid(self) -> int:
