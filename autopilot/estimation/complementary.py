@@ -232,7 +232,24 @@ class Estimator:
     @property
     def estimate(self) -> VehicleEstimate:
         """The newest estimate (the one ``update`` last returned)."""
+        if self._estimate is None:
+            self._estimate = self._make_compiled_estimate()
         return self._estimate
+
+    def packed_state_view(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The packed state itself (not a copy) while the compiled update runs, else None.
+
+        A compiled step may advance it in place, then calls ``packed_updated``.
+        """
+        return self._packed
+
+    def packed_updated(self, time_s: float) -> None:
+        """A compiled step fused new readings of ``time_s`` (s) into the packed state.
+
+        The estimate is built from the packed state when it is next read.
+        """
+        self._time_s = time_s
+        self._estimate = None
 
     def warm_start(self, estimate: VehicleEstimate) -> None:
         """Start from ``estimate`` as a filter that has already converged would.
@@ -501,7 +518,7 @@ class Estimator:
         if imu or due[2] or due[3]:
             self._time_s = sample.time_s
             self._estimate = self._make_compiled_estimate()
-        return self._estimate
+        return self.estimate
 
     def _make_compiled_estimate(self) -> VehicleEstimate:
         z, _ = self._packed
@@ -530,9 +547,9 @@ class Estimator:
 
     def _leave_compiled(self) -> None:
         """Hand the packed state back to the attributes (the Python update takes over)."""
+        estimate = self.estimate
         z, shared = self._packed
         self._packed = None
-        estimate = self._estimate
         self.load_packed_state(z, shared)
         self._estimate = estimate
 

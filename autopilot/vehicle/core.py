@@ -16,6 +16,10 @@ sensors; ``truth`` is exposed for logs and tests.
 Injected failures act here as they would on a real airframe: a failed motor
 (``failed_motors``) stops whatever the mixer asks of it, and the sensors' faults
 (``sensors.failures``) change what the estimator is given.
+
+Physics and the usual control path run through single-vehicle compiled steps
+(``autopilot.vehicle.kernels``) while no sensor fault is injected and the estimator runs
+on its packed state; otherwise through the component objects. Both give the same flight.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation import Estimator, VehicleEstimate
 from autopilot.navigator.setpoint import FlightSetpoint
 from autopilot.params.registry import ParamRegistry
+from autopilot.vehicle import kernels
 from sim.airframe import Airframe, AirframeParams, AirframeState, ExternalLoads, initial_state
 from sim.disturbance import DisturbanceParams, Disturbances
 from sim.geodesy import GeoPoint
@@ -137,9 +142,41 @@ class FlightCore:
         self.attitude_target: AttitudeTarget | None = None
         self.setpoint = FlightSetpoint(np.zeros(3), 0.0)
         self._attitude_sp: AttitudeAltitudeSetpoint | None = None
-        self.estimate: VehicleEstimate = self.estimator.update(
-            self.sensors.sample(0.0, self.state, np.zeros((1, 3)))
+        self._attitude_sp_packed: tuple[AttitudeAltitudeSetpoint | None, np.ndarray] = (
+            None,
+            np.zeros(4),
         )
+        self._init_compiled()
+        self.estimator.update(self.sensors.sample(0.0, self.state, np.zeros((1, 3))))
+
+    def _init_compiled(self) -> None:
+        """Constants and scratch arrays of the compiled steps (``kernels``)."""
+        sensors = self.sensors
+        self._sensor_params = sensors.packed_params()
+        self._draw_flags = sensors.draw_flags()
+        self._draws = sensors.draws_per_sample()
+        self._est_params = self.estimator.packed_params()
+        self._gps_ok = sensors.params.gps_fix_type >= 3
+        self._accel = np.zeros((1, 3))
+        self._gps_out = np.zeros(6)
+        self._no_noise = np.zeros(0)
+        p = sensors.params
+        # Shared by every fix (read-only): what the receiver reports besides the solution.
+        self._gps_constants = tuple(
+            _read_only(np.full(1, value, dtype=dtype))
+            for value, dtype in (
+                (p.gps_eph_m, float),
+                (p.gps_epv_m, float),
+                (p.gps_fix_type, np.int64),
+                (p.gps_satellites, np.int64),
+            )
+        )
+        self._fractions = np.zeros(4)
+
+    @property
+    def estimate(self) -> VehicleEstimate:
+        """The newest state estimate (the estimator's)."""
+        return self.estimator.estimate
 
     # -- configuration --------------------------------------------------------------------
 
@@ -203,6 +240,9 @@ class FlightCore:
         elif self._motors is Motors.FLYING:
             if self._attitude_sp is None:
                 self.step_position()
+            if self.estimator.packed_state_view() is not None:
+                self._step_control_compiled()
+                return
             est = self.estimate
             torque, thrust = self.attitude.step(
                 self._attitude_sp, est.euler, -est.position_ned[:, 2]
@@ -219,6 +259,30 @@ class FlightCore:
         self._rotor_cmd = self.airframe.motor_command_to_speed(fractions)
         for rotor in self.failed_motors:
             self._rotor_cmd[0, rotor] = 0.0
+
+    def _step_control_compiled(self) -> None:
+        """``step_control``'s position-stack path through ``kernels.control_step``."""
+        z, _ = self.estimator.packed_state_view()
+        sp = self._attitude_sp
+        held, packed = self._attitude_sp_packed
+        if held is not sp:
+            packed = np.array([sp.roll[0], sp.pitch[0], sp.yaw[0], sp.altitude[0]], dtype=float)
+            self._attitude_sp_packed = (sp, packed)
+        pida = self.attitude.pida
+        m = self.model
+        fractions = np.empty(4)
+        rotor_cmd = np.empty((1, 4))
+        kernels.control_step(
+            z, packed, self._vertical_feed_forward(),
+            (pida.integral, pida.error_prev, pida.d1, pida.d2), pida._fresh, pida._gains,
+            pida.dt, m.weight, m.arm_length, m.yaw_moment_coefficient, self.mixer._f_max,
+            self.mixer._inv, self.airframe_params.max_rotor_speed, fractions, rotor_cmd,
+        )  # fmt: skip
+        self.thrust_fraction = fractions
+        self.collective_thrust_n = float(fractions.sum() * m.max_rotor_thrust)
+        self._rotor_cmd = rotor_cmd
+        for rotor in self.failed_motors:
+            rotor_cmd[0, rotor] = 0.0
 
     def _fly_attitude_target(self) -> tuple[np.ndarray, np.ndarray]:
         """The PIDA angle loops on ``attitude_target``; the collective thrust is the
@@ -273,6 +337,10 @@ class FlightCore:
         """One airframe step, then sensors and estimator (500 Hz)."""
         dt = self.physics_dt
         loads = self._calm_loads or self.disturbances.loads(self.time_s, dt)
+        packed = self.estimator.packed_state_view()
+        if packed is not None and not self.sensors.failures:
+            self._step_physics_compiled(loads, packed)
+            return
         v_before = self.state.velocity.copy()
         contact = self.airframe.step(self.state, self._rotor_cmd, loads)
         self.contact = bool(contact[0])
@@ -282,13 +350,48 @@ class FlightCore:
         sample = self.sensors.sample(self.time_s, self.state, accel)
         if sample.gps is not None:
             self.last_gps = sample.gps
-        self.estimate = self.estimator.update(sample)
+        self.estimator.update(sample)
+
+    def _step_physics_compiled(
+        self, loads: ExternalLoads, packed: tuple[np.ndarray, np.ndarray]
+    ) -> None:
+        """``step_physics`` through ``kernels.physics_step`` (the same draws, in order)."""
+        dt = self.physics_dt
+        sensors = self.sensors
+        sched = sensors._schedules
+        self._k += 1
+        t = self._k * dt
+        self.time_s = t
+        n_draws = kernels.draws_due(sched, float(round(t * 1e6)), self._draws)
+        noise = sensors.rng.standard_normal(n_draws) if n_draws else self._no_noise
+        z, shared = packed
+        bits = kernels.physics_step(
+            self.state.x, self._rotor_cmd, loads.wind_ned, loads.force_ned, loads.torque_body,
+            self.airframe._p, dt, t, sched, sensors._packed_biases(), self._sensor_params,
+            noise, self._draw_flags, z, shared, self._est_params, self._gps_ok, self._accel,
+            self._gps_out,
+        )  # fmt: skip
+        self.contact = bool(bits & kernels.CONTACT)
+        if bits & (kernels.IMU_DUE | kernels.BARO_DUE | kernels.GPS_DUE):
+            self.estimator.packed_updated(t)
+        if bits & kernels.GPS_DUE:
+            g = self._gps_out.copy()
+            eph, epv, fix, sats = self._gps_constants
+            self.last_gps = GpsFix(
+                lat_deg=g[0:1], lon_deg=g[1:2], alt_amsl_m=g[2:3], vel_ned=g[None, 3:6],
+                eph_m=eph, epv_m=epv, fix_type=fix, satellites_visible=sats,
+            )  # fmt: skip
 
     # -- ground truth (for logs and tests, never for control) -----------------------------
 
     @property
     def truth_position_ned(self) -> np.ndarray:
         return self.state.position[0].copy()
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def _integrate_body_rates(

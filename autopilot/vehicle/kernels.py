@@ -1,0 +1,173 @@
+"""Compiled single-vehicle steps of ``FlightCore``: the same components, without the glue.
+
+``FlightCore`` runs its physics and its usual control path through these while nothing
+needs the component objects' Python path (no sensor fault injected, the estimator
+running on its packed state). They call the components' own compiled kernels
+(``sim.airframe.rk4_step``, ``sim.sensors.sample_vehicle_into``, the estimator's
+``update_*`` and the controllers' ``pida_update`` / ``mix_into``) in the order the Python
+path calls them, so a flight is the same either way.
+
+numba's on-disk cache does not notice edits to compiled functions imported from another
+module: after changing one of those kernels, delete ``autopilot/vehicle/__pycache__``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from autopilot.control.mixer import mix_into
+from autopilot.control.pida import pida_update
+from autopilot.estimation import complementary as est
+from sim.airframe import rk4_step
+from sim.rotation import wrap_pi_scalar
+from sim.sensors import noise_offsets, sample_vehicle_into, schedule_due
+
+#: Bits of ``physics_step``'s result: ground contact after the step, then which of the
+#: IMU, magnetometer, barometer and GPS sampled.
+CONTACT, IMU_DUE, MAG_DUE, BARO_DUE, GPS_DUE = 1, 2, 4, 8, 16
+
+
+@numba.njit(cache=True)
+def draws_due(sched, t_us, draws):  # pragma: no cover - compiled
+    """Normal draws the sensors sampling at ``t_us`` (microseconds) take, schedules kept.
+
+    ``sched`` is the suite's ``(4, 4)`` schedule array (read, not advanced), ``draws`` its
+    ``draws_per_sample()``.
+    """
+    s = np.empty(4)
+    total = 0
+    for i in range(4):
+        for j in range(4):
+            s[j] = sched[i, j]
+        if schedule_due(s, t_us):
+            total += draws[i]
+    return total
+
+
+@numba.njit(cache=True)
+def physics_step(
+    x, rotor_cmd, wind, force, torque, air_params, dt, t, sched, biases, sensor_params,
+    noise, draw_flags, z, shared, est_params, gps_ok, accel, gps_out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One airframe step to time ``t`` (s), then the sensors and the estimator at ``t``.
+
+    ``FlightCore.step_physics`` for one vehicle: ``x`` (1, 17) and the estimator's packed
+    ``z``, ``shared`` and the sensor schedules ``sched`` are advanced in place; ``noise``
+    holds exactly the draws of this step's samples (``draws_due``). ``accel`` (1, 3) gets
+    the kinematic acceleration (m/s^2, NED), ``gps_out`` (6,) a GPS fix if one was due:
+    latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s). Returns the bits
+    ``CONTACT`` | ``*_DUE``.
+    """
+    k1 = np.empty(17)
+    k2 = np.empty(17)
+    k3 = np.empty(17)
+    k4 = np.empty(17)
+    tmp = np.empty(17)
+    s = x[0]
+    v0, v1, v2 = s[3], s[4], s[5]
+    contact = rk4_step(
+        s, rotor_cmd[0], wind[0], force[0], torque[0], air_params, dt, k1, k2, k3, k4, tmp
+    )
+    accel[0, 0] = (s[3] - v0) / dt
+    accel[0, 1] = (s[4] - v1) / dt
+    accel[0, 2] = (s[5] - v2) / dt
+    bits = CONTACT if contact else 0
+    due = np.zeros(4, dtype=np.bool_)
+    t_us = np.rint(t * 1e6)
+    for i in range(4):
+        due[i] = schedule_due(sched[i], t_us)
+    if not (due[0] or due[1] or due[2] or due[3]):
+        return bits
+    offsets = np.empty(7, dtype=np.int64)
+    noise_offsets(due, draw_flags, 0, offsets)
+    gyro = np.zeros(3)
+    specific = np.zeros(3)
+    mag = np.zeros(3)
+    baro = np.zeros(3)
+    geo = np.zeros(3)
+    vel = np.zeros(3)
+    r = np.empty(9)
+    sample_vehicle_into(
+        s, accel[0], biases[0], sensor_params, noise, due, offsets, 0, gyro, specific, mag,
+        baro, geo, vel, r,
+    )  # fmt: skip
+    timing = est.update_begin(shared, t, due)
+    est.update_vehicle(
+        z[0], t, due, timing, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params
+    )
+    est.update_end(z, shared, t, due, est_params)
+    if due[3]:
+        for j in range(3):
+            gps_out[j] = geo[j]
+            gps_out[3 + j] = vel[j]
+    for i in range(4):
+        if due[i]:
+            bits |= IMU_DUE << i
+    return bits
+
+
+@numba.njit(cache=True)
+def control_step(
+    z, setpoint, feed_forward, pida_state, fresh, gains, dt, weight, arm, yaw_coefficient,
+    f_max, inv, max_speed, fractions, rotor_cmd,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The PIDA loops, the yaw limit and the mixer on the packed estimate ``z`` (1, ...).
+
+    ``FlightCore.step_control`` while the position stack flies: ``setpoint`` is
+    ``[roll, pitch, yaw (rad), altitude (m above home)]``, ``feed_forward`` the extra
+    collective thrust (N). ``pida_state`` is the controller's ``integral``, ``error_prev``,
+    ``d1`` and ``d2`` arrays (each (1, 4), updated in place) and ``fresh`` its (1, 4) flags.
+    Writes the thrust fractions (4,) and the rotor speed commands (1, 4) (rad/s).
+    """
+    roll = z[0, est.PACKED_EULER]
+    pitch = z[0, est.PACKED_EULER + 1]
+    yaw = z[0, est.PACKED_EULER + 2]
+    altitude = -z[0, est.PACKED_POSITION + 2]
+    errors = (
+        setpoint[0] - roll,
+        setpoint[1] - pitch,
+        wrap_pi_scalar(setpoint[2] - yaw),
+        setpoint[3] - altitude,
+    )
+    tilt = np.cos(roll) * np.cos(pitch)
+    if tilt < 0.5:
+        tilt = 0.5
+    elif tilt > 1.0:
+        tilt = 1.0
+    hover = weight / tilt
+    u = np.empty(4)
+    state = np.empty(5)
+    integral, error_prev, d1, d2 = pida_state
+    for c in range(4):
+        state[0] = integral[0, c]
+        state[1] = error_prev[0, c]
+        state[2] = d1[0, c]
+        state[3] = d2[0, c]
+        state[4] = 1.0 if fresh[0, c] else 0.0
+        u[c] = pida_update(errors[c], state, gains[0, c], dt)
+        integral[0, c] = state[0]
+        error_prev[0, c] = errors[c]
+        d1[0, c] = state[2]
+        d2[0, c] = state[3]
+        fresh[0, c] = False
+    thrust = (hover + u[3]) + feed_forward
+    # FlightCore._yaw_last, with Python's min/max semantics.
+    per_rotor = thrust / 4.0
+    a_roll, a_pitch = abs(u[0]), abs(u[1])
+    rp = (a_pitch if a_pitch > a_roll else a_roll) / (2.0 * arm)
+    hi = f_max - per_rotor - rp
+    lo = per_rotor - rp
+    m = lo if lo < hi else hi
+    swing = m if m > 0.0 else 0.0
+    limit = 4.0 * yaw_coefficient * swing
+    if not abs(u[2]) <= limit:
+        u[2] = limit if u[2] > 0 else -limit
+    mix_into(u[:3], thrust, inv, f_max, fractions)
+    for i in range(4):
+        f = fractions[i]
+        if not f > 0.0:  # also NaN
+            f = 0.0
+        elif f > 1.0:
+            f = 1.0
+        rotor_cmd[0, i] = max_speed * np.sqrt(f)
