@@ -10,6 +10,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[all]'
+	# MAVProxy for its integration test, beside the venv: its own dependencies (OpenCV
+	# with GUI, VTK) would replace opencv-python-headless; it runs on the venv's packages.
+	$(BIN)/python -m pip install --quiet --no-deps --target $(VENV)/mavproxy \
+		MAVProxy==1.8.75 pynmeagps pyserial defusedxml
 	touch $(STAMP)
 
 demo: $(STAMP)
