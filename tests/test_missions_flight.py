@@ -152,3 +152,30 @@ def test_hold_pauses_and_mission_mode_resumes_at_the_current_item(sitl_factory):
         assert disarmed is not None
     finally:
         client.close()
+
+
+def test_armed_in_mission_mode_takes_off_and_flies_it_as_qgc_starts_one(sitl_factory):
+    """QGC's "Start Mission" on a disarmed PX4: AUTO.MISSION first, then arm."""
+    vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
+    client, home = _connect(vehicle)
+    try:
+        t = client.target
+        wp = _offset(home, 8.0, 0.0)
+        _upload(
+            client,
+            [
+                _item(t, 0, mavlink.MAV_CMD_NAV_TAKEOFF, 3, (0, 0), 5.0),
+                _item(t, 1, mavlink.MAV_CMD_NAV_WAYPOINT, 3, wp, 5.0, (0, 1.0, 0, math.nan)),
+            ],
+        )
+        assert client.set_mode(4, 4).result == mavlink.MAV_RESULT_ACCEPTED
+        ack = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        reached = client.recv("MISSION_ITEM_REACHED", 60.0, lambda m: m.seq == 1)
+        assert reached is not None
+        pos = client.recv("GLOBAL_POSITION_INT", 5.0)
+        north, _east = _flat_m(home, pos.lat, pos.lon)
+        assert abs(north - 8.0) < 1.5
+        assert pos.relative_alt * 1e-3 > 4.0
+    finally:
+        client.close()

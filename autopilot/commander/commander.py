@@ -129,7 +129,8 @@ class Commander:
                 return self._refuse(Result.DENIED, f"Arming denied: {failures[0]}")
             if not landed:
                 return self._refuse(Result.DENIED, "Arming denied: not landed")
-            if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.MISSION):
+            # AUTO.MISSION may be armed in (QGC sets the mode, then arms): it then takes off.
+            if self.mode in (FlightMode.LAND, FlightMode.RTL):
                 return self._refuse(
                     Result.DENIED, f"Arming denied: not possible in {self.mode.name} mode"
                 )
