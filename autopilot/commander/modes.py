@@ -21,6 +21,9 @@ class FlightMode(Enum):
     MISSION = (4, 4)
     RTL = (4, 5)
     LAND = (4, 6)
+    #: The vision approach (autopilot.guidance.approach), reported as PX4's
+    #: AUTO.FOLLOW_TARGET so that MAVSDK's follow_me.start() and QGC's Follow Me reach it.
+    APPROACH = (4, 8)
     ACRO = (5, 0)
     OFFBOARD = (6, 0)
     STABILIZED = (7, 0)

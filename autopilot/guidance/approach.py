@@ -12,9 +12,13 @@ States, in order:
   fix the approach ``FAILED`` (the vehicle then holds where it is).
 - ``CLOSING``: fly to the *stop point*, the point at ``safe_distance`` from the target
   horizontally and at the target's height, on the line from the vehicle to the target.
-  The relative position ``R`` = stop point - vehicle is steered by PPN (Eq 36-37, ``n``)
+  The relative position ``R`` = stop point - pursuer is steered by PPN (Eq 36-37, ``n``)
   plus the closing law of :mod:`autopilot.guidance.ppn`; the acceleration is integrated
   into the velocity command the position stack flies. The nose points at the target.
+  The pursuer is the *reference*: the position setpoint that the vehicle's position
+  loop tracks, which moves at the commanded velocity. Steering the vehicle's own
+  estimate instead would leave the vehicle's lag behind its setpoint out of the loop and
+  make it overshoot the stop point by that lag (about a metre at 3 m/s).
 - ``HOLDING``: within ``arrive_tol_m`` of the stop point and slower than
   ``arrive_speed``: announced once; guidance goes on holding the stop point, facing the
   target.
@@ -112,11 +116,21 @@ class VisionApproach:
 
     # -- stepping ---------------------------------------------------------------------------
 
-    def step(self, time_s: float, dt: float, position, velocity, yaw: float) -> ApproachCommand:
-        """One guidance step from the estimate (NED m, m/s; yaw rad)."""
+    def step(
+        self,
+        time_s: float,
+        dt: float,
+        position,
+        velocity,
+        yaw: float,
+        reference=None,
+    ) -> ApproachCommand:
+        """One guidance step from the estimate (NED m, m/s; yaw rad) and the position
+        setpoint being tracked (``reference``, NED m; the estimate if None)."""
         c = self.config
         p = np.asarray(position, float)
         v = np.asarray(velocity, float)
+        ref = p if reference is None else np.asarray(reference, float)
         seen = self._last_fix_s is not None and time_s - self._last_fix_s <= c.lost_timeout_s
         if self.state is ApproachState.FAILED:
             return self._command(np.zeros(3), None, None)
@@ -133,7 +147,7 @@ class VisionApproach:
             self._search_since = time_s
             self._enter(ApproachState.SEARCHING, "Approach: target lost, searching")
             return self._search(dt, p, yaw)
-        return self._guide(dt, p, v)
+        return self._guide(dt, p, v, ref)
 
     def _search(self, dt: float, p: np.ndarray, yaw: float) -> ApproachCommand:
         if self.target.position is not None:
@@ -148,23 +162,29 @@ class VisionApproach:
         step = self.config.law.accel_max * dt
         self._v_cmd = np.zeros(3) if speed <= step else self._v_cmd * (1.0 - step / speed)
 
-    def _guide(self, dt: float, p: np.ndarray, v: np.ndarray) -> ApproachCommand:
-        c = self.config
+    def _stop_point(self, p: np.ndarray) -> tuple[np.ndarray, float]:
+        """Stop point seen from ``p`` (NED m) and the horizontal distance to the target."""
         to_target = self.target.position - p
         horizontal = float(np.hypot(to_target[0], to_target[1]))
         if horizontal > 1e-6:
             u = np.array([to_target[0], to_target[1], 0.0]) / horizontal
         else:
             u = np.zeros(3)
-        r = to_target - c.safe_distance * u  # stop point relative to the vehicle
-        self._horizontal, self._height_error = horizontal, float(-to_target[2])
-        a = approach_acceleration(r, v, self._v_cmd, c.n, c.law)
+        return self.target.position - self.config.safe_distance * u, horizontal
+
+    def _guide(self, dt: float, p: np.ndarray, v: np.ndarray, ref: np.ndarray) -> ApproachCommand:
+        c = self.config
+        stop, _ = self._stop_point(ref)
+        a = approach_acceleration(stop - ref, self._v_cmd, self._v_cmd, c.n, c.law)
         self._v_cmd = self._v_cmd + a * dt
         self._v_cmd[2] = min(max(self._v_cmd[2], -c.z_speed_max), c.z_speed_max)
+        to_target = self.target.position - p
+        stop_here, horizontal = self._stop_point(p)
+        self._horizontal, self._height_error = horizontal, float(-to_target[2])
         yaw = math.atan2(to_target[1], to_target[0]) if horizontal > 0.3 else None
         if (
             self.state is ApproachState.CLOSING
-            and float(np.linalg.norm(r)) < c.arrive_tol_m
+            and float(np.linalg.norm(stop_here - p)) < c.arrive_tol_m
             and float(np.linalg.norm(v)) < c.arrive_speed
         ):
             self._enter(
@@ -188,3 +208,19 @@ class VisionApproach:
         return ApproachStatus(
             self.state, target, self._horizontal, self._height_error, self._last_fix_s
         )
+
+
+def config_from_params(params, safe_distance: float | None = None, n: float | None = None):
+    """An ``ApproachConfig`` from the PPN_* (and MPC_Z_VEL_MAX_DN) parameters; a finite
+    ``safe_distance`` (m) or ``n`` overrides the parameter for this approach."""
+    law = ClosingLaw(speed_max=float(params["PPN_SPEED"]), accel_max=float(params["PPN_ACC_MAX"]))
+    ok = lambda x: x is not None and math.isfinite(x) and x > 0  # noqa: E731
+    return ApproachConfig(
+        n=float(n) if ok(n) else float(params["PPN_N"]),
+        safe_distance=float(safe_distance) if ok(safe_distance) else float(params["PPN_SAFE_DIST"]),
+        law=law,
+        search_timeout_s=float(params["PPN_SEARCH_T"]),
+        lost_timeout_s=float(params["PPN_LOST_T"]),
+        scan_rate=math.radians(float(params["PPN_SCAN_RATE"])),
+        z_speed_max=float(params["MPC_Z_VEL_MAX_DN"]),
+    )

@@ -53,11 +53,15 @@ class ClosingLaw:
     profile allows before the stop; ``gain_pos`` (1/s) the slope of the profile near the
     stop (speed = gain_pos * distance); ``gain_vel`` (1/s) how fast the commanded velocity
     follows the profile; ``accel_max`` (m/s^2) the limit on the total command.
+
+    The defaults are gentle on purpose: the position loop lags its setpoint by about half
+    a second, and a steeper profile near the stop (gain_pos 1/s) let the vehicle overrun
+    the stop point by 0.5 m, inside the safe distance.
     """
 
     speed_max: float = 3.0
-    brake_accel: float = 1.5
-    gain_pos: float = 1.0
+    brake_accel: float = 1.0
+    gain_pos: float = 0.5
     gain_vel: float = 2.0
     accel_max: float = 4.0
 

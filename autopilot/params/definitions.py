@@ -231,9 +231,27 @@ def _vehicle_definitions() -> list[ParamDef]:
     ]
 
 
+def _guidance_definitions() -> list[ParamDef]:
+    """The vision approach (autopilot.guidance.approach): PPN and the safe distance."""
+    return [
+        ParamDef("PPN_N", 1.0, 0.0, 10.0, "PPN navigation constant N (Eq 36)", "-"),
+        ParamDef("PPN_SAFE_DIST", 2.0, 0.5, 20.0, "Approach: distance held from the target", "m"),
+        ParamDef("PPN_SPEED", 3.0, 0.5, 10.0, "Approach: closing speed", "m/s"),
+        ParamDef("PPN_ACC_MAX", 4.0, 0.5, 10.0, "Approach: acceleration command limit", "m/s^2"),
+        ParamDef("PPN_SEARCH_T", 20.0, 1.0, 300.0, "Approach: yaw scan before giving up", "s"),
+        ParamDef("PPN_LOST_T", 1.0, 0.1, 10.0, "Approach: target unseen this long is lost", "s"),
+        ParamDef("PPN_SCAN_RATE", 30.0, 5.0, 90.0, "Approach: yaw rate of the scan", "deg/s"),
+    ]
+
+
 def all_definitions() -> list[ParamDef]:
     """The full list, in the order the vehicle reports it."""
-    return _pida_definitions() + _position_definitions() + _vehicle_definitions()
+    return (
+        _pida_definitions()
+        + _position_definitions()
+        + _vehicle_definitions()
+        + _guidance_definitions()
+    )
 
 
 def default_registry() -> ParamRegistry:

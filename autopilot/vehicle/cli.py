@@ -1,7 +1,7 @@
 """``pida-sitl``: run one simulated vehicle that MAVLink clients fly like a PX4 SITL.
 
     pida-sitl [--instance N] [--speed-factor F] [--home LAT,LON,ALT] [--seed S]
-              [--log-dir DIR] [--params FILE | --ephemeral-params]
+              [--log-dir DIR] [--params FILE | --ephemeral-params] [--world NAME]
 
 Instance N binds UDP 14580+N (API link, sending to 14540+N) and 18570+N (GCS link, sending
 to 14550), with MAVLink system id N+1. One line on stdout says when it is ready; SIGINT or
@@ -12,6 +12,11 @@ Parameters persist as PX4 SITL's do: read at start from the instance's parameter
 (``--params FILE``, or ``autopilot.params.persistence.default_param_file(N)``) and written
 back atomically after every change; ``--ephemeral-params`` starts from the defaults and
 saves nothing.
+
+``--world NAME`` (``paper-room``, ``office``, ``empty-room``) puts the vehicle in that
+simulated room with a stereo camera and target perception (loaded at start, a few seconds),
+so that it can fly the vision approach (mode APPROACH; see the README's *Approach*). The
+vehicle starts on the floor below the world's start point.
 """
 
 from __future__ import annotations
@@ -89,6 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--ephemeral-params", action="store_true", help="start from defaults, save nothing"
     )
     p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to first")
+    p.add_argument(
+        "--world",
+        default=None,
+        choices=("paper-room", "office", "empty-room"),
+        help="fly in this simulated room with a stereo camera and perception (loads torch)",
+    )
     return p
 
 
@@ -110,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             params_file=None
             if args.ephemeral_params
             else (args.params or default_param_file(args.instance)),
+            world=args.world,
         )
     except ParamError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")

@@ -5,6 +5,11 @@ links (raising ``OSError`` if a port is taken), sends the first heartbeats, then
 the simulation, paced to ``speed_factor``, until ``stop()``. With a ``params_file`` the
 parameters are read from it at start and written back after every change a client makes
 (``autopilot.params.persistence``).
+
+With a ``world`` (a name of ``sim.world.NAMED_WORLDS``) the vehicle carries the stereo
+camera and perception (``autopilot.vehicle.vision_task``), run at its own rate after the
+physics step, and can fly the vision approach; without one, nothing of the vision stack
+(nor torch) is loaded.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ class SitlProcess:
         log_dir: Path | None = None,
         remote_host: str = "127.0.0.1",
         params_file: Path | None = None,
+        world: str | None = None,
     ) -> None:
         self.instance = instance
         params = vehicle_registry()
@@ -48,8 +54,16 @@ class SitlProcess:
         self.vehicle = Vehicle(origin=home, seed=seed, params=params)
         self.unix_start_s = time.time()
         self.tlog: TlogWriter | None = None
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
+        self.vision = None
+        if world is not None:
+            from autopilot.vehicle.vision_task import VisionTask
+
+            vision_log = None
+            if log_dir is not None:
+                vision_log = Path(log_dir) / f"{stamp}-instance{instance}-vision.npz"
+            self.vision = VisionTask(self.vehicle, world, seed=seed, log_path=vision_log)
         if log_dir is not None:
-            stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
             self.tlog = TlogWriter(
                 Path(log_dir) / f"{stamp}-instance{instance}.tlog",
                 lambda: self.unix_start_s + self.vehicle.time_s,
@@ -72,6 +86,10 @@ class SitlProcess:
         self.scheduler.every("navigation", POSITION_HZ, v.navigation_tick)
         self.scheduler.every("control", CONTROL_HZ, v.control_tick)
         self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick)
+        if self.vision is not None:
+            from autopilot.vehicle.vision_task import RATE_HZ
+
+            self.scheduler.every("camera", RATE_HZ, self.vision.tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
 
     def _param_changed(self, name: str) -> None:
@@ -118,6 +136,9 @@ class SitlProcess:
 
     def close(self) -> None:
         self.endpoint.close()
+        if self.vision is not None:
+            self.vision.close()
+            self.vision = None
         if self.tlog is not None:
             self.tlog.close()
             self.tlog = None

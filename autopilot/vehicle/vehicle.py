@@ -41,10 +41,12 @@ from autopilot.commander.failsafe import (
 from autopilot.commander.geofence import BreachType, Geofence, check_breach
 from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.modes import FlightMode
+from autopilot.guidance.approach import ApproachState
 from autopilot.navigator.mission import MissionExecutor, MissionStore
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamRegistry
+from autopilot.vehicle.approach_mode import ApproachMode
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
@@ -149,6 +151,8 @@ class Vehicle:
         self.land_detector = LandDetector()
         self.missions = MissionStore()
         self.mission = MissionExecutor(self.missions, self.params, say=self.commander.say)
+        #: The vision approach (mode APPROACH); it needs a camera task (pida-sitl --world).
+        self.approach = ApproachMode(self.params)
         self.home: GeoPoint | None = None
         self.home_ned = np.zeros(3)
         #: Incremented whenever home changes, so telemetry can re-send HOME_POSITION.
@@ -345,6 +349,10 @@ class Vehicle:
             self.mission.update(self.time_s, nav, pos, self.home, self.home_ned, self.origin, self)
         elif self.mission.engaged and self.commander.mode is not FlightMode.MISSION:
             self.mission.pause()  # left AUTO.MISSION other than by a mode command (failsafe)
+        if self.commander.armed and self.commander.mode is FlightMode.APPROACH:
+            self._follow_approach(pos)
+        elif self.approach.active:
+            self.approach.stop()
         self.commander.update(dt, landed, taking_off=nav.phase is Phase.TAKEOFF)
         if not self.commander.armed:
             core.motors = Motors.OFF
@@ -515,6 +523,49 @@ class Vehicle:
                 euler[2] = float(core.estimate.euler[0, 2])
             core.attitude_target = AttitudeTarget(euler, thrust)
 
+    # -- vision approach ------------------------------------------------------------------
+
+    def start_approach(self, safe_distance: float | None = None, n: float | None = None) -> Outcome:
+        """Enter APPROACH: fly to ``safe_distance`` (m; PPN_SAFE_DIST if None) from the
+        target the camera sees, by PPN with constant ``n`` (PPN_N if None)."""
+        if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
+            return self.commander._refuse(Result.DENIED, "Approach denied: not flying")
+        if not self.approach.camera:
+            return self.commander._refuse(
+                Result.DENIED, "Approach denied: no camera (start pida-sitl with --world)"
+            )
+        outcome = self.commander.check_mode(FlightMode.APPROACH, self.health())
+        if not outcome.accepted:
+            return outcome
+        if self.commander.mode is FlightMode.APPROACH and self.approach.active:
+            return ACCEPTED  # a retransmission, or already under way
+        self._failsafe_action = None
+        if self.commander.mode is FlightMode.MISSION:
+            self.mission.pause()
+        self.approach.start(self.time_s, self.core.estimate.velocity_ned[0], safe_distance, n)
+        self.commander.set_mode(FlightMode.APPROACH)
+        self.commander.say(Severity.INFO, "Approach: started, searching for the target")
+        return ACCEPTED
+
+    def _follow_approach(self, pos: np.ndarray) -> None:
+        nav = self.navigator
+        if nav.phase is Phase.GROUND or not self.approach.active:
+            return
+        cmd = self.approach.step(
+            self.time_s, self.core.position_dt, self.core.estimate, nav.setpoint.position_ned
+        )
+        for text in cmd.events:
+            bad = cmd.state is ApproachState.FAILED or "lost" in text
+            self.commander.say(Severity.WARNING if bad else Severity.INFO, text)
+        if cmd.state is ApproachState.FAILED:
+            self.approach.stop()
+            self._enter(FlightMode.HOLD)
+            return
+        nav.offboard(pos, None, cmd.velocity_ned, cmd.yaw)
+        if cmd.yaw_rate is not None:
+            step = cmd.yaw_rate * self.core.position_dt
+            nav.yaw_target = float((nav.setpoint.yaw + step + math.pi) % (2 * math.pi) - math.pi)
+
     # -- manual input ---------------------------------------------------------------------
 
     def manual_input(self, sticks: ManualInput) -> None:
@@ -609,6 +660,8 @@ class Vehicle:
         return self.commander.disarm(self.land_detector.landed, force)
 
     def set_mode(self, mode: FlightMode) -> Outcome:
+        if mode is FlightMode.APPROACH:
+            return self.start_approach()
         sp = self._offboard
         outcome = self.commander.check_mode(
             mode,

@@ -1,0 +1,107 @@
+"""The vehicle side of the vision approach (flight mode APPROACH, PX4's AUTO.FOLLOW_TARGET).
+
+``ApproachMode`` sits between three parts: the camera task that hands it perception's
+measurements (``observe``), the navigator that flies its velocity and heading commands
+(``fly``, at the navigation rate), and the MAVLink layer that reports the latest target
+fix (``report``, streamed as LANDING_TARGET). It owns one
+:class:`autopilot.guidance.approach.VisionApproach` per engagement.
+
+Frames: local NED about the estimator's origin, metres; perception computes the target
+from the *estimated* pose, so guidance never sees ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.guidance.approach import (
+    ApproachCommand,
+    ApproachState,
+    VisionApproach,
+    config_from_params,
+)
+
+#: A target fix older than this (s) is no longer reported.
+REPORT_MAX_AGE_S = 0.5
+
+
+@dataclass(frozen=True)
+class TargetReport:
+    """The latest visible fix, as LANDING_TARGET carries it: target position (NED m), range
+    (m), direction off the optical axis ``angle_x``/``angle_y`` and box size (rad)."""
+
+    time_s: float
+    position_ned: np.ndarray
+    range_m: float
+    angle_x: float
+    angle_y: float
+    size_x: float
+    size_y: float
+
+
+class ApproachMode:
+    """See the module docstring; ``camera`` is False until a camera task is attached."""
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self.camera = False
+        self.approach: VisionApproach | None = None
+        self.report: TargetReport | None = None
+        self._intrinsics = None
+
+    @property
+    def active(self) -> bool:
+        return self.approach is not None
+
+    def attach_camera(self, intrinsics) -> None:
+        """A camera task feeds this vehicle; ``intrinsics`` (fu, fv, cu, cv) in px."""
+        self.camera = True
+        self._intrinsics = intrinsics
+
+    def start(self, time_s: float, velocity_ned, safe_distance=None, n=None) -> None:
+        config = config_from_params(self.params, safe_distance, n)
+        self.approach = VisionApproach(config, time_s, velocity_ned)
+
+    def stop(self) -> None:
+        self.approach = None
+
+    def observe(self, measurement) -> None:
+        """A perception ``TargetMeasurement``; only visible, localised fixes count."""
+        m = measurement
+        if not m.visible or m.position_ned is None:
+            return
+        if self.approach is not None:
+            self.approach.observe(m.time_s, m.position_ned, m.covariance_ned)
+        fu, fv, cu, cv = self._intrinsics
+        x1, y1, x2, y2 = (float(v) for v in m.box)
+        self.report = TargetReport(
+            m.time_s,
+            np.array(m.position_ned, float),
+            float(m.range_m),
+            math.atan(((x1 + x2) / 2 - cu) / fu),
+            math.atan(((y1 + y2) / 2 - cv) / fv),
+            (x2 - x1) / fu,
+            (y2 - y1) / fv,
+        )
+
+    def fresh_report(self, time_s: float) -> TargetReport | None:
+        r = self.report
+        return r if r is not None and time_s - r.time_s <= REPORT_MAX_AGE_S else None
+
+    def step(self, time_s: float, dt: float, estimate, reference) -> ApproachCommand:
+        """One guidance step; ``reference`` is the position setpoint flown (NED m)."""
+        return self.approach.step(
+            time_s,
+            dt,
+            estimate.position_ned[0],
+            estimate.velocity_ned[0],
+            float(estimate.euler[0, 2]),
+            reference,
+        )
+
+    @property
+    def state(self) -> ApproachState | None:
+        return None if self.approach is None else self.approach.state

@@ -1,0 +1,165 @@
+"""The camera and perception task of a vehicle flying in a simulated world (``--world``).
+
+At ``RATE_HZ`` of simulated time, while the vision approach is engaged, it renders the
+stereo pair at the airframe's *true* pose (the camera is a sensor, like the IMU), hands
+the frame to perception together with the *estimated* pose, and gives the measurement to
+``vehicle.approach``. Nothing runs while the approach is not engaged, so a vehicle in a
+world flies as fast as one without until it is asked to approach.
+
+World and vehicle frames: the vehicle's local NED origin is the point on the floor below
+the world's ``drone_start``; world NED = vehicle NED + ``offset`` (the start's north and
+east, 0 down). The vehicle takes off from the floor, so the paper's start at 5 m is
+reached by a takeoff to 5 m.
+
+torch (through perception's detector) is imported here, when the task is built: a
+vehicle without ``--world`` never loads it.
+
+With ``log_path`` every frame's measurement and ground truth, and a snapshot of the left
+image, depth and boxes every ``SNAPSHOT_EVERY_S``, are written there (``.npz``) at close.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: Frame rate of the camera task (Hz of simulated time; must divide the 500 Hz physics).
+RATE_HZ = 10.0
+#: The camera looks this far below the nose (rad): the paper's start, 5 m up and 7 m
+#: from the target, sees the face 24 deg below the horizon, beyond a level camera's
+#: 23 deg half field of view; at the stop point the face is then 11 deg above centre.
+CAMERA_TILT_RAD = -0.2
+SNAPSHOT_EVERY_S = 0.5
+
+
+def approach_rig():
+    """The stereo rig flown in approaches: the default rig tilted down by CAMERA_TILT_RAD."""
+    from sim.camera import StereoRig
+
+    return StereoRig(tilt_rad=CAMERA_TILT_RAD, rate_hz=RATE_HZ)
+
+
+class VisionTask:
+    """Renders, perceives and reports (see the module docstring)."""
+
+    def __init__(self, vehicle, world_name: str, seed: int = 0, log_path: Path | None = None):
+        from autopilot.vision.models import load_detector
+        from sim.camera import StereoCamera
+        from sim.world import named_world
+
+        self.vehicle = vehicle
+        self.world = named_world(world_name)
+        self.rig = approach_rig()
+        self.camera = StereoCamera(self.world, self.rig, seed=seed)
+        start = self.world.drone_start
+        self.offset = np.array([start[0], start[1], 0.0])
+        self._detector = load_detector()
+        self._perception = None
+        self._engaged = None  # the VisionApproach the perception belongs to
+        k = self.rig.intrinsics
+        vehicle.approach.attach_camera((k.fu, k.fv, k.cu, k.cv))
+        self.log_path = Path(log_path) if log_path is not None else None
+        self._rows: list[np.ndarray] = []
+        self._snapshots: list[dict] = []
+        self._next_snapshot_s = 0.0
+        self.frames = 0
+
+    @property
+    def target_ned(self) -> np.ndarray:
+        """Ground truth target (face centre) in the vehicle's local NED frame, m."""
+        return self.world.target_face_center - self.offset
+
+    def tick(self) -> None:
+        from autopilot.vision.perception import TargetPerception
+
+        v = self.vehicle
+        engaged = v.approach.approach
+        if engaged is None:
+            return
+        if engaged is not self._engaged:
+            # A fresh tracker for every approach; the detector's weights are kept.
+            self._perception = TargetPerception.from_rig(self.rig, detector=self._detector)
+            self._engaged = engaged
+        state = v.core.state
+        truth = state.position[0] + self.offset
+        frame = self.camera.render(
+            truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy()
+        )
+        est = v.core.estimate
+        m = self._perception.update(
+            frame, position_ned=est.position_ned[0], quaternion=est.quaternion[0]
+        )
+        v.approach.observe(m)
+        self.frames += 1
+        if self.log_path is not None:
+            self._log(frame, m, truth - self.offset, est.position_ned[0])
+
+    def _log(self, frame, m, truth_ned: np.ndarray, est_ned: np.ndarray) -> None:
+        nan3 = np.full(3, np.nan)
+        box = m.box if m.box is not None else np.full(4, np.nan)
+        true_box = frame.target_box if frame.target_box is not None else np.full(4, np.nan)
+        fix = m.position_ned if m.position_ned is not None else nan3
+        self._rows.append(
+            np.concatenate(
+                [[frame.time_s, float(m.visible)], fix, truth_ned, est_ned, box, true_box]
+            )
+        )
+        if frame.time_s >= self._next_snapshot_s:
+            self._next_snapshot_s = frame.time_s + SNAPSHOT_EVERY_S
+            self._snapshots.append(
+                {
+                    "time_s": frame.time_s,
+                    "left": frame.left,
+                    "depth": frame.depth.astype(np.float16),
+                    "box": box,
+                    "true_box": true_box,
+                    "range_m": m.range_m if m.range_m is not None else np.nan,
+                    "source": m.source,
+                }
+            )
+
+    def close(self) -> None:
+        """Write the log (if asked for)."""
+        if self.log_path is None or not self._rows:
+            return
+        snaps = self._snapshots
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            self.log_path,
+            columns=np.array(LOG_COLUMNS),
+            rows=np.stack(self._rows),
+            target_ned=self.target_ned,
+            snapshot_time_s=np.array([s["time_s"] for s in snaps]),
+            snapshot_left=np.stack([s["left"] for s in snaps]),
+            snapshot_depth=np.stack([s["depth"] for s in snaps]),
+            snapshot_box=np.stack([s["box"] for s in snaps]),
+            snapshot_true_box=np.stack([s["true_box"] for s in snaps]),
+            snapshot_range_m=np.array([s["range_m"] for s in snaps]),
+            snapshot_source=np.array([s["source"] for s in snaps]),
+        )
+
+
+#: Columns of the ``rows`` array in the log: time (s), visible (0/1), the fix (NED m, NaN
+#: when none), true vehicle position and estimate (NED m), detected and true box (px).
+LOG_COLUMNS = (
+    "time_s",
+    "visible",
+    "fix_n",
+    "fix_e",
+    "fix_d",
+    "true_n",
+    "true_e",
+    "true_d",
+    "est_n",
+    "est_e",
+    "est_d",
+    "box_x1",
+    "box_y1",
+    "box_x2",
+    "box_y2",
+    "true_box_x1",
+    "true_box_y1",
+    "true_box_x2",
+    "true_box_y2",
+)
