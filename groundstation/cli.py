@@ -13,6 +13,8 @@
     param save FILE [--format mavproxy|qgc] | param load FILE   (both formats load)
     mission upload|download FILE.plan | mission start [--wait] | mission pause|clear
                                   QGroundControl plans (see groundstation/mission_cli.py)
+    approach start [--distance M] [--n N] [--wait] | approach stop | approach watch
+                                  the vision approach (see groundstation/approach_cli.py)
 
 By default it talks to the GCS link of instance N (it sends to UDP 18570+N, so the
 vehicle learns it as a peer and a QGC on 14550 keeps working). Refusals print the
@@ -28,7 +30,7 @@ import struct
 import sys
 import time
 
-from groundstation import mission_cli
+from groundstation import approach_cli, mission_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
     float_as_int,
@@ -51,6 +53,7 @@ MODES = {
     "mission": (4, 4),
     "rtl": (4, 5),
     "land": (4, 6),
+    "approach": (4, 8),
 }
 MODE_NAMES = {
     (1, 0): "Manual",
@@ -62,6 +65,7 @@ MODE_NAMES = {
     (4, 4): "Mission",
     (4, 5): "Return",
     (4, 6): "Land",
+    (4, 8): "Approach",
     (6, 0): "Offboard",
     (7, 0): "Stabilized",
 }
@@ -377,6 +381,13 @@ def cmd_mission(client: MavlinkClient, args) -> None:
         raise GcsError(str(exc), exc.code) from None
 
 
+def cmd_approach(client: MavlinkClient, args) -> None:
+    try:
+        approach_cli.run(client, args)
+    except approach_cli.ApproachCommandError as exc:
+        raise GcsError(str(exc), exc.code) from None
+
+
 # -- entry point -------------------------------------------------------------------------------
 
 
@@ -422,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("mission")
     mission_cli.add_arguments(s)
     s.set_defaults(fn=cmd_mission)
+    s = sub.add_parser("approach")
+    approach_cli.add_arguments(s)
+    s.set_defaults(fn=cmd_approach)
     return p
 
 

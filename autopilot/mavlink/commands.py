@@ -23,6 +23,10 @@ from autopilot.commander.modes import FlightMode
 
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming or disarming.
 FORCE_MAGIC = 21196
+#: The project's command (MAVLink's user range) for the vision approach: param1 1 starts
+#: it (mode APPROACH), 0 stops it (Hold); param2 the safe distance (m) and param3 the PPN
+#: constant N for this approach (NaN or 0: PPN_SAFE_DIST, PPN_N).
+PIDA_CMD_APPROACH = 31010
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,7 @@ class CommandService:
             mavlink.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             mavlink.MAV_CMD_MISSION_START: self._mission_start,
             mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
+            PIDA_CMD_APPROACH: self._approach,
         }
 
     def execute(self, cmd: Command, link) -> tuple[int, FollowUp]:
@@ -124,6 +129,16 @@ class CommandService:
         if _finite(alt) and cmd.relative_alt:
             alt += self.endpoint.home_alt_amsl()
         return self._result(self.vehicle.takeoff(alt if _finite(alt) else None))
+
+    def _approach(self, cmd: Command, _link):
+        start, distance, n = cmd.params[0], cmd.params[1], cmd.params[2]
+        if start == 1.0:
+            return self._result(self.vehicle.start_approach(distance, n))
+        if start == 0.0:
+            if self.vehicle.mode is not FlightMode.APPROACH:
+                return mavlink.MAV_RESULT_ACCEPTED, None
+            return self._result(self.vehicle.set_mode(FlightMode.HOLD))
+        return mavlink.MAV_RESULT_DENIED, None
 
     def _land(self, _cmd: Command, _link):
         return self._result(self.vehicle.land())

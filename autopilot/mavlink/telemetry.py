@@ -316,6 +316,31 @@ def autopilot_version(mav: mavlink.MAVLink, sysid: int) -> mavlink.MAVLink_messa
     )
 
 
+def landing_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """The vision approach's latest target fix (None without a fresh one): direction off
+    the camera axis and box size (rad), range (m), and the target in local NED (m)."""
+    r = v.approach.fresh_report(v.time_s)
+    if r is None:
+        return None
+    x, y, z = (float(c) for c in r.position_ned)
+    return mav.landing_target_encode(
+        int(r.time_s * 1e6),
+        0,
+        mavlink.MAV_FRAME_LOCAL_NED,
+        r.angle_x,
+        r.angle_y,
+        r.range_m,
+        r.size_x,
+        r.size_y,
+        x,
+        y,
+        z,
+        [1.0, 0.0, 0.0, 0.0],
+        mavlink.LANDING_TARGET_TYPE_VISION_OTHER,
+        1,
+    )
+
+
 # -- streams ---------------------------------------------------------------------------------
 
 Builder = Callable[[mavlink.MAVLink, Vehicle], "mavlink.MAVLink_message | None"]
@@ -337,6 +362,7 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: ("HIL_STATE_QUATERNION", hil_state_quaternion),
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", mission_current),
     mavlink.MAVLINK_MSG_ID_FENCE_STATUS: ("FENCE_STATUS", fence_status),
+    mavlink.MAVLINK_MSG_ID_LANDING_TARGET: ("LANDING_TARGET", landing_target),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.
@@ -355,6 +381,7 @@ ONBOARD_RATES = {
     "ALTITUDE": 10.0,
     "SYSTEM_TIME": 1.0,
     "MISSION_CURRENT": 1.0,
+    "LANDING_TARGET": 10.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,
@@ -371,6 +398,7 @@ NORMAL_RATES = {
     "ALTITUDE": 1.0,
     "SYSTEM_TIME": 1.0,
     "MISSION_CURRENT": 1.0,
+    "LANDING_TARGET": 10.0,
 }
 
 NAME_TO_ID = {name: msg_id for msg_id, (name, _) in STREAMABLE.items()}
