@@ -3,9 +3,9 @@
 :func:`sample_views` draws camera poses in a world that look at, past or away from the
 target: distance 1.2-11 m from the face, the face anywhere in (or sometimes out of) the
 image, small roll and pitch as a flying airframe has; the stereo set comes closer and
-looks away more often, so that near surfaces (large disparities) are not rare. :func:`render_set` renders ``n``
-stereo frames over ``n / views_per_world`` random worlds (:func:`sim.world.random_world`)
-from one seed, so a seed names a data set exactly.
+looks away more often, so that near surfaces (large disparities) are not rare.
+:func:`render_set` renders ``n`` stereo frames over ``n / views_per_world`` random worlds
+(:func:`sim.world.random_world`) from one seed, so a seed names a data set exactly.
 """
 
 from __future__ import annotations

@@ -6,14 +6,15 @@ Following Chang and Chen's PSMNet (cited in Sec. VII), scaled down for a CPU:
    dilated convolutions, then spatial pyramid pooling (average pools over 1/2, 1/4 and
    1/8 of the feature map, each reduced by a 1x1 convolution and upsampled) fused with
    the dilated features.
-2. Concatenation cost volume ``(B, D/4, 2C, H/4, W/4)``: left features beside right
-   features shifted by each disparity.
+2. Cost volume ``(B, D/4, 2C + G, H/4, W/4)``: left features beside right features
+   shifted by each disparity (PSMNet's concatenation), plus their group-wise
+   correlation in ``G`` groups (as in GwcNet): without it the concatenation volume
+   needs far longer training than a CPU affords before it learns to match.
 3. 3-D convolutional aggregation (3x3x3 blocks, see
    :class:`Conv3dAs2d`) to one matching cost per disparity.
-4. The cost upsampled along disparity to ``D`` levels, soft-argmin
-   ``d = sum_k k softmax(-cost)_k`` at 1/4 resolution, and the disparity map upsampled
-   bilinearly to the input size (PSMNet upsamples the cost volume to full resolution,
-   which is too costly for this CPU).
+4. Soft-argmin at 1/4 resolution, ``d = 4 sum_k k softmax(-cost)_k`` over the feature
+   shifts ``k``, and the disparity map upsampled bilinearly to the input size (PSMNet
+   upsamples the cost volume to full resolution, which is too costly for this CPU).
 
 Input: RGB uint8 pairs, rectified, any size (padded to a multiple of 16); output: the
 left image's disparity in pixels. ``max_disparity`` can differ at inference from the one
@@ -35,6 +36,7 @@ class StereoConfig:
     max_disparity: int = 48
     channels: int = 16
     feature_channels: int = 8
+    correlation_groups: int = 4
     volume_channels: int = 8
 
     def to_dict(self) -> dict:
@@ -94,7 +96,10 @@ class SppFeatures(nn.Module):
     def __init__(self, c: StereoConfig):
         super().__init__()
         ch = c.channels
-        self.stem = nn.Sequential(_bn_conv(3, ch, 2), _bn_conv(ch, ch, 2))
+        # Full- and half-resolution layers before 1/4: matching needs the fine texture.
+        self.stem = nn.Sequential(
+            _bn_conv(3, ch), _bn_conv(ch, ch, 2), _bn_conv(ch, ch), _bn_conv(ch, ch, 2)
+        )
         self.dilated = nn.Sequential(_Residual2d(ch, 1), _Residual2d(ch, 2), _Residual2d(ch, 4))
         self.branches = nn.ModuleList(
             [nn.Sequential(nn.Conv2d(ch, ch // 2, 1, bias=False), nn.ReLU()) for _ in range(3)]
@@ -123,7 +128,7 @@ class StereoNet(nn.Module):
         self.features = SppFeatures(c)
         v = c.volume_channels
         self.aggregate = nn.Sequential(
-            Conv3dAs2d(2 * c.feature_channels, v),
+            Conv3dAs2d(2 * c.feature_channels + c.correlation_groups, v),
             Conv3dAs2d(v, v),
             Conv3dAs2d(v, v),
         )
@@ -137,16 +142,18 @@ class StereoNet(nn.Module):
         fl = self.features((left - self.mean) / self.std)
         fr = self.features((right - self.mean) / self.std)
         b, c, h, w = fl.shape
-        volume = fl.new_zeros(b, d4, 2 * c, h, w)
+        g = self.config.correlation_groups
+        volume = fl.new_zeros(b, d4, 2 * c + g, h, w)
         for d in range(d4):
-            volume[:, d, :c, :, d:] = fl[:, :, :, d:]
-            volume[:, d, c:, :, d:] = fr[:, :, :, : w - d] if d else fr
-        cost = self.cost(self.aggregate(volume))[:, None, :, 0]
-        # Upsample the cost along disparity at 1/4 resolution, regress, then upsample the
-        # disparity map: the full-resolution cost volume of PSMNet costs too much here.
-        cost = F.interpolate(cost, (4 * d4, h, w), mode="trilinear", align_corners=False)[:, 0]
+            left_d, right_d = fl[:, :, :, d:], fr[:, :, :, : w - d]
+            volume[:, d, :c, :, d:] = left_d
+            volume[:, d, c : 2 * c, :, d:] = right_d
+            corr = (left_d * right_d).reshape(b, g, c // g, h, w - d).mean(2)
+            volume[:, d, 2 * c :, :, d:] = corr
+        cost = self.cost(self.aggregate(volume))[:, :, 0]
         prob = F.softmax(-cost, dim=1)
-        disp = torch.arange(4 * d4, dtype=prob.dtype, device=prob.device).view(1, -1, 1, 1)
+        # Feature shift k is a disparity of 4k input pixels.
+        disp = 4.0 * torch.arange(d4, dtype=prob.dtype, device=prob.device).view(1, -1, 1, 1)
         quarter = (prob * disp).sum(1, keepdim=True)
         full = F.interpolate(quarter, left.shape[2:], mode="bilinear", align_corners=False)
         return full[:, 0]

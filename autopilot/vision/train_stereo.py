@@ -28,6 +28,8 @@ from sim.camera import StereoCamera, StereoRig
 from sim.world import random_world
 
 DEPTHS_M = (2.0, 5.0, 10.0)
+# Training views: closer and more often looking past the target than the detector's.
+NEAR = {"distance_range": (0.8, 7.0), "look_away": 0.35}
 
 
 @dataclass(frozen=True)
@@ -35,10 +37,10 @@ class StereoTraining:
     n_train: int = 480
     n_eval: int = 40
     n_depth: int = 12
-    steps: int = 500
+    steps: int = 1500
     batch: int = 4
     crop: tuple[int, int] = (160, 64)
-    lr: float = 2e-3
+    lr: float = 1e-3
     seed: int = 2
     threads: int = 2
 
@@ -82,7 +84,8 @@ def evaluate_stereo(model: StereoNet, data: RenderedSet) -> dict[str, dict[str, 
             # Columns left of the disparity see nothing in the right image: no method can.
             valid &= np.arange(truth.shape[1])[None, :] >= truth
             errs.append(disparity_errors(pred, truth, valid))
-        results[name] = {k: float(np.mean([e[k] for e in errs])) for k in errs[0]}
+        # A frame without a single known pixel has no EPE; its bad-2 % counts it.
+        results[name] = {k: float(np.nanmean([e[k] for e in errs])) for k in errs[0]}
         results[name]["ms_per_frame"] = 1e3 * t_total / len(data.left)
     return results
 
@@ -134,7 +137,7 @@ def train_stereo(
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     with tqdm(total=cfg.n_train, desc="render train pairs", disable=not progress) as bar:
-        train = render_set(cfg.n_train, cfg.seed, stereo=True, progress=bar)
+        train = render_set(cfg.n_train, cfg.seed, stereo=True, progress=bar, **NEAR)
     model = StereoNet(StereoConfig())
     dmax = model.config.max_disparity
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
@@ -145,7 +148,9 @@ def train_stereo(
     for _ in bar:
         left, right, truth = _batch(train, rng, cfg)
         pred = model(left, right)
-        mask = (truth > 0) & (truth < dmax)
+        # Pixels whose match lies left of the crop cannot be matched: not in the loss.
+        cols = torch.arange(truth.shape[2])[None, None, :]
+        mask = (truth > 0) & (truth < dmax) & (cols >= truth)
         loss = F.smooth_l1_loss(pred[mask], truth[mask]) if mask.any() else pred.sum() * 0
         opt.zero_grad()
         loss.backward()
