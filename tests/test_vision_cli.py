@@ -59,7 +59,10 @@ def test_depth_writes_disparity_of_the_left_image(pair, tmp_path, method):
     assert cli.main([*args, "--method", method, "--max-disparity", "40"]) == 0
     disp = np.load(dest)
     assert disp.shape == truth.shape and disp.dtype == np.float32
-    assert np.isnan(disp[:, :5]).all()  # no match in the right image there
+    cols = np.arange(disp.shape[1])[None, :]
+    # No disparity that would put the match outside the right image.
+    assert not (np.isfinite(disp) & (cols < disp - 0.5)).any()
+    assert np.isnan(disp[truth > 2][cols.repeat(len(truth), 0)[truth > 2] == 0]).all()
     known = np.isfinite(disp) & (truth > 0) & (truth < 40)
     assert known.mean() > 0.5
     assert np.median(np.abs(disp[known] - truth[known])) < 1.0
