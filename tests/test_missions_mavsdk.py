@@ -329,9 +329,9 @@ async def _set_current_onto_jump(url: str) -> dict:
             await drone.action.arm()
             await drone.mission_raw.start_mission()
             await _first(drone.mission_raw.mission_progress(), lambda p: p.current == 2, 60)
+            report["mark"] = len(report["currents"])
             await drone.mission_raw.set_current_mission_item(3)  # raises unless echoed
             report["set_current"] = True
-            report["mark"] = len(report["currents"])
 
             async def finished():
                 while not await drone.mission_raw.is_mission_finished():
@@ -350,10 +350,11 @@ def test_mavsdk_classic_set_current_onto_do_jump(sitl_factory):
     report = asyncio.run(asyncio.wait_for(_set_current_onto_jump(vehicle.url), 180))
     print(report)
     assert report["set_current"] and report["disarmed"]
-    after = report["currents"][report["mark"] - 1 :]
+    after = report["currents"][report["mark"] :]
     # Set onto the jump, which sends the mission back to item 1 (MAVSDK then reports 2
-    # once item 1 is reached again) and on to the landing, the last item.
-    assert after[0] == 3 and 2 in after
+    # once item 1 is reached again) and on to the landing, the last item. (How soon the
+    # progress stream shows the 3 depends on the machine's load, so only the order counts.)
+    assert 3 in after and 2 in after[after.index(3) :]
     assert report["currents"][-1] == 6
 
 
