@@ -17,6 +17,7 @@ All quantities are local NED, SI units; arrays are batched ``(N, ...)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +85,10 @@ class HorizontalPositionController:
         With ``position_sp`` None the position loop is off and ``velocity_ff`` is the
         velocity setpoint (velocity control).
         """
+        if self.vel_integral.shape[0] == 1:
+            return self._step_one(
+                dt, position_ne, velocity_ne, yaw, position_sp, velocity_ff, accel_ff
+            )
         g = self.gains
         vel_sp = np.zeros_like(velocity_ne) if velocity_ff is None else np.array(velocity_ff)
         if position_sp is not None:
@@ -105,3 +110,59 @@ class HorizontalPositionController:
         pitch = -np.arctan2(a_fwd, self.gravity)
         roll = np.arctan2(a_right * np.cos(pitch), self.gravity)
         return roll, pitch
+
+    def _step_one(self, dt, position_ne, velocity_ne, yaw, position_sp, velocity_ff, accel_ff):
+        """``step`` of a single vehicle: the same operations, in the same order, on floats.
+
+        numpy's per-call overhead is most of the cost for one vehicle. The transcendental
+        functions stay numpy's, which may round differently from ``math``'s.
+        """
+        g = self.gains
+        p_n, p_e = _pair(position_ne)
+        v_n, v_e = _pair(velocity_ne)
+        sp_n, sp_e = (0.0, 0.0) if velocity_ff is None else _pair(velocity_ff)
+        if position_sp is not None:
+            t_n, t_e = _pair(position_sp)
+            sp_n = sp_n + g.pos_p * (t_n - p_n)
+            sp_e = sp_e + g.pos_p * (t_e - p_e)
+        sp_n, sp_e, _ = _limit_norm_one(sp_n, sp_e, g.vel_max)
+        err_n, err_e = sp_n - v_n, sp_e - v_e
+        prev = self.vel_error_prev
+        if prev is None:
+            d_n = d_e = 0.0
+        else:
+            d_n = (err_n - float(prev[0, 0])) / dt
+            d_e = (err_e - float(prev[0, 1])) / dt
+        self.vel_error_prev = np.array([[err_n, err_e]])
+        integral = self.vel_integral
+        i_n, i_e = float(integral[0, 0]), float(integral[0, 1])
+        a_n = g.vel_p * err_n + g.vel_i * i_n + g.vel_d * d_n
+        a_e = g.vel_p * err_e + g.vel_i * i_e + g.vel_d * d_e
+        if accel_ff is not None:
+            ff_n, ff_e = _pair(accel_ff)
+            a_n, a_e = a_n + ff_n, a_e + ff_e
+        a_n, a_e, saturated = _limit_norm_one(a_n, a_e, float(self.gravity * np.tan(g.tilt_max)))
+        integral[0, 0] = i_n + (0.0 if saturated else err_n * dt)
+        integral[0, 1] = i_e + (0.0 if saturated else err_e * dt)
+        psi = float(np.asarray(yaw).reshape(-1)[0])
+        c, s = float(np.cos(psi)), float(np.sin(psi))
+        a_fwd = c * a_n + s * a_e
+        a_right = -s * a_n + c * a_e
+        pitch = -np.arctan2(a_fwd, self.gravity)
+        roll = np.arctan2(a_right * np.cos(pitch), self.gravity)
+        return np.array([roll]), np.array([pitch])
+
+
+def _pair(a) -> tuple[float, float]:
+    """The two components of a single vehicle's ``(1, 2)`` (or ``(2,)``) array."""
+    flat = np.asarray(a, dtype=float).reshape(-1)
+    return float(flat[0]), float(flat[1])
+
+
+def _limit_norm_one(x: float, y: float, limit: float) -> tuple[float, float, bool]:
+    """``_limit_norm`` of one 2-vector: ``(x, y)`` scaled to at most ``limit``; whether cut."""
+    norm = math.sqrt(x * x + y * y)
+    if not norm > limit:
+        return x, y, False
+    scale = limit / max(norm, 1e-12)
+    return x * scale, y * scale, True
