@@ -53,6 +53,10 @@ PHYSICS_HZ = 500.0
 CONTROL_HZ = 250.0
 POSITION_HZ = 50.0
 
+#: Readings after which the estimator has a new estimate (the magnetometer's waits for the
+#: next IMU tick).
+_ESTIMATE_UPDATED = kernels.IMU_DUE | kernels.BARO_DUE | kernels.GPS_DUE
+
 #: Thrust fraction of each rotor while armed on the ground (PX4's idle spin).
 IDLE_THRUST_FRACTION = 0.05
 
@@ -152,14 +156,21 @@ class FlightCore:
     def _init_compiled(self) -> None:
         """Constants and scratch arrays of the compiled steps (``kernels``)."""
         sensors = self.sensors
-        self._sensor_params = sensors.packed_params()
+        self._constants = kernels.physics_constants(
+            self.physics_dt,
+            self.airframe._p,
+            sensors.packed_params(),
+            self.estimator.packed_params(),
+            sensors.params.gps_fix_type >= 3,
+        )
         self._draw_flags = sensors.draw_flags()
         self._draws = sensors.draws_per_sample()
-        self._est_params = self.estimator.packed_params()
-        self._gps_ok = sensors.params.gps_fix_type >= 3
-        self._accel = np.zeros((1, 3))
-        self._gps_out = np.zeros(6)
+        self._out = np.zeros(kernels.OUT_SIZE)
         self._no_noise = np.zeros(0)
+        self._bias_source: tuple | None = None
+        self._biases = np.zeros((1, 6))
+        if self._calm_loads is not None:
+            self._packed_calm_loads = np.zeros((3, 3))
         p = sensors.params
         # Shared by every fix (read-only): what the receiver reports besides the solution.
         self._gps_constants = tuple(
@@ -337,7 +348,7 @@ class FlightCore:
         """One airframe step, then sensors and estimator (500 Hz)."""
         dt = self.physics_dt
         loads = self._calm_loads or self.disturbances.loads(self.time_s, dt)
-        packed = self.estimator.packed_state_view()
+        packed = self.estimator._packed
         if packed is not None and not self.sensors.failures:
             self._step_physics_compiled(loads, packed)
             return
@@ -356,26 +367,34 @@ class FlightCore:
         self, loads: ExternalLoads, packed: tuple[np.ndarray, np.ndarray]
     ) -> None:
         """``step_physics`` through ``kernels.physics_step`` (the same draws, in order)."""
-        dt = self.physics_dt
         sensors = self.sensors
         sched = sensors._schedules
         self._k += 1
-        t = self._k * dt
+        t = self._k * self.physics_dt
         self.time_s = t
         n_draws = kernels.draws_due(sched, float(round(t * 1e6)), self._draws)
         noise = sensors.rng.standard_normal(n_draws) if n_draws else self._no_noise
-        z, shared = packed
+        if loads is self._calm_loads:
+            packed_loads = self._packed_calm_loads
+        else:
+            packed_loads = np.concatenate([loads.wind_ned, loads.force_ned, loads.torque_body])
+        source = self._bias_source
+        if (
+            source is None
+            or source[0] is not sensors.gyro_bias
+            or source[1] is not sensors.accel_bias
+        ):
+            self._bias_source = (sensors.gyro_bias, sensors.accel_bias)
+            self._biases = sensors.packed_biases()
         bits = kernels.physics_step(
-            self.state.x, self._rotor_cmd, loads.wind_ned, loads.force_ned, loads.torque_body,
-            self.airframe._p, dt, t, sched, sensors._packed_biases(), self._sensor_params,
-            noise, self._draw_flags, z, shared, self._est_params, self._gps_ok, self._accel,
-            self._gps_out,
+            self.state.x, self._rotor_cmd, packed_loads, self._constants, t, sched,
+            self._biases, noise, self._draw_flags, packed[0], packed[1], self._out,
         )  # fmt: skip
         self.contact = bool(bits & kernels.CONTACT)
-        if bits & (kernels.IMU_DUE | kernels.BARO_DUE | kernels.GPS_DUE):
+        if bits & _ESTIMATE_UPDATED:
             self.estimator.packed_updated(t)
         if bits & kernels.GPS_DUE:
-            g = self._gps_out.copy()
+            g = self._out[kernels.OUT_GPS : kernels.OUT_GPS + 6].copy()
             eph, epv, fix, sats = self._gps_constants
             self.last_gps = GpsFix(
                 lat_deg=g[0:1], lon_deg=g[1:2], alt_amsl_m=g[2:3], vel_ned=g[None, 3:6],

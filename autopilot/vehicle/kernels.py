@@ -27,6 +27,28 @@ from sim.sensors import noise_offsets, sample_vehicle_into, schedule_due
 #: IMU, magnetometer, barometer and GPS sampled.
 CONTACT, IMU_DUE, MAG_DUE, BARO_DUE, GPS_DUE = 1, 2, 4, 8, 16
 
+#: Layout of ``physics_step``'s ``constants``: the physics step (s), then the airframe's,
+#: the sensors' and the estimator's packed parameters, then whether the GPS has a 3-D fix.
+_C_DT, _C_AIR = 0, 1
+_AIR_SIZE, _SENSOR_SIZE, _EST_SIZE = 16, 15, 30
+_C_SENSOR = _C_AIR + _AIR_SIZE
+_C_EST = _C_SENSOR + _SENSOR_SIZE
+_C_GPS_OK = _C_EST + _EST_SIZE
+#: Layout of ``physics_step``'s ``out``: kinematic acceleration (m/s^2, NED), then the GPS
+#: fix: latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s).
+OUT_ACCEL, OUT_GPS, OUT_SIZE = 0, 3, 9
+
+
+def physics_constants(
+    dt: float, air_params: np.ndarray, sensor_params: np.ndarray, est_params: np.ndarray,
+    gps_ok: bool,
+) -> np.ndarray:  # fmt: skip
+    """``physics_step``'s ``constants`` from the components' packed parameters."""
+    sizes = (air_params.size, sensor_params.size, est_params.size)
+    if sizes != (_AIR_SIZE, _SENSOR_SIZE, _EST_SIZE):
+        raise ValueError(f"packed parameter sizes {sizes} do not match the kernel's layout")
+    return np.concatenate([[dt], air_params, sensor_params, est_params, [float(gps_ok)]])
+
 
 @numba.njit(cache=True)
 def draws_due(sched, t_us, draws):  # pragma: no cover - compiled
@@ -47,18 +69,23 @@ def draws_due(sched, t_us, draws):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def physics_step(
-    x, rotor_cmd, wind, force, torque, air_params, dt, t, sched, biases, sensor_params,
-    noise, draw_flags, z, shared, est_params, gps_ok, accel, gps_out,
-):  # fmt: skip  # pragma: no cover - compiled
+    x, rotor_cmd, loads, constants, t, sched, biases, noise, draw_flags, z, shared, out
+):  # pragma: no cover - compiled
     """One airframe step to time ``t`` (s), then the sensors and the estimator at ``t``.
 
     ``FlightCore.step_physics`` for one vehicle: ``x`` (1, 17) and the estimator's packed
-    ``z``, ``shared`` and the sensor schedules ``sched`` are advanced in place; ``noise``
-    holds exactly the draws of this step's samples (``draws_due``). ``accel`` (1, 3) gets
-    the kinematic acceleration (m/s^2, NED), ``gps_out`` (6,) a GPS fix if one was due:
-    latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s). Returns the bits
-    ``CONTACT`` | ``*_DUE``.
+    ``z``, ``shared`` and the sensor schedules ``sched`` are advanced in place. ``loads``
+    (3, 3) holds the wind (m/s, NED), force (N, NED) and torque (N m, FRD) rows,
+    ``constants`` is ``physics_constants(...)``, ``noise`` exactly the draws of this step's
+    samples (``draws_due``). ``out`` (``OUT_SIZE``) gets the kinematic acceleration and,
+    if one was due, the GPS fix. Returns the bits ``CONTACT`` | ``*_DUE``.
     """
+    dt = constants[_C_DT]
+    air_params = constants[_C_AIR : _C_AIR + _AIR_SIZE]
+    sensor_params = constants[_C_SENSOR : _C_SENSOR + _SENSOR_SIZE]
+    est_params = constants[_C_EST : _C_EST + _EST_SIZE]
+    gps_ok = constants[_C_GPS_OK] != 0.0
+    accel = out[OUT_ACCEL : OUT_ACCEL + 3]
     k1 = np.empty(17)
     k2 = np.empty(17)
     k3 = np.empty(17)
@@ -67,11 +94,11 @@ def physics_step(
     s = x[0]
     v0, v1, v2 = s[3], s[4], s[5]
     contact = rk4_step(
-        s, rotor_cmd[0], wind[0], force[0], torque[0], air_params, dt, k1, k2, k3, k4, tmp
+        s, rotor_cmd[0], loads[0], loads[1], loads[2], air_params, dt, k1, k2, k3, k4, tmp
     )
-    accel[0, 0] = (s[3] - v0) / dt
-    accel[0, 1] = (s[4] - v1) / dt
-    accel[0, 2] = (s[5] - v2) / dt
+    accel[0] = (s[3] - v0) / dt
+    accel[1] = (s[4] - v1) / dt
+    accel[2] = (s[5] - v2) / dt
     bits = CONTACT if contact else 0
     due = np.zeros(4, dtype=np.bool_)
     t_us = np.rint(t * 1e6)
@@ -89,7 +116,7 @@ def physics_step(
     vel = np.zeros(3)
     r = np.empty(9)
     sample_vehicle_into(
-        s, accel[0], biases[0], sensor_params, noise, due, offsets, 0, gyro, specific, mag,
+        s, accel, biases[0], sensor_params, noise, due, offsets, 0, gyro, specific, mag,
         baro, geo, vel, r,
     )  # fmt: skip
     timing = est.update_begin(shared, t, due)
@@ -99,8 +126,8 @@ def physics_step(
     est.update_end(z, shared, t, due, est_params)
     if due[3]:
         for j in range(3):
-            gps_out[j] = geo[j]
-            gps_out[3 + j] = vel[j]
+            out[OUT_GPS + j] = geo[j]
+            out[OUT_GPS + 3 + j] = vel[j]
     for i in range(4):
         if due[i]:
             bits |= IMU_DUE << i
