@@ -26,6 +26,7 @@ PX4_MODE_NAMES = {
     (4 << 16) | (4 << 24): "Mission",
     (4 << 16) | (5 << 24): "Return",
     (4 << 16) | (6 << 24): "Land",
+    (4 << 16) | (8 << 24): "Approach",
     6 << 16: "Offboard",
     7 << 16: "Stabilized",
 }

@@ -9,7 +9,11 @@ States, in order:
 
 - ``SEARCHING``: no target in view: hold position and turn at ``scan_rate`` (yaw scan),
   towards the last known bearing if there is one; after ``search_timeout_s`` without a
-  fix the approach ``FAILED`` (the vehicle then holds where it is).
+  fix the approach ``FAILED`` (the vehicle then holds where it is). A target counts as
+  found after ``confirm_fixes`` consistent *trusted* fixes in a row (a lone false
+  detection, or a bad disparity, must not send the vehicle off). Trusted fixes are the
+  detector's; the tracker's carry a confirmed target between detections but can drift
+  off it while the camera turns, so they never start or restart a target estimate.
 - ``CLOSING``: fly to the *stop point*, the point at ``safe_distance`` from the target
   horizontally and at the target's height, on the line from the vehicle to the target.
   The relative position ``R`` = stop point - pursuer is steered by PPN (Eq 36-37, ``n``)
@@ -60,6 +64,7 @@ class ApproachConfig:
     arrive_tol_m: float = 0.15
     arrive_speed: float = 0.25
     z_speed_max: float = 1.5  # descent/climb limit of the velocity command, m/s
+    confirm_fixes: int = 3
 
 
 @dataclass(frozen=True)
@@ -104,14 +109,28 @@ class VisionApproach:
         self._horizontal = math.nan
         self._height_error = math.nan
         self._pending: list[str] = []
+        self._hits = 0  # consistent fixes in a row while searching
 
     # -- inputs -----------------------------------------------------------------------------
 
-    def observe(self, time_s: float, position_ned, covariance_ned) -> None:
-        """A vision fix of the target (NED m, 3x3 m^2 or None)."""
+    def observe(self, time_s: float, position_ned, covariance_ned, trusted: bool = True) -> None:
+        """A vision fix of the target (NED m, 3x3 m^2 or None); ``trusted`` for the
+        detector's fixes (see the module docstring)."""
         if self.state is ApproachState.FAILED:
             return
-        if self.target.update(time_s, position_ned, covariance_ned):
+        if self.state is ApproachState.SEARCHING and self._hits < self.config.confirm_fixes:
+            if not trusted:
+                return
+            # Not yet confirmed: a fix that disagrees starts the count again on itself.
+            if not self.target.update(time_s, position_ned, covariance_ned):
+                self.target.reset()
+                self.target.update(time_s, position_ned, covariance_ned)
+                self._hits = 0
+            self._hits += 1
+            if self._hits >= self.config.confirm_fixes:
+                self._last_fix_s = time_s
+            return
+        if self.target.update(time_s, position_ned, covariance_ned, may_restart=trusted):
             self._last_fix_s = time_s
 
     # -- stepping ---------------------------------------------------------------------------
@@ -145,6 +164,7 @@ class VisionApproach:
                 return self._search(dt, p, yaw)
         elif not seen:
             self._search_since = time_s
+            self._hits = 0
             self._enter(ApproachState.SEARCHING, "Approach: target lost, searching")
             return self._search(dt, p, yaw)
         return self._guide(dt, p, v, ref)

@@ -32,8 +32,11 @@ class TargetFilter:
         self.position = None
         self.rejects = 0
 
-    def update(self, time_s: float, fix: np.ndarray, fix_cov: np.ndarray | None) -> bool:
-        """Fuse one fix (NED m, 3x3 m^2 or None); True if it was accepted."""
+    def update(
+        self, time_s: float, fix: np.ndarray, fix_cov: np.ndarray | None, may_restart: bool = True
+    ) -> bool:
+        """Fuse one fix (NED m, 3x3 m^2 or None); True if it was accepted. A fix that
+        may not restart the filter is only ever fused or rejected."""
         fix = np.asarray(fix, float)
         cov = np.eye(3) * MIN_FIX_SIGMA_M**2
         if fix_cov is not None and np.all(np.isfinite(fix_cov)):
@@ -45,7 +48,7 @@ class TargetFilter:
         s = p + cov
         innovation = fix - self.position
         if float(innovation @ np.linalg.solve(s, innovation)) > self.gate_sigma**2:
-            self.rejects += 1
+            self.rejects += may_restart
             if self.rejects > self.max_rejects:
                 self._start(time_s, fix, cov)
                 return True

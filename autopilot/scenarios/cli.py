@@ -187,10 +187,24 @@ def main(argv: list[str] | None = None) -> int:
     stab = sub.add_parser("stability", help="eigenvalues and Lyapunov certificate at hover")
     stab.add_argument("--params", help="parameter file with gains (default: the registry's)")
     stab.add_argument("--json", action="store_true")
+    approach = sub.add_parser(
+        "paper-approach", help="scenario 2: vision approach to 2 m from the target, over MAVLink"
+    )
+    approach.add_argument("--out", default="out/paper-approach", help="output folder")
+    approach.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    approach.add_argument(
+        "--speed-factor", type=float, default=1000.0, help="vehicle pace (large: fast as it can)"
+    )
+    approach.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     try:
         if args.scenario == "stability":
             return run_stability(args)
+        if args.scenario == "paper-approach":
+            # The scenario is a ground station flying a vehicle process: it lives there.
+            from groundstation.paper_approach import run
+
+            return run(Path(args.out), args.speed_factor, args.seed, args.json)
         return run_paper_steps(args)
     except (ParamError, OSError) as exc:
         print(f"pida-scenario: {exc}", file=sys.stderr)

@@ -74,7 +74,8 @@ class ApproachMode:
         if not m.visible or m.position_ned is None:
             return
         if self.approach is not None:
-            self.approach.observe(m.time_s, m.position_ned, m.covariance_ned)
+            trusted = m.source == "detector"
+            self.approach.observe(m.time_s, m.position_ned, m.covariance_ned, trusted)
         fu, fv, cu, cv = self._intrinsics
         x1, y1, x2, y2 = (float(v) for v in m.box)
         self.report = TargetReport(

@@ -87,9 +87,7 @@ class SitlProcess:
         self.scheduler.every("control", CONTROL_HZ, v.control_tick)
         self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick)
         if self.vision is not None:
-            from autopilot.vehicle.vision_task import RATE_HZ
-
-            self.scheduler.every("camera", RATE_HZ, self.vision.tick)
+            self.scheduler.every("camera", self.vision.rate_hz, self.vision.tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
 
     def _param_changed(self, name: str) -> None:

@@ -25,32 +25,58 @@ from pathlib import Path
 import numpy as np
 
 #: Frame rate of the camera task (Hz of simulated time; must divide the 500 Hz physics).
-RATE_HZ = 10.0
+#: Rendering the pair and tracking take about 20 ms each per frame on one core: at 10 Hz
+#: the approach ran at 2x real time, at 5 Hz at 4x, and flew as well.
+RATE_HZ = 5.0
 #: The camera looks this far below the nose (rad): the paper's start, 5 m up and 7 m
 #: from the target, sees the face 24 deg below the horizon, beyond a level camera's
 #: 23 deg half field of view; at the stop point the face is then 11 deg above centre.
 CAMERA_TILT_RAD = -0.2
 SNAPSHOT_EVERY_S = 0.5
+#: The detector runs on every DETECT_EVERY-th frame, the tracker in between and on misses.
+#: The tracker costs about as much as the detector and drifts while the camera turns
+#: (only the detector's fixes start a target estimate, see autopilot.guidance.approach).
+DETECT_EVERY = 2
 
 
-def approach_rig():
-    """The stereo rig flown in approaches: the default rig tilted down by CAMERA_TILT_RAD."""
-    from sim.camera import StereoRig
+#: Image size as a fraction of the rig's default 320 x 240.
+IMAGE_SCALE = 1.0
 
-    return StereoRig(tilt_rad=CAMERA_TILT_RAD, rate_hz=RATE_HZ)
+
+def approach_rig(rate_hz: float = RATE_HZ, scale: float = IMAGE_SCALE):
+    """The stereo rig flown in approaches: the default rig tilted down by CAMERA_TILT_RAD,
+    at ``rate_hz`` and ``scale`` times the default resolution."""
+    from sim.camera import CameraIntrinsics, StereoRig
+
+    k = CameraIntrinsics.from_fov().scaled(scale)
+    return StereoRig(intrinsics=k, tilt_rad=CAMERA_TILT_RAD, rate_hz=rate_hz)
 
 
 class VisionTask:
     """Renders, perceives and reports (see the module docstring)."""
 
-    def __init__(self, vehicle, world_name: str, seed: int = 0, log_path: Path | None = None):
+    def __init__(
+        self,
+        vehicle,
+        world_name: str,
+        seed: int = 0,
+        log_path: Path | None = None,
+        rate_hz: float = RATE_HZ,
+        scale: float = IMAGE_SCALE,
+    ):
+        import torch
+
         from autopilot.vision.models import load_detector
         from sim.camera import StereoCamera
         from sim.world import named_world
 
+        # One thread: the detector shares the cores with the simulation (and on a busy
+        # machine with everything else); two threads made each run 10-20 times slower.
+        torch.set_num_threads(1)
         self.vehicle = vehicle
         self.world = named_world(world_name)
-        self.rig = approach_rig()
+        self.rate_hz = rate_hz
+        self.rig = approach_rig(rate_hz, scale)
         self.camera = StereoCamera(self.world, self.rig, seed=seed)
         start = self.world.drone_start
         self.offset = np.array([start[0], start[1], 0.0])
@@ -64,22 +90,28 @@ class VisionTask:
         self._snapshots: list[dict] = []
         self._next_snapshot_s = 0.0
         self.frames = 0
+        self.errors = 0  # frames perception failed on (see tick)
+        self.last_error = ""
 
     @property
     def target_ned(self) -> np.ndarray:
         """Ground truth target (face centre) in the vehicle's local NED frame, m."""
         return self.world.target_face_center - self.offset
 
-    def tick(self) -> None:
-        from autopilot.vision.perception import TargetPerception
+    def _new_perception(self):
+        from autopilot.vision.perception import PerceptionConfig, TargetPerception
 
+        config = PerceptionConfig(detect_every=DETECT_EVERY)
+        return TargetPerception.from_rig(self.rig, config, detector=self._detector)
+
+    def tick(self) -> None:
         v = self.vehicle
         engaged = v.approach.approach
         if engaged is None:
             return
         if engaged is not self._engaged:
             # A fresh tracker for every approach; the detector's weights are kept.
-            self._perception = TargetPerception.from_rig(self.rig, detector=self._detector)
+            self._perception = self._new_perception()
             self._engaged = engaged
         state = v.core.state
         truth = state.position[0] + self.offset
@@ -87,9 +119,18 @@ class VisionTask:
             truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy()
         )
         est = v.core.estimate
-        m = self._perception.update(
-            frame, position_ned=est.position_ned[0], quaternion=est.quaternion[0]
-        )
+        try:
+            m = self._perception.update(
+                frame, position_ned=est.position_ned[0], quaternion=est.quaternion[0]
+            )
+        except Exception as exc:
+            # Seen: a tracked box at the image border leaves SGBM an empty window (cv2.error).
+            # The frame counts as one without the target and the tracker starts afresh.
+            self.errors += 1
+            self.last_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+            self._perception = self._new_perception()
+            self.frames += 1
+            return
         v.approach.observe(m)
         self.frames += 1
         if self.log_path is not None:
