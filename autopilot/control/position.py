@@ -155,8 +155,9 @@ class HorizontalPositionController:
 
 def _pair(a) -> tuple[float, float]:
     """The two components of a single vehicle's ``(1, 2)`` (or ``(2,)``) array."""
-    flat = np.asarray(a, dtype=float).reshape(-1)
-    return float(flat[0]), float(flat[1])
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64):
+        a = np.asarray(a, dtype=float)
+    return a.item(0), a.item(1)
 
 
 def _limit_norm_one(x: float, y: float, limit: float) -> tuple[float, float, bool]:

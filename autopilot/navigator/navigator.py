@@ -163,7 +163,7 @@ class Navigator:
         if self.yaw_target is None:
             return
         err = (self.yaw_target - self.setpoint.yaw + np.pi) % (2 * np.pi) - np.pi
-        step = float(np.clip(err, -YAW_RATE * dt, YAW_RATE * dt))
+        step = float(min(max(err, -YAW_RATE * dt), YAW_RATE * dt))
         self.setpoint.yaw = float((self.setpoint.yaw + step + np.pi) % (2 * np.pi) - np.pi)
         if abs(err) <= YAW_RATE * dt:
             self.yaw_target = None
@@ -172,25 +172,33 @@ class Navigator:
         p = self.params
         sp = self.setpoint.position_ned
         # Horizontal: towards the target at cruise speed, speeding up and braking at
-        # ACCEL_XY, not beyond the leash.
-        d_xy = self.target[:2] - sp[:2]
-        dist = float(np.hypot(*d_xy))
+        # ACCEL_XY, not beyond the leash. North and east as floats: numpy's per-call
+        # overhead would be most of the cost.
+        s_n, s_e = float(sp[0]), float(sp[1])
+        d_n, d_e = float(self.target[0]) - s_n, float(self.target[1]) - s_e
+        dist = float(np.hypot(d_n, d_e))
         speed = _braking_speed(self.cruise_speed, dist, ACCEL_XY, self.pass_speed)
-        v_want = d_xy / dist * speed if dist > 1e-9 else np.zeros(2)
+        w_n, w_e = (d_n / dist * speed, d_e / dist * speed) if dist > 1e-9 else (0.0, 0.0)
         v_prev = self.setpoint.velocity_ne
-        dv = v_want - v_prev
-        dv_norm = float(np.hypot(*dv))
+        p_n, p_e = float(v_prev[0]), float(v_prev[1])
+        dv_n, dv_e = w_n - p_n, w_e - p_e
+        dv_norm = float(np.hypot(dv_n, dv_e))
         if dv_norm > ACCEL_XY * dt:
-            dv *= ACCEL_XY * dt / dv_norm
-        v = v_prev + dv
-        move = v * dt
-        if float(np.hypot(*move)) >= dist:
+            k = ACCEL_XY * dt / dv_norm
+            dv_n, dv_e = dv_n * k, dv_e * k
+        v_n, v_e = p_n + dv_n, p_e + dv_e
+        m_n, m_e = v_n * dt, v_e * dt
+        if float(np.hypot(m_n, m_e)) >= dist:
             # At the target: stop, unless passing through (the next target follows).
-            move, v = d_xy.copy(), (v if self.pass_speed > 0 else np.zeros(2))
-        if float(np.hypot(*(sp[:2] + move - position[:2]))) > LEASH_XY_M:
-            move, v = np.zeros(2), np.zeros(2)
-        sp[:2] += move
-        self.setpoint.velocity_ne = v
+            m_n, m_e = d_n, d_e
+            if not self.pass_speed > 0:
+                v_n, v_e = 0.0, 0.0
+        lead = np.hypot((s_n + m_n) - float(position[0]), (s_e + m_e) - float(position[1]))
+        if float(lead) > LEASH_XY_M:
+            m_n, m_e, v_n, v_e = 0.0, 0.0, 0.0, 0.0
+        sp[0] = s_n + m_n
+        sp[1] = s_e + m_e
+        self.setpoint.velocity_ne = np.array([v_n, v_e])
         # Vertical: a velocity that ramps up and brakes at ACCEL_Z, so that the thrust
         # feed-forward of its acceleration stays small and smooth.
         d_z = self.target[2] - sp[2]
@@ -203,7 +211,7 @@ class Navigator:
             v_max = float(p["MPC_LAND_SPEED"] if slow else p["MPC_Z_V_AUTO_DN"])
         v_want = float(np.sign(d_z)) * _braking_speed(v_max, abs(d_z), ACCEL_Z)
         vz_prev = self.setpoint.velocity_down
-        vz = float(np.clip(v_want, vz_prev - ACCEL_Z * dt, vz_prev + ACCEL_Z * dt))
+        vz = float(min(max(v_want, vz_prev - ACCEL_Z * dt), vz_prev + ACCEL_Z * dt))
         step_z = vz * dt
         if abs(step_z) >= abs(d_z):
             step_z, vz, vz_prev = d_z, 0.0, 0.0
