@@ -90,7 +90,7 @@ def fly(client: MavlinkClient, say=print, timeout_s: float = 300.0) -> str:
     return state
 
 
-def _text_times(tlog: Path, sysid: int) -> list[tuple[float, str]]:
+def text_times(tlog: Path, sysid: int) -> list[tuple[float, str]]:
     """(simulated s, text) of every STATUSTEXT, timed by the latest position message."""
     from pymavlink import mavutil
 
@@ -202,7 +202,7 @@ def run(out: Path, speed_factor: float, seed: int, as_json: bool) -> int:
         print(f"pida-scenario: error: {error or 'the vehicle wrote no logs'}", file=sys.stderr)
         return 1
     vision = dict(np.load(visions[-1]))
-    texts = _text_times(tlogs[-1], vehicle.sysid)
+    texts = text_times(tlogs[-1], vehicle.sysid)
     result = metrics(vision, texts, SAFE_DISTANCE_M)
     result["end_state"] = state
     result["error"] = error

@@ -532,7 +532,7 @@ class Vehicle:
             return self.commander._refuse(Result.DENIED, "Approach denied: not flying")
         if not self.approach.camera:
             return self.commander._refuse(
-                Result.DENIED, "Approach denied: no camera (start pida-sitl with --world)"
+                Result.DENIED, "Approach denied: no camera (pida-sitl --world)"
             )
         outcome = self.commander.check_mode(FlightMode.APPROACH, self.health())
         if not outcome.accepted:

@@ -1,0 +1,91 @@
+"""The vision approach flown through MAVLink: paper-room, 2 m held, the target in view;
+refusals when the vehicle is not flying or has no camera; pida-gcs approach exit codes."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from groundstation import approach_cli
+from groundstation.mavlink_client import MavlinkClient, mavlink
+from groundstation.paper_approach import fly, metrics, text_times
+from groundstation.sitl import start_vehicle
+
+
+def _client(vehicle) -> MavlinkClient:
+    return MavlinkClient(
+        f"udpout:127.0.0.1:{18570 + vehicle.instance}", vehicle.sysid, ids=(255, 190)
+    )
+
+
+def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "groundstation.cli", "--instance", str(vehicle.instance), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+
+def _refusal(client: MavlinkClient, *params: float) -> tuple[int, str]:
+    ack = client.command(approach_cli.PIDA_CMD_APPROACH, *params)
+    text = client.recv("STATUSTEXT", 1.0, lambda m: m.text.startswith("Approach denied"))
+    return ack.result, text.text if text is not None else ""
+
+
+def test_approach_refused_when_not_flying_or_without_a_camera(sitl_factory):
+    vehicle = sitl_factory(speed_factor=50.0)
+    client = _client(vehicle)
+    try:
+        assert client.wait_armable(30.0) is not None
+        result, text = _refusal(client, 1.0)
+        assert result == mavlink.MAV_RESULT_DENIED
+        assert text == "Approach denied: not flying"
+        # The same through the flight mode (PX4's AUTO.FOLLOW_TARGET, as MAVSDK's follow_me).
+        assert client.set_mode(4, 8).result == mavlink.MAV_RESULT_DENIED
+        out = _gcs(vehicle, "approach", "start")
+        assert out.returncode == 1 and "not flying" in out.stderr
+        # Stopping an approach that is not under way is a no-op.
+        assert client.command(approach_cli.PIDA_CMD_APPROACH, 0.0).result == 0
+        client.param_set("MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        nan = math.nan
+        assert (
+            client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
+        )
+        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert client.recv("STATUSTEXT", 60.0, lambda m: m.text == "Takeoff complete")
+        result, text = _refusal(client, 1.0)
+        assert result == mavlink.MAV_RESULT_DENIED
+        assert text == "Approach denied: no camera (pida-sitl --world)"
+    finally:
+        client.close()
+
+
+def test_approach_holds_two_metres_from_the_target_in_paper_room(tmp_path):
+    log_dir = tmp_path / "log"
+    # Started here rather than by the fixture: it must stop (and write its vision log)
+    # before the checks.
+    vehicle = start_vehicle(1000.0, ["--world", "paper-room", "--log-dir", str(log_dir)])
+    lines: list[str] = []
+    try:
+        client = _client(vehicle)
+        try:
+            state = fly(client, say=lines.append)
+            target_msg = client.last.get("LANDING_TARGET")
+        finally:
+            client.close()
+    finally:
+        vehicle.stop()
+    assert state == "holding", "\n".join(lines)
+    vision = dict(np.load(next(log_dir.glob("*-vision.npz"))))
+    texts = text_times(next(log_dir.glob("*.tlog")), vehicle.sysid)
+    m = metrics(vision, texts, 2.0)
+    assert m["final_distance_m"] == pytest.approx(2.0, abs=0.2), m
+    assert abs(m["height_error_m"]) < 0.2, m
+    assert m["max_target_lost_s"] <= 1.0, m
+    assert m["min_distance_m"] > 1.7, m
+    # The ground station saw what the vehicle saw: the target in local NED.
+    assert target_msg is not None and target_msg.position_valid == 1
+    seen = np.array([target_msg.x, target_msg.y, target_msg.z])
+    assert np.linalg.norm(seen - vision["target_ned"]) < 0.5
+    assert any("Approach: holding" in line for line in lines)
