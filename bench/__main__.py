@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from bench import closed_loop_speed, sdsa_validation, vehicle_speed, vision
+from bench import approach_speed, closed_loop_speed, sdsa_validation, vehicle_speed, vision
 
 
 def main() -> int:
@@ -15,6 +15,8 @@ def main() -> int:
     vehicle_speed.main()
     print()
     vision.main([])
+    print()
+    approach_speed.main()
     return 0
 
 
