@@ -37,7 +37,7 @@ class StereoTraining:
     n_train: int = 480
     n_eval: int = 40
     n_depth: int = 12
-    steps: int = 1500
+    steps: int = 3000
     batch: int = 4
     crop: tuple[int, int] = (160, 64)
     lr: float = 1e-3
