@@ -526,9 +526,16 @@ class Estimator:
         t = self._time_s
         # One copy; the estimate's arrays are views of it, so they never change.
         s = z[:, : PACKED_T_GPS + 1].copy()
-        gps_fresh = (t - s[:, PACKED_T_GPS]) < p.gps_timeout_s
         t_baro = self._packed[1][SHARED_T_BARO]
         baro_fresh = not np.isnan(t_baro) and (t - t_baro) < p.baro_timeout_s
+        if self.n == 1:
+            # The shared read-only flags: numpy's per-call overhead is most of the cost.
+            gps_fresh = (t - s.item(0, PACKED_T_GPS)) < p.gps_timeout_s
+            position_valid = self._true if gps_fresh else self._false
+            altitude_valid = self._true if gps_fresh or baro_fresh else self._false
+        else:
+            position_valid = (t - s[:, PACKED_T_GPS]) < p.gps_timeout_s
+            altitude_valid = position_valid | baro_fresh
         return VehicleEstimate(
             time_s=t,
             position_ned=s[:, PACKED_POSITION : PACKED_POSITION + 3],
@@ -541,8 +548,8 @@ class Estimator:
             accel_bias_down=s[:, PACKED_ACCEL_BIAS_DOWN],
             attitude_valid=self._true,
             heading_valid=self._true,
-            altitude_valid=gps_fresh | baro_fresh,
-            position_valid=gps_fresh,
+            altitude_valid=altitude_valid,
+            position_valid=position_valid,
         )
 
     def _leave_compiled(self) -> None:

@@ -182,7 +182,15 @@ class FlightCore:
                 (p.gps_satellites, np.int64),
             )
         )
-        self._fractions = np.zeros(4)
+        m = self.model
+        self._control_constants = kernels.control_constants(
+            self.attitude.pida.dt,
+            m.weight,
+            m.arm_length,
+            m.yaw_moment_coefficient,
+            self.mixer._f_max,
+            self.airframe_params.max_rotor_speed,
+        )
 
     @property
     def estimate(self) -> VehicleEstimate:
@@ -273,24 +281,22 @@ class FlightCore:
 
     def _step_control_compiled(self) -> None:
         """``step_control``'s position-stack path through ``kernels.control_step``."""
-        z, _ = self.estimator.packed_state_view()
+        z = self.estimator.packed_state_view()[0]
         sp = self._attitude_sp
         held, packed = self._attitude_sp_packed
         if held is not sp:
             packed = np.array([sp.roll[0], sp.pitch[0], sp.yaw[0], sp.altitude[0]], dtype=float)
             self._attitude_sp_packed = (sp, packed)
         pida = self.attitude.pida
-        m = self.model
         fractions = np.empty(4)
         rotor_cmd = np.empty((1, 4))
-        kernels.control_step(
+        total = kernels.control_step(
             z, packed, self._vertical_feed_forward(),
             (pida.integral, pida.error_prev, pida.d1, pida.d2), pida._fresh, pida._gains,
-            pida.dt, m.weight, m.arm_length, m.yaw_moment_coefficient, self.mixer._f_max,
-            self.mixer._inv, self.airframe_params.max_rotor_speed, fractions, rotor_cmd,
+            self._control_constants, self.mixer._inv, fractions, rotor_cmd,
         )  # fmt: skip
         self.thrust_fraction = fractions
-        self.collective_thrust_n = float(fractions.sum() * m.max_rotor_thrust)
+        self.collective_thrust_n = total * self.model.max_rotor_thrust
         self._rotor_cmd = rotor_cmd
         for rotor in self.failed_motors:
             rotor_cmd[0, rotor] = 0.0
@@ -348,7 +354,7 @@ class FlightCore:
         """One airframe step, then sensors and estimator (500 Hz)."""
         dt = self.physics_dt
         loads = self._calm_loads or self.disturbances.loads(self.time_s, dt)
-        packed = self.estimator._packed
+        packed = self.estimator.packed_state_view()
         if packed is not None and not self.sensors.failures:
             self._step_physics_compiled(loads, packed)
             return

@@ -134,19 +134,30 @@ def physics_step(
     return bits
 
 
+def control_constants(
+    dt: float, weight: float, arm: float, yaw_coefficient: float, f_max: float, max_speed: float
+) -> np.ndarray:
+    """``control_step``'s ``constants``: the control step (s), the weight (N), the arm
+    length (m), the yaw moment coefficient (m), a rotor's full thrust (N) and speed (rad/s)."""
+    return np.array([dt, weight, arm, yaw_coefficient, f_max, max_speed], dtype=float)
+
+
 @numba.njit(cache=True)
 def control_step(
-    z, setpoint, feed_forward, pida_state, fresh, gains, dt, weight, arm, yaw_coefficient,
-    f_max, inv, max_speed, fractions, rotor_cmd,
-):  # fmt: skip  # pragma: no cover - compiled
+    z, setpoint, feed_forward, pida_state, fresh, gains, constants, inv, fractions, rotor_cmd
+):  # pragma: no cover - compiled
     """The PIDA loops, the yaw limit and the mixer on the packed estimate ``z`` (1, ...).
 
     ``FlightCore.step_control`` while the position stack flies: ``setpoint`` is
     ``[roll, pitch, yaw (rad), altitude (m above home)]``, ``feed_forward`` the extra
     collective thrust (N). ``pida_state`` is the controller's ``integral``, ``error_prev``,
     ``d1`` and ``d2`` arrays (each (1, 4), updated in place) and ``fresh`` its (1, 4) flags.
-    Writes the thrust fractions (4,) and the rotor speed commands (1, 4) (rad/s).
+    ``constants`` is ``control_constants(...)``, ``inv`` the mixer's inverse allocation.
+    Writes the thrust fractions (4,) and the rotor speed commands (1, 4) (rad/s); returns
+    the fractions' sum, added in order as ``numpy.sum`` adds four.
     """
+    dt, weight, arm = constants[0], constants[1], constants[2]
+    yaw_coefficient, f_max, max_speed = constants[3], constants[4], constants[5]
     roll = z[0, est.PACKED_EULER]
     pitch = z[0, est.PACKED_EULER + 1]
     yaw = z[0, est.PACKED_EULER + 2]
@@ -198,3 +209,4 @@ def control_step(
         elif f > 1.0:
             f = 1.0
         rotor_cmd[0, i] = max_speed * np.sqrt(f)
+    return ((fractions[0] + fractions[1]) + fractions[2]) + fractions[3]
