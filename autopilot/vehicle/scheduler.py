@@ -20,6 +20,9 @@ from dataclasses import dataclass
 #: Falling this far behind the requested pace re-anchors the pacing instead of sprinting to
 #: catch up (s of wall time).
 MAX_LAG_S = 0.25
+#: Longest cycle of task phases kept as a table (physics steps); beyond it, each step
+#: checks every task.
+MAX_CYCLE_STEPS = 1000
 
 
 @dataclass
@@ -47,6 +50,8 @@ class LockstepScheduler:
         self.wait = wait or time.sleep
         self.pace_every = pace_every
         self.tasks: list[_Task] = []
+        #: Per step of the task cycle, the tasks due in it (None: check every task).
+        self._due_table: list[tuple[_Task, ...]] | None = [()]
         self.step_count = 0
         self._anchor_wall: float | None = None
         self._anchor_sim = 0.0
@@ -61,6 +66,12 @@ class LockstepScheduler:
         if n < 1 or not math.isclose(n * rate_hz, self.physics_hz, rel_tol=1e-9):
             raise ValueError(f"{name}: {rate_hz} Hz does not divide {self.physics_hz} Hz")
         self.tasks.append(_Task(name, n, fn))
+        cycle = math.lcm(*(task.every for task in self.tasks))
+        self._due_table = (
+            [tuple(t for t in self.tasks if k % t.every == 0) for k in range(cycle)]
+            if cycle <= MAX_CYCLE_STEPS
+            else None
+        )
 
     @property
     def sim_time_s(self) -> float:
@@ -90,9 +101,14 @@ class LockstepScheduler:
         if self._start_wall is None:
             self._start_wall = self._anchor_wall = time.monotonic()
         k = self.step_count
-        for task in self.tasks:
-            if k % task.every == 0:
+        table = self._due_table
+        if table is not None:
+            for task in table[k % len(table)]:
                 task.fn()
+        else:
+            for task in self.tasks:
+                if k % task.every == 0:
+                    task.fn()
         self.step_count = k + 1
         if self.step_count % self.pace_every == 0:
             self._pace()
