@@ -122,6 +122,7 @@ def metrics(vision: dict, texts: list[tuple[float, str]], safe_distance: float) 
     height_error = d[:, 2]  # vehicle height minus target height (up positive)
     start = next((s for s, text in texts if text.startswith("Approach: started")), t[0])
     held = next((s for s, text in texts if text.startswith("Approach: holding")), None)
+    found = next((s for s, text in texts if text.startswith("Approach: target found")), None)
     inside = (np.abs(horizontal - safe_distance) < ARRIVAL_TOL_M) & (
         np.abs(height_error) < ARRIVAL_TOL_M
     )
@@ -142,6 +143,7 @@ def metrics(vision: dict, texts: list[tuple[float, str]], safe_distance: float) 
         "arrival_time_s": r(arrival),
         "holding_time_s": r(None if held is None else held - start),
         "first_detection_s": r(t[seen[0]] - start) if seen.size else None,
+        "target_found_s": r(None if found is None else found - start),
         "final_distance_m": r(np.mean(horizontal[last])),
         "height_error_m": r(np.mean(height_error[last])),
         "min_distance_m": r(np.min(horizontal)),
@@ -159,6 +161,7 @@ def format_report(m: dict) -> str:
 
     rows = [
         ("arrival (within 0.2 m of the stop point)", f(m["arrival_time_s"], "s"), "about 3 s"),
+        ("target confirmed (found)", f(m["target_found_s"], "s"), "-"),
         ("holding announced", f(m["holding_time_s"], "s"), "-"),
         ("final horizontal distance", f(m["final_distance_m"], "m"), "2 m"),
         ("height error (vehicle - target)", f(m["height_error_m"], "m"), "0 m (same height)"),
@@ -233,7 +236,9 @@ def run(out: Path, speed_factor: float, seed: int, as_json: bool) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("out/paper-approach"))
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/paper-approach"), help="output folder"
+    )
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
     parser.add_argument(
         "--speed-factor", type=float, default=1000.0, help="vehicle pace (large: as fast as it can)"

@@ -13,7 +13,9 @@ States, in order:
   found after ``confirm_fixes`` consistent *trusted* fixes in a row (a lone false
   detection, or a bad disparity, must not send the vehicle off). Trusted fixes are the
   detector's; the tracker's carry a confirmed target between detections but can drift
-  off it while the camera turns, so they never start or restart a target estimate.
+  off it while the camera turns, so they never start or restart a target estimate. While
+  a candidate awaits confirmation (a trusted fix within ``lost_timeout_s``) the scan stops
+  and the nose turns to it, rather than sweeping the camera past it.
 - ``CLOSING``: fly to the *stop point*, the point at ``safe_distance`` from the target
   horizontally and at the target's height, on the line from the vehicle to the target.
   The relative position ``R`` = stop point - pursuer is steered by PPN (Eq 36-37, ``n``)
@@ -110,6 +112,7 @@ class VisionApproach:
         self._height_error = math.nan
         self._pending: list[str] = []
         self._hits = 0  # consistent fixes in a row while searching
+        self._candidate_s = -math.inf  # time of the latest fix of an unconfirmed target
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -127,6 +130,7 @@ class VisionApproach:
                 self.target.update(time_s, position_ned, covariance_ned)
                 self._hits = 0
             self._hits += 1
+            self._candidate_s = time_s
             if self._hits >= self.config.confirm_fixes:
                 self._last_fix_s = time_s
             return
@@ -161,20 +165,22 @@ class VisionApproach:
                 self._enter(ApproachState.FAILED, "Approach: target not found, holding")
                 return self._command(np.zeros(3), None, None)
             else:
-                return self._search(dt, p, yaw)
+                return self._search(dt, p, yaw, time_s)
         elif not seen:
             self._search_since = time_s
             self._hits = 0
             self._enter(ApproachState.SEARCHING, "Approach: target lost, searching")
-            return self._search(dt, p, yaw)
+            return self._search(dt, p, yaw, time_s)
         return self._guide(dt, p, v, ref)
 
-    def _search(self, dt: float, p: np.ndarray, yaw: float) -> ApproachCommand:
+    def _search(self, dt: float, p: np.ndarray, yaw: float, time_s: float) -> ApproachCommand:
+        self._brake(dt)
         if self.target.position is not None:
             d = self.target.position - p
             bearing = math.atan2(d[1], d[0])
+            if time_s - self._candidate_s <= self.config.lost_timeout_s:
+                return self._command(self._v_cmd.copy(), bearing, None)  # look at it
             self._scan_sign = 1.0 if _wrap(bearing - yaw) >= 0 else -1.0
-        self._brake(dt)
         return self._command(self._v_cmd.copy(), None, self._scan_sign * self.config.scan_rate)
 
     def _brake(self, dt: float) -> None:

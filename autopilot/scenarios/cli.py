@@ -167,6 +167,14 @@ def run_stability(args: argparse.Namespace) -> int:
     return 0
 
 
+def _approach_arguments(parser: argparse.ArgumentParser) -> None:
+    # Imported here: the scenario is a ground station flying a vehicle process, and the
+    # flight stack does not import the ground station at module import time.
+    from groundstation.paper_approach import add_arguments
+
+    add_arguments(parser)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pida-scenario", description=__doc__)
     sub = parser.add_subparsers(dest="scenario", required=True)
@@ -190,18 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     approach = sub.add_parser(
         "paper-approach", help="scenario 2: vision approach to 2 m from the target, over MAVLink"
     )
-    approach.add_argument("--out", default="out/paper-approach", help="output folder")
-    approach.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    approach.add_argument(
-        "--speed-factor", type=float, default=1000.0, help="vehicle pace (large: fast as it can)"
-    )
-    approach.add_argument("--seed", type=int, default=1)
+    _approach_arguments(approach)
     args = parser.parse_args(argv)
     try:
         if args.scenario == "stability":
             return run_stability(args)
         if args.scenario == "paper-approach":
-            # The scenario is a ground station flying a vehicle process: it lives there.
             from groundstation.paper_approach import run
 
             return run(Path(args.out), args.speed_factor, args.seed, args.json)
