@@ -350,13 +350,25 @@ class FlightCore:
         up_v, up_a = -sp.velocity_down, -sp.accel_down
         return self.airframe_params.mass * up_a + self.airframe_params.linear_drag[2] * up_v
 
-    def step_physics(self) -> None:
-        """One airframe step, then sensors and estimator (500 Hz)."""
+    def step_physics(self, n_steps: int = 1) -> None:
+        """``n_steps`` airframe steps, each followed by sensors and estimator (500 Hz).
+
+        The same as ``n_steps`` calls; in still air the compiled path takes them at once.
+        """
+        packed = self.estimator.packed_state_view()
+        if packed is not None and not self.sensors.failures and self._calm_loads is not None:
+            self._step_physics_compiled(n_steps, self._packed_calm_loads, packed)
+            return
+        for _ in range(n_steps):
+            self._step_physics_one()
+
+    def _step_physics_one(self) -> None:
         dt = self.physics_dt
         loads = self._calm_loads or self.disturbances.loads(self.time_s, dt)
         packed = self.estimator.packed_state_view()
         if packed is not None and not self.sensors.failures:
-            self._step_physics_compiled(loads, packed)
+            packed_loads = np.concatenate([loads.wind_ned, loads.force_ned, loads.torque_body])
+            self._step_physics_compiled(1, packed_loads, packed)
             return
         v_before = self.state.velocity.copy()
         contact = self.airframe.step(self.state, self._rotor_cmd, loads)
@@ -370,20 +382,16 @@ class FlightCore:
         self.estimator.update(sample)
 
     def _step_physics_compiled(
-        self, loads: ExternalLoads, packed: tuple[np.ndarray, np.ndarray]
+        self, n_steps: int, loads: np.ndarray, packed: tuple[np.ndarray, np.ndarray]
     ) -> None:
-        """``step_physics`` through ``kernels.physics_step`` (the same draws, in order)."""
+        """``step_physics`` through ``kernels.physics_steps`` (the same draws, in order);
+        ``loads`` (3, 3) as that kernel takes them."""
         sensors = self.sensors
         sched = sensors._schedules
-        self._k += 1
-        t = self._k * self.physics_dt
-        self.time_s = t
-        n_draws = kernels.draws_due(sched, float(round(t * 1e6)), self._draws)
+        k0 = self._k
+        dt = self.physics_dt
+        n_draws = kernels.draws_due(sched, k0, n_steps, dt, self._draws)
         noise = sensors.rng.standard_normal(n_draws) if n_draws else self._no_noise
-        if loads is self._calm_loads:
-            packed_loads = self._packed_calm_loads
-        else:
-            packed_loads = np.concatenate([loads.wind_ned, loads.force_ned, loads.torque_body])
         source = self._bias_source
         if (
             source is None
@@ -392,14 +400,22 @@ class FlightCore:
         ):
             self._bias_source = (sensors.gyro_bias, sensors.accel_bias)
             self._biases = sensors.packed_biases()
-        bits = kernels.physics_step(
-            self.state.x, self._rotor_cmd, packed_loads, self._constants, t, sched,
+        bits = kernels.physics_steps(
+            n_steps, k0, self.state.x, self._rotor_cmd, loads, self._constants, sched,
             self._biases, noise, self._draw_flags, packed[0], packed[1], self._out,
         )  # fmt: skip
-        self.contact = bool(bits & kernels.CONTACT)
-        if bits & _ESTIMATE_UPDATED:
-            self.estimator.packed_updated(t)
-        if bits & kernels.GPS_DUE:
+        self._k = k = k0 + n_steps
+        self.time_s = k * dt
+        gps = False
+        for i in range(n_steps - 1, -1, -1):
+            step_bits = bits >> (i * kernels.STEP_BITS)
+            if step_bits & _ESTIMATE_UPDATED:
+                self.estimator.packed_updated((k0 + i + 1) * dt)
+                break
+        for i in range(n_steps):
+            gps = gps or bool((bits >> (i * kernels.STEP_BITS)) & kernels.GPS_DUE)
+        self.contact = bool((bits >> ((n_steps - 1) * kernels.STEP_BITS)) & kernels.CONTACT)
+        if gps:
             g = self._out[kernels.OUT_GPS : kernels.OUT_GPS + 6].copy()
             eph, epv, fix, sats = self._gps_constants
             self.last_gps = GpsFix(

@@ -50,35 +50,42 @@ def physics_constants(
     return np.concatenate([[dt], air_params, sensor_params, est_params, [float(gps_ok)]])
 
 
-@numba.njit(cache=True)
-def draws_due(sched, t_us, draws):  # pragma: no cover - compiled
-    """Normal draws the sensors sampling at ``t_us`` (microseconds) take, schedules kept.
+#: Bits of each step in ``physics_steps``'s result (step i's bits shifted by i times this).
+STEP_BITS = 5
 
-    ``sched`` is the suite's ``(4, 4)`` schedule array (read, not advanced), ``draws`` its
-    ``draws_per_sample()``.
+
+@numba.njit(cache=True)
+def draws_due(sched, k0, n_steps, dt, draws):  # pragma: no cover - compiled
+    """Normal draws the sensor samples of physics steps ``k0 + 1 .. k0 + n_steps`` take.
+
+    Step k ends at ``k * dt`` (s). ``sched`` is the suite's ``(4, 4)`` schedule array (read,
+    not advanced), ``draws`` its ``draws_per_sample()``.
     """
-    s = np.empty(4)
+    s = sched.copy()
     total = 0
-    for i in range(4):
-        for j in range(4):
-            s[j] = sched[i, j]
-        if schedule_due(s, t_us):
-            total += draws[i]
+    for k in range(k0 + 1, k0 + n_steps + 1):
+        t_us = np.rint(k * dt * 1e6)
+        for i in range(4):
+            if schedule_due(s[i], t_us):
+                total += draws[i]
     return total
 
 
 @numba.njit(cache=True)
-def physics_step(
-    x, rotor_cmd, loads, constants, t, sched, biases, noise, draw_flags, z, shared, out
-):  # pragma: no cover - compiled
-    """One airframe step to time ``t`` (s), then the sensors and the estimator at ``t``.
+def physics_steps(
+    n_steps, k0, x, rotor_cmd, loads, constants, sched, biases, noise, draw_flags, z, shared,
+    out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """``n_steps`` physics steps from step ``k0``: each an airframe step to ``k * dt`` (s),
+    then the sensors and the estimator at that time.
 
     ``FlightCore.step_physics`` for one vehicle: ``x`` (1, 17) and the estimator's packed
     ``z``, ``shared`` and the sensor schedules ``sched`` are advanced in place. ``loads``
-    (3, 3) holds the wind (m/s, NED), force (N, NED) and torque (N m, FRD) rows,
-    ``constants`` is ``physics_constants(...)``, ``noise`` exactly the draws of this step's
-    samples (``draws_due``). ``out`` (``OUT_SIZE``) gets the kinematic acceleration and,
-    if one was due, the GPS fix. Returns the bits ``CONTACT`` | ``*_DUE``.
+    (3, 3) holds the wind (m/s, NED), force (N, NED) and torque (N m, FRD) rows, held over
+    the steps; ``constants`` is ``physics_constants(...)``, ``noise`` exactly the draws of
+    these steps' samples (``draws_due``), in order. ``out`` (``OUT_SIZE``) gets the last
+    step's kinematic acceleration and the last GPS fix due. Returns, per step i, the bits
+    ``CONTACT`` | ``*_DUE`` shifted left by ``i * STEP_BITS``.
     """
     dt = constants[_C_DT]
     air_params = constants[_C_AIR : _C_AIR + _AIR_SIZE]
@@ -91,23 +98,8 @@ def physics_step(
     k3 = np.empty(17)
     k4 = np.empty(17)
     tmp = np.empty(17)
-    s = x[0]
-    v0, v1, v2 = s[3], s[4], s[5]
-    contact = rk4_step(
-        s, rotor_cmd[0], loads[0], loads[1], loads[2], air_params, dt, k1, k2, k3, k4, tmp
-    )
-    accel[0] = (s[3] - v0) / dt
-    accel[1] = (s[4] - v1) / dt
-    accel[2] = (s[5] - v2) / dt
-    bits = CONTACT if contact else 0
     due = np.zeros(4, dtype=np.bool_)
-    t_us = np.rint(t * 1e6)
-    for i in range(4):
-        due[i] = schedule_due(sched[i], t_us)
-    if not (due[0] or due[1] or due[2] or due[3]):
-        return bits
     offsets = np.empty(7, dtype=np.int64)
-    noise_offsets(due, draw_flags, 0, offsets)
     gyro = np.zeros(3)
     specific = np.zeros(3)
     mag = np.zeros(3)
@@ -115,23 +107,42 @@ def physics_step(
     geo = np.zeros(3)
     vel = np.zeros(3)
     r = np.empty(9)
-    sample_vehicle_into(
-        s, accel, biases[0], sensor_params, noise, due, offsets, 0, gyro, specific, mag,
-        baro, geo, vel, r,
-    )  # fmt: skip
-    timing = est.update_begin(shared, t, due)
-    est.update_vehicle(
-        z[0], t, due, timing, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params
-    )
-    est.update_end(z, shared, t, due, est_params)
-    if due[3]:
-        for j in range(3):
-            out[OUT_GPS + j] = geo[j]
-            out[OUT_GPS + 3 + j] = vel[j]
-    for i in range(4):
-        if due[i]:
-            bits |= IMU_DUE << i
-    return bits
+    s = x[0]
+    result = 0
+    cursor = 0
+    for step in range(n_steps):
+        t = (k0 + step + 1) * dt
+        v0, v1, v2 = s[3], s[4], s[5]
+        contact = rk4_step(
+            s, rotor_cmd[0], loads[0], loads[1], loads[2], air_params, dt, k1, k2, k3, k4, tmp
+        )
+        accel[0] = (s[3] - v0) / dt
+        accel[1] = (s[4] - v1) / dt
+        accel[2] = (s[5] - v2) / dt
+        bits = CONTACT if contact else 0
+        t_us = np.rint(t * 1e6)
+        for i in range(4):
+            due[i] = schedule_due(sched[i], t_us)
+        if due[0] or due[1] or due[2] or due[3]:
+            cursor = noise_offsets(due, draw_flags, cursor, offsets)
+            sample_vehicle_into(
+                s, accel, biases[0], sensor_params, noise, due, offsets, 0, gyro, specific,
+                mag, baro, geo, vel, r,
+            )  # fmt: skip
+            timing = est.update_begin(shared, t, due)
+            est.update_vehicle(
+                z[0], t, due, timing, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params
+            )
+            est.update_end(z, shared, t, due, est_params)
+            if due[3]:
+                for j in range(3):
+                    out[OUT_GPS + j] = geo[j]
+                    out[OUT_GPS + 3 + j] = vel[j]
+            for i in range(4):
+                if due[i]:
+                    bits |= IMU_DUE << i
+        result |= bits << (step * STEP_BITS)
+    return result
 
 
 def control_constants(

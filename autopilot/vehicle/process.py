@@ -85,7 +85,7 @@ class SitlProcess:
         # Within a step: decide, then control, then move the world, then report.
         self.scheduler.every("navigation", POSITION_HZ, v.navigation_tick)
         self.scheduler.every("control", CONTROL_HZ, v.control_tick)
-        self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick)
+        self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick, batch=v.physics_ticks)
         if self.vision is not None:
             self.scheduler.every("camera", self.vision.rate_hz, self.vision.tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)

@@ -7,6 +7,10 @@ simply runs slower than asked, and ``achieved_speed_factor`` says by how much. W
 ahead, it waits for the wall clock inside ``wait``, which the vehicle uses to block on its
 sockets, so commands are answered while the simulation is idle.
 
+A task may also say how to run itself for several steps at once (``batch``): where two
+steps' runs of it follow each other with no other task and no pacing between, ``run``
+calls that once for both, which is the same as the two calls.
+
 This is the only place that reads the wall clock for the simulation's sake.
 """
 
@@ -30,6 +34,7 @@ class _Task:
     name: str
     every: int  # physics steps
     fn: Callable[[], None]
+    batch: Callable[[int], None] | None = None  # fn for n steps at once
 
 
 class LockstepScheduler:
@@ -52,6 +57,9 @@ class LockstepScheduler:
         self.tasks: list[_Task] = []
         #: Per step of the task cycle, the tasks due in it (None: check every task).
         self._due_table: list[tuple[_Task, ...]] | None = [()]
+        #: Per step of the task cycle, the task whose runs in it and the next step follow
+        #: each other and can be batched, if any.
+        self._pairs: list[_Task | None] = [None]
         self.step_count = 0
         self._anchor_wall: float | None = None
         self._anchor_sim = 0.0
@@ -60,18 +68,35 @@ class LockstepScheduler:
         self._window_sim = 0.0
         self._recent_factor = speed_factor  # until the first measurement
 
-    def every(self, name: str, rate_hz: float, fn: Callable[[], None]) -> None:
-        """Run ``fn`` at ``rate_hz`` of simulated time; the rate must divide physics_hz."""
+    def every(
+        self,
+        name: str,
+        rate_hz: float,
+        fn: Callable[[], None],
+        batch: Callable[[int], None] | None = None,
+    ) -> None:
+        """Run ``fn`` at ``rate_hz`` of simulated time; the rate must divide physics_hz.
+
+        ``batch(n)``, if given, does what ``n`` calls of ``fn`` in a row do.
+        """
         n = round(self.physics_hz / rate_hz)
         if n < 1 or not math.isclose(n * rate_hz, self.physics_hz, rel_tol=1e-9):
             raise ValueError(f"{name}: {rate_hz} Hz does not divide {self.physics_hz} Hz")
-        self.tasks.append(_Task(name, n, fn))
-        cycle = math.lcm(*(task.every for task in self.tasks))
-        self._due_table = (
-            [tuple(t for t in self.tasks if k % t.every == 0) for k in range(cycle)]
-            if cycle <= MAX_CYCLE_STEPS
-            else None
-        )
+        self.tasks.append(_Task(name, n, fn, batch))
+        cycle = math.lcm(self.pace_every, *(task.every for task in self.tasks))
+        if cycle > MAX_CYCLE_STEPS:
+            self._due_table = None
+            self._pairs = [None]
+            return
+        table = [tuple(t for t in self.tasks if k % t.every == 0) for k in range(cycle)]
+        self._due_table = table
+        self._pairs = []
+        for k, due in enumerate(table):
+            after = table[(k + 1) % cycle]
+            last = due[-1] if due else None
+            paced = (k + 1) % self.pace_every == 0
+            joined = last is not None and last.batch is not None and after and after[0] is last
+            self._pairs.append(last if joined and not paced else None)
 
     @property
     def sim_time_s(self) -> float:
@@ -124,4 +149,26 @@ class LockstepScheduler:
 
     def run(self, keep_going: Callable[[], bool], until_s: float = math.inf) -> None:
         while keep_going() and self.sim_time_s < until_s:
-            self.step()
+            pairs = self._pairs
+            task = pairs[self.step_count % len(pairs)]
+            if (
+                task is not None
+                and self._start_wall is not None
+                and ((self.step_count + 1) * self.dt < until_s)
+            ):
+                self._step_pair(task)
+            else:
+                self.step()
+
+    def _step_pair(self, joined: _Task) -> None:
+        """Two steps whose runs of ``joined`` follow each other: that task batched."""
+        table = self._due_table
+        k = self.step_count
+        for task in table[k % len(table)][:-1]:
+            task.fn()
+        joined.batch(2)
+        for task in table[(k + 1) % len(table)][1:]:
+            task.fn()
+        self.step_count = k + 2
+        if self.step_count % self.pace_every == 0:
+            self._pace()

@@ -288,6 +288,10 @@ class Vehicle:
     def physics_tick(self) -> None:
         self.core.step_physics()
 
+    def physics_ticks(self, n: int) -> None:
+        """``n`` physics ticks in a row (the compiled physics takes them at once)."""
+        self.core.step_physics(n)
+
     def control_tick(self) -> None:
         self.core.step_control()
 
