@@ -21,7 +21,8 @@ Metrics (simulated seconds from the approach command; distances in m, ground tru
   height minus face height, mean over the last second before landing;
 - ``min_distance_m``: closest horizontal distance during the approach;
 - ``max_target_lost_s``: longest run of frames without a localised target after the
-  first detection, until landing.
+  first detection, until landing;
+- ``final_tilt_deg``: largest roll or pitch over that last second (estimate, deg).
 
 Writes ``metrics.json``, ``trajectory.png``, ``distance.png``, ``attitude.png`` and
 ``frames.png`` into DIR. Exit status 0 when the approach held within tolerance, 1 not.
@@ -155,6 +156,17 @@ def metrics(vision: dict, texts: list[tuple[float, str]], safe_distance: float) 
     }
 
 
+def final_tilt_deg(record, vision: dict) -> float | None:
+    """Largest roll or pitch (deg, estimate) over the last second before landing: the
+    paper's "Euler angles converge on zero" while the vehicle holds."""
+    end = float(vision["rows"][-1, 0])
+    t = record.attitude_time_s
+    last = (t >= end - 1.0) & (t <= end)
+    if not last.any():
+        return None
+    return round(float(np.degrees(np.abs(record.euler[last, :2]).max())), 2)
+
+
 def format_report(m: dict) -> str:
     def f(x, unit):
         return "n/a" if x is None else f"{x:.2f} {unit}"
@@ -167,6 +179,7 @@ def format_report(m: dict) -> str:
         ("height error (vehicle - target)", f(m["height_error_m"], "m"), "0 m (same height)"),
         ("closest horizontal distance", f(m["min_distance_m"], "m"), "-"),
         ("longest time without the target", f(m["max_target_lost_s"], "s"), "-"),
+        ("largest roll/pitch, last second held", f(m.get("final_tilt_deg"), "deg"), "near 0"),
     ]
     lines = [f"{'':<42} {'this run':>10}   paper", "-" * 70]
     lines += [f"{a:<42} {b:>10}   {c}" for a, b, c in rows]
@@ -221,6 +234,7 @@ def run(out: Path, speed_factor: float, seed: int, as_json: bool) -> int:
     from groundstation.approach_plots import plot_approach
 
     record = read_tlog(tlogs[-1], sysid=vehicle.sysid)
+    result["final_tilt_deg"] = final_tilt_deg(record, vision)
     files = plot_approach(record, vision, texts, out, SAFE_DISTANCE_M)
     (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     if as_json:

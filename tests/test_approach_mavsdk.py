@@ -28,7 +28,7 @@ def _wait(predicate, wall_timeout_s: float, what: str):
 
 
 def test_follow_me_starts_and_stops_the_approach(sitl_factory):
-    vehicle = sitl_factory(speed_factor=20.0, extra=["--world", "paper-room"])
+    vehicle = sitl_factory(speed_factor=100.0, extra=["--world", "paper-room"])
     config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     sdk = mavsdk.Mavsdk(config)
     try:
