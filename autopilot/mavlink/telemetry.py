@@ -455,11 +455,26 @@ class StreamTable:
         return True
 
     def due(self, sim_s: float, wall_s: float) -> list[str]:
+        """Names of the streams to send now (``Stream.due`` of each, written out inline
+        since this runs at the MAVLink task's rate)."""
         if sim_s < self._earliest_s:
             return []
-        names = [name for name, s in self.streams.items() if s.due(sim_s, wall_s)]
-        self._earliest_s = min(
-            (s.next_sim_s for s in self.streams.values() if s.interval_s is not None),
-            default=math.inf,
-        )
+        names = []
+        earliest = math.inf
+        min_wall_interval = 1.0 / WALL_RATE_CAP_HZ
+        for s in self.streams.values():
+            interval = s.interval_s
+            if interval is None:
+                continue
+            if sim_s >= s.next_sim_s:
+                next_sim_s = s.next_sim_s + interval
+                if next_sim_s <= sim_s:
+                    next_sim_s = sim_s + interval
+                s.next_sim_s = next_sim_s
+                if not wall_s - s.last_wall_s < min_wall_interval:
+                    s.last_wall_s = wall_s
+                    names.append(s.name)
+            if s.next_sim_s < earliest:
+                earliest = s.next_sim_s
+        self._earliest_s = earliest
         return names
