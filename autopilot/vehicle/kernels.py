@@ -23,18 +23,18 @@ from sim.airframe import rk4_step
 from sim.rotation import wrap_pi_scalar
 from sim.sensors import noise_offsets, sample_vehicle_into, schedule_due
 
-#: Bits of ``physics_step``'s result: ground contact after the step, then which of the
+#: Bits of each step in ``physics_steps``'s result: ground contact after it, then which of the
 #: IMU, magnetometer, barometer and GPS sampled.
 CONTACT, IMU_DUE, MAG_DUE, BARO_DUE, GPS_DUE = 1, 2, 4, 8, 16
 
-#: Layout of ``physics_step``'s ``constants``: the physics step (s), then the airframe's,
+#: Layout of ``physics_steps``'s ``constants``: the physics step (s), then the airframe's,
 #: the sensors' and the estimator's packed parameters, then whether the GPS has a 3-D fix.
 _C_DT, _C_AIR = 0, 1
 _AIR_SIZE, _SENSOR_SIZE, _EST_SIZE = 16, 15, 30
 _C_SENSOR = _C_AIR + _AIR_SIZE
 _C_EST = _C_SENSOR + _SENSOR_SIZE
 _C_GPS_OK = _C_EST + _EST_SIZE
-#: Layout of ``physics_step``'s ``out``: kinematic acceleration (m/s^2, NED), then the GPS
+#: Layout of ``physics_steps``'s ``out``: kinematic acceleration (m/s^2, NED), then the GPS
 #: fix: latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s).
 OUT_ACCEL, OUT_GPS, OUT_SIZE = 0, 3, 9
 
@@ -43,14 +43,14 @@ def physics_constants(
     dt: float, air_params: np.ndarray, sensor_params: np.ndarray, est_params: np.ndarray,
     gps_ok: bool,
 ) -> np.ndarray:  # fmt: skip
-    """``physics_step``'s ``constants`` from the components' packed parameters."""
+    """``physics_steps``'s ``constants`` from the components' packed parameters."""
     sizes = (air_params.size, sensor_params.size, est_params.size)
     if sizes != (_AIR_SIZE, _SENSOR_SIZE, _EST_SIZE):
         raise ValueError(f"packed parameter sizes {sizes} do not match the kernel's layout")
     return np.concatenate([[dt], air_params, sensor_params, est_params, [float(gps_ok)]])
 
 
-#: Bits of each step in ``physics_steps``'s result (step i's bits shifted by i times this).
+#: Width of one step's bits in ``physics_steps``'s result (step i's are shifted by i times it).
 STEP_BITS = 5
 
 
