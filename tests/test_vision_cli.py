@@ -81,6 +81,8 @@ def test_train_smoke_then_eval(tmp_path, capsys):
         str(weights),
         "--n-eval",
         "4",
+        "--n-paper-room",
+        "3",
         "--threads",
         "1",
         "--no-progress",
@@ -94,3 +96,4 @@ def test_train_smoke_then_eval(tmp_path, capsys):
     evaluated = json.loads(capsys.readouterr().out)
     assert evaluated["n_frames"] == 4
     assert evaluated["ap50"] == pytest.approx(trained["ap50"], nan_ok=True)
+    assert evaluated["paper_room"]["n_frames"] == 3

@@ -16,7 +16,7 @@ import numpy as np
 
 from sim.camera import StereoCamera, StereoRig
 from sim.rotation import quat_from_euler
-from sim.world import World, random_world
+from sim.world import World, named_world, random_world
 
 MIN_VISIBLE = 0.4
 MIN_BOX_PX = 4.0
@@ -104,4 +104,23 @@ def render_set(
         np.array(boxes, np.float32),
         np.array(valid, bool),
         np.array(depth, np.float32),
+    )
+
+
+def paper_room_set(n: int, seed: int, rig: StereoRig | None = None) -> RenderedSet:
+    """``n`` left views of ``paper-room`` from 2-9 m, the face in view (detector test set)."""
+    rng = np.random.default_rng(seed)
+    world = named_world("paper-room")
+    camera = StereoCamera(world, rig or StereoRig(), seed=seed)
+    lefts, boxes, valid, depth = [], [], [], []
+    for _ in range(n):
+        pos, q = sample_pose(world, rng, look_away=0.0, distance_range=(2.0, 9.0))
+        frame = camera.render(pos, q)
+        ok = frame.target_box is not None and frame.target_visible >= MIN_VISIBLE
+        lefts.append(frame.left)
+        boxes.append(frame.target_box if ok else np.zeros(4))
+        valid.append(ok)
+        depth.append(frame.target_cam[2])
+    return RenderedSet(
+        np.stack(lefts), None, None, np.array(boxes, np.float32), np.array(valid), np.array(depth)
     )

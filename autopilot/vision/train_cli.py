@@ -23,6 +23,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="data and training seed")
     p.add_argument("--n-train", type=int, help="rendered training frames")
     p.add_argument("--n-eval", type=int, help="rendered held-out frames")
+    p.add_argument("--n-paper-room", type=int, help="detector: paper-room test views")
     p.add_argument("--epochs", type=int, help="detector epochs")
     p.add_argument("--steps", type=int, help="stereo training steps")
     p.add_argument("--one-step", action="store_true", help="detector without Eq 41-42")
@@ -46,7 +47,7 @@ def _print_table(metrics: dict, indent: str = "") -> None:
 def _detector(args) -> dict:
     import torch
 
-    from autopilot.vision.data import render_set
+    from autopilot.vision.data import paper_room_set, render_set
     from autopilot.vision.models import load_detector
     from autopilot.vision.train_detector import DetectorTraining, evaluate_detector, train_detector
     from autopilot.vision.weights import DETECTOR_FILE
@@ -56,6 +57,7 @@ def _detector(args) -> dict:
         ("seed", args.seed),
         ("n_train", args.n_train),
         ("n_eval", args.n_eval),
+        ("n_paper_room", args.n_paper_room),
         ("epochs", args.epochs),
     ):
         if value is not None:
@@ -67,7 +69,8 @@ def _detector(args) -> dict:
     torch.set_num_threads(cfg.threads)
     model = load_detector(path)
     held_out = render_set(cfg.n_eval, cfg.seed + 1000)
-    return evaluate_detector(model, held_out) | {"weights": str(path)}
+    paper = evaluate_detector(model, paper_room_set(cfg.n_paper_room, cfg.seed + 3000))
+    return evaluate_detector(model, held_out) | {"paper_room": paper, "weights": str(path)}
 
 
 def _stereo(args) -> dict:

@@ -2,7 +2,8 @@
 
 Seeded end to end: the training set, the crops, the initial weights and the batch order
 all come from ``seed``; the held-out set from ``seed + 1000`` (other worlds, other
-poses). Training runs on 160x128 crops of 320x240 renders (the network is fully
+poses), plus views of ``paper-room`` from 2-9 m (a world never trained on). Training
+runs on 160x128 crops of 320x240 renders (the network is fully
 convolutional); evaluation runs on whole held-out frames.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from autopilot.vision.data import RenderedSet, render_set
+from autopilot.vision.data import RenderedSet, paper_room_set, render_set
 from autopilot.vision.detector import (
     DetectorConfig,
     FaceDetector,
@@ -33,6 +34,7 @@ CROP = (160, 128)  # width, height
 class DetectorTraining:
     n_train: int = 1600
     n_eval: int = 300
+    n_paper_room: int = 80
     epochs: int = 6
     batch: int = 16
     lr: float = 3e-3
@@ -132,7 +134,9 @@ def train_detector(
     train_s = time.perf_counter() - t0
     with tqdm(total=cfg.n_eval, desc="render held-out", disable=not progress) as bar:
         held_out = render_set(cfg.n_eval, cfg.seed + 1000, progress=bar)
-    metrics = evaluate_detector(model, held_out) | {"train_s": train_s}
+    metrics = evaluate_detector(model, held_out)
+    paper = evaluate_detector(model, paper_room_set(cfg.n_paper_room, cfg.seed + 3000))
+    metrics |= {"paper_room": paper, "train_s": train_s}
     meta = {"training": cfg.__dict__, "metrics": metrics}
     save_weights(out, "detector", model.config.to_dict(), model, meta)
     return model, metrics
