@@ -406,16 +406,13 @@ class FlightCore:
         )  # fmt: skip
         self._k = k = k0 + n_steps
         self.time_s = k * dt
-        gps = False
+        # The estimate is as of the last step that fused a reading.
         for i in range(n_steps - 1, -1, -1):
-            step_bits = bits >> (i * kernels.STEP_BITS)
-            if step_bits & _ESTIMATE_UPDATED:
+            if (bits >> (i * kernels.STEP_BITS)) & _ESTIMATE_UPDATED:
                 self.estimator.packed_updated((k0 + i + 1) * dt)
                 break
-        for i in range(n_steps):
-            gps = gps or bool((bits >> (i * kernels.STEP_BITS)) & kernels.GPS_DUE)
         self.contact = bool((bits >> ((n_steps - 1) * kernels.STEP_BITS)) & kernels.CONTACT)
-        if gps:
+        if bits & kernels.any_step(kernels.GPS_DUE, n_steps):
             g = self._out[kernels.OUT_GPS : kernels.OUT_GPS + 6].copy()
             eph, epv, fix, sats = self._gps_constants
             self.last_gps = GpsFix(

@@ -13,6 +13,8 @@ module: after changing one of those kernels, delete ``autopilot/vehicle/__pycach
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -52,6 +54,12 @@ def physics_constants(
 
 #: Width of one step's bits in ``physics_steps``'s result (step i's are shifted by i times it).
 STEP_BITS = 5
+
+
+@functools.cache
+def any_step(bit: int, n_steps: int) -> int:
+    """The mask of ``bit`` in any of ``n_steps`` steps of ``physics_steps``'s result."""
+    return sum(bit << (i * STEP_BITS) for i in range(n_steps))
 
 
 @numba.njit(cache=True)
