@@ -129,22 +129,22 @@ class VisionTask:
             self.errors += 1
             self.last_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
             self._perception = self._new_perception()
-            self.frames += 1
-            return
-        v.approach.observe(m)
+            m = None
+        if m is not None:
+            v.approach.observe(m)
         self.frames += 1
         if self.log_path is not None:
             self._log(frame, m, truth - self.offset, est.position_ned[0])
 
     def _log(self, frame, m, truth_ned: np.ndarray, est_ned: np.ndarray) -> None:
-        nan3 = np.full(3, np.nan)
-        box = m.box if m.box is not None else np.full(4, np.nan)
-        true_box = frame.target_box if frame.target_box is not None else np.full(4, np.nan)
-        fix = m.position_ned if m.position_ned is not None else nan3
+        """One row per frame; ``m`` None for a frame perception failed on."""
+        nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+        box = m.box if m is not None and m.box is not None else nan4
+        true_box = frame.target_box if frame.target_box is not None else nan4
+        fix = m.position_ned if m is not None and m.position_ned is not None else nan3
+        visible = float(m is not None and m.visible)
         self._rows.append(
-            np.concatenate(
-                [[frame.time_s, float(m.visible)], fix, truth_ned, est_ned, box, true_box]
-            )
+            np.concatenate([[frame.time_s, visible], fix, truth_ned, est_ned, box, true_box])
         )
         if frame.time_s >= self._next_snapshot_s:
             self._next_snapshot_s = frame.time_s + SNAPSHOT_EVERY_S
@@ -155,8 +155,8 @@ class VisionTask:
                     "depth": frame.depth.astype(np.float16),
                     "box": box,
                     "true_box": true_box,
-                    "range_m": m.range_m if m.range_m is not None else np.nan,
-                    "source": m.source,
+                    "range_m": m.range_m if m is not None and m.range_m is not None else np.nan,
+                    "source": m.source if m is not None else "error",
                 }
             )
 
@@ -178,6 +178,8 @@ class VisionTask:
             snapshot_true_box=np.stack([s["true_box"] for s in snaps]),
             snapshot_range_m=np.array([s["range_m"] for s in snaps]),
             snapshot_source=np.array([s["source"] for s in snaps]),
+            perception_errors=np.array(self.errors),
+            last_error=np.array(self.last_error),
         )
 
 
