@@ -2,7 +2,8 @@
 
 Frames are rendered in ``paper-room`` from 4 m in front of the target (320x240 unless
 ``--size`` says otherwise); each figure is the median over ``--repeat`` calls after one
-warm-up call. Torch runs on ``--threads`` threads (2 by default: the machine's cores).
+warm-up call. Torch runs on ``--threads`` threads (1 by default: on a busy 2-core machine
+two threads made the detector 5-10 times slower, not faster).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ def _median_ms(fn, repeat: int) -> float:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.vision", description=__doc__)
     parser.add_argument("--repeat", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--size", type=int, nargs=2, default=(320, 240), metavar=("W", "H"))
     args = parser.parse_args(argv)
 

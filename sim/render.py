@@ -7,9 +7,9 @@ depth ``z`` itself, and a point at camera coordinates ``(x, y, z)`` projects to
 ``u = c_u + f_u x / z``, ``v = c_v + f_v y / z`` (the inverse of Eq 44-46).
 
 :func:`render_views` renders several cameras of one world in one compiled call (numba,
-cached, rows in parallel over the machine's cores): RGB as float32 in [0, 255], depth
-in metres (``inf`` where no surface) and the id ``6 * box + face`` of the surface seen in
-each pixel (-1 for none).
+cached; one thread: rows in parallel halved the time on an idle 2-core machine and
+doubled it on a busy one): RGB as float32 in [0, 255], depth in metres (``inf`` where no
+surface) and the id ``6 * box + face`` of the surface seen in each pixel (-1 for none).
 """
 
 from __future__ import annotations
@@ -77,11 +77,11 @@ def _slab(o, d, h, axis, t_near, t_far, near_face, far_face):
     return t_near <= t_far and t_far > 1e-4, t_near, t_far, near_face, far_face
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _render_one(origin, rot, fu, fv, cu, cv, geom, tex, tint, atlas, light, rgb, depth, ids):
     height, width = depth.shape
     n_boxes = geom.shape[0]
-    for v in numba.prange(height):
+    for v in range(height):
         for u in range(width):
             dc0 = (u - cu) / fu
             dc1 = (v - cv) / fv
