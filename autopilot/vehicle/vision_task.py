@@ -20,9 +20,12 @@ image, depth and boxes every ``SNAPSHOT_EVERY_S``, are written there (``.npz``) 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from autopilot.guidance.approach import ApproachState
 
 #: Frame rate of the camera task (Hz of simulated time; must divide the 500 Hz physics).
 #: Rendering the pair and tracking take about 20 ms each per frame on one core: at 10 Hz
@@ -33,9 +36,9 @@ RATE_HZ = 5.0
 #: 23 deg half field of view; at the stop point the face is then 11 deg above centre.
 CAMERA_TILT_RAD = -0.2
 SNAPSHOT_EVERY_S = 0.5
-#: The detector runs on every DETECT_EVERY-th frame, the tracker in between and on misses.
-#: The tracker costs about as much as the detector and drifts while the camera turns
-#: (only the detector's fixes start a target estimate, see autopilot.guidance.approach).
+#: The detector runs on every DETECT_EVERY-th frame, the tracker in between and on misses;
+#: while searching on every frame, since only the detector's fixes find a target (the
+#: tracker drifts while the camera turns, see autopilot.guidance.approach).
 DETECT_EVERY = 2
 
 
@@ -113,6 +116,9 @@ class VisionTask:
             # A fresh tracker for every approach; the detector's weights are kept.
             self._perception = self._new_perception()
             self._engaged = engaged
+        every = 1 if engaged.state is ApproachState.SEARCHING else DETECT_EVERY
+        if self._perception.config.detect_every != every:
+            self._perception.config = replace(self._perception.config, detect_every=every)
         state = v.core.state
         truth = state.position[0] + self.offset
         frame = self.camera.render(
