@@ -82,7 +82,8 @@ def approach_acceleration(
 ) -> np.ndarray:
     """Acceleration command (m/s^2) towards a stop point at relative position ``r`` (m).
 
-    ``v_m`` is the pursuer's estimated velocity (used by Eq 36-37), ``v_cmd`` the
+    ``v_m`` is the pursuer's velocity (used by Eq 36-37; the approach flies the
+    position setpoint as the pursuer, so it passes the commanded velocity), ``v_cmd`` the
     velocity command being integrated (m/s), which the closing term pulls towards
     ``closing_speed(|r|) r/|r|`` at ``gain_vel``. The sum is limited to ``accel_max``.
     """
