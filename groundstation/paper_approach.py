@@ -20,8 +20,11 @@ Metrics (simulated seconds from the approach command; distances in m, ground tru
 - ``final_distance_m`` / ``height_error_m``: horizontal distance to the face and vehicle
   height minus face height, mean over the last second before landing;
 - ``min_distance_m``: closest horizontal distance during the approach;
-- ``max_target_lost_s``: longest run of frames without a localised target after the
-  first detection, until landing;
+- ``max_target_lost_s``: longest run of frames without a localised target (perception)
+  after the first detection, until landing; ``max_target_lost_after_found_s`` the same
+  after the target was confirmed (the search phase left out);
+- ``max_target_out_of_view_s``: longest run of frames in which the face was not in the
+  image at all (ground truth) after the first detection: what guidance keeps in view;
 - ``final_tilt_deg``: largest roll or pitch over that last second (estimate, deg).
 
 Writes ``metrics.json``, ``trajectory.png``, ``distance.png``, ``attitude.png`` and
@@ -130,11 +133,21 @@ def metrics(vision: dict, texts: list[tuple[float, str]], safe_distance: float) 
     arrival = float(t[np.argmax(inside)] - start) if inside.any() else None
     last = t >= t[-1] - 1.0
     seen = np.flatnonzero(visible)
-    lost = 0.0
-    if seen.size:
-        frame_dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.1
-        times = np.append(t[seen], t[-1] + frame_dt)
-        lost = float(np.max(np.diff(times)) - frame_dt)
+    frame_dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.2
+
+    def longest_gap(ok: np.ndarray, since: float) -> float | None:
+        """Longest run (s) of frames without ``ok`` after the first ``ok`` at ``since``."""
+        keep = np.flatnonzero(ok & (t >= since))
+        if keep.size == 0:
+            return None
+        times = np.append(t[keep], t[-1] + frame_dt)
+        return max(float(np.max(np.diff(times)) - frame_dt), 0.0)
+
+    in_view = np.all(np.isfinite(rows[:, cols.index("true_box_x1") :]), axis=1)
+    first = t[seen[0]] if seen.size else np.inf
+    lost = longest_gap(visible, first)
+    lost_after = longest_gap(visible, found) if found is not None else None
+    out_of_view = longest_gap(in_view, first)
     fixes = rows[:, cols.index("fix_n") : cols.index("fix_d") + 1][visible]
     fix_err = np.linalg.norm(fixes - target, axis=1) if len(fixes) else np.array([np.nan])
     r = lambda x: None if x is None else round(float(x), 3)  # noqa: E731
@@ -148,7 +161,9 @@ def metrics(vision: dict, texts: list[tuple[float, str]], safe_distance: float) 
         "final_distance_m": r(np.mean(horizontal[last])),
         "height_error_m": r(np.mean(height_error[last])),
         "min_distance_m": r(np.min(horizontal)),
-        "max_target_lost_s": r(max(lost, 0.0)),
+        "max_target_lost_s": r(lost),
+        "max_target_lost_after_found_s": r(lost_after),
+        "max_target_out_of_view_s": r(out_of_view),
         "frames": len(t),
         "frames_with_target": int(visible.sum()),
         "median_fix_error_m": r(np.median(fix_err)),
@@ -178,7 +193,13 @@ def format_report(m: dict) -> str:
         ("final horizontal distance", f(m["final_distance_m"], "m"), "2 m"),
         ("height error (vehicle - target)", f(m["height_error_m"], "m"), "0 m (same height)"),
         ("closest horizontal distance", f(m["min_distance_m"], "m"), "-"),
-        ("longest time without the target", f(m["max_target_lost_s"], "s"), "-"),
+        ("longest time without a fix", f(m["max_target_lost_s"], "s"), "-"),
+        (
+            "  the same once the target was confirmed",
+            f(m["max_target_lost_after_found_s"], "s"),
+            "-",
+        ),
+        ("longest time the face was out of the image", f(m["max_target_out_of_view_s"], "s"), "-"),
         ("largest roll/pitch, last second held", f(m.get("final_tilt_deg"), "deg"), "near 0"),
     ]
     lines = [f"{'':<42} {'this run':>10}   paper", "-" * 70]

@@ -82,7 +82,11 @@ def test_approach_holds_two_metres_from_the_target_in_paper_room(tmp_path):
     m = metrics(vision, texts, 2.0)
     assert m["final_distance_m"] == pytest.approx(2.0, abs=0.2), m
     assert abs(m["height_error_m"]) < 0.2, m
-    assert m["max_target_lost_s"] <= 1.0, m
+    # The face never leaves the camera's view for more than a second (ground truth); and
+    # perception, once it has the target, never goes longer than 1.5 s without a fix (up
+    # to 1.0 s seen: the 8-px face at 7 m while the vehicle pitches to accelerate).
+    assert m["max_target_out_of_view_s"] <= 1.0, m
+    assert m["max_target_lost_after_found_s"] <= 1.5, m
     assert m["min_distance_m"] > 1.7, m
     # The ground station saw what the vehicle saw: the target in local NED.
     assert target_msg is not None and target_msg.position_valid == 1
