@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo scenario1 test bench lint clean
+.PHONY: demo gcs-demo scenario1 test bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,7 +17,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/pida-demo --out out/demo
+	$(BIN)/pida-scenario paper-approach --out out/demo
+
+gcs-demo: $(STAMP)
+	$(BIN)/pida-demo --out out/gcs-demo
 
 scenario1: $(STAMP)
 	$(BIN)/pida-scenario paper-steps

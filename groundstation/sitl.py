@@ -73,7 +73,8 @@ class SitlVehicle:
         return self.process.poll() is None
 
     def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM, wait, return the exit status (SIGKILL if it does not stop)."""
+        """SIGTERM, wait, return the exit status (SIGKILL if it does not stop); calling it
+        again returns the same status."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
             try:
@@ -81,10 +82,10 @@ class SitlVehicle:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait()
-        if self.process.stderr is not None:
+        if self.process.stderr is not None and not self.process.stderr.closed:
             self.stderr_lines += self.process.stderr.read().splitlines()
         for pipe in (self.process.stdout, self.process.stderr):
-            if pipe is not None:
+            if pipe is not None and not pipe.closed:
                 pipe.close()
         return self.process.returncode
 

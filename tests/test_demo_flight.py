@@ -24,3 +24,11 @@ def test_demo_flies_gotos_and_rtl_and_plots_from_the_log(tmp_path, capsys):
     assert record.home_ned is not None
     assert len(record.attitude_time_s) > 100
     assert "landed" in capsys.readouterr().out
+
+
+def test_stopping_a_vehicle_twice_returns_its_status():
+    from groundstation.sitl import start_vehicle
+
+    vehicle = start_vehicle(speed_factor=2.0)
+    assert vehicle.stop() == 0
+    assert vehicle.stop() == 0
