@@ -169,6 +169,9 @@ class TargetPerception:
         )
         if box is None or not found:
             return empty
+        h, w = frame.left.shape[:2]
+        if box[2] <= 0 or box[3] <= 0 or box[0] >= w or box[1] >= h:
+            return empty  # the coasting box has left the image
         disp, (x0, y0) = self.disparity_window(frame.left, frame.right, box)
         g = self.geometry
         # Eq 45-46 in window pixels: the principal point moves with the window.

@@ -1,8 +1,9 @@
 """OpenCV's semi-global block matching as the classic stereo method.
 
 :func:`sgbm_disparity` returns the disparity of the left image in pixels, the same height
-and width, NaN where the matcher found none (occlusions, the left band of width
-``max_disparity`` where the right image has no match, textureless areas).
+and width, NaN where the matcher found none (occlusions, pixels whose match would lie
+left of the right image, textureless areas). Images of any size are accepted: small ones
+are padded with replicated borders.
 """
 
 from __future__ import annotations
@@ -35,5 +36,17 @@ def sgbm_disparity(
         speckleWindowSize=0,
         mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
     )
-    raw = matcher.compute(_grey(left), _grey(right)).astype(np.float32) / 16.0
-    return np.where(raw > 0, raw, np.nan).astype(np.float32)
+    grey_l, grey_r = _grey(left), _grey(right)
+    height, width = grey_l.shape
+    # SGBM needs numDisparities + blockSize columns and blockSize rows: pad smaller images
+    # (replicated borders) and cut the answer back.
+    pad_x = n_disp + block_size if width < n_disp + block_size else 0
+    pad_y = max(block_size - height, 0)
+    if pad_x or pad_y:
+        grey_l = cv2.copyMakeBorder(grey_l, 0, pad_y, pad_x, 0, cv2.BORDER_REPLICATE)
+        grey_r = cv2.copyMakeBorder(grey_r, 0, pad_y, pad_x, 0, cv2.BORDER_REPLICATE)
+    raw = matcher.compute(grey_l, grey_r).astype(np.float32)[:height, pad_x:] / 16.0
+    disp = np.where(raw > 0, raw, np.nan).astype(np.float32)
+    # A match left of the right image's first column is no match.
+    disp[np.arange(width)[None, :] < np.nan_to_num(disp, nan=0.0) - 0.5] = np.nan
+    return disp

@@ -19,7 +19,7 @@ is the closest faithful reading:
 - **Missed frames**: a best fitness below ``min_fitness`` marks the frame as missed: the
   box coasts on the velocity, the search widens, and after ``max_missed`` frames the
   track is lost. A detection (:meth:`AntColonyTracker.correct`) re-seeds the archive and
-  blends the template.
+  blends the template when it agrees with the track.
 
 Pixel units, image coordinates ``(x right, y down)``, boxes ``[x1, y1, x2, y2]``.
 """
@@ -47,6 +47,7 @@ class TrackerConfig:
     template_rate: float = 0.05
     feature_px: float = 24.0
     velocity_smoothing: float = 0.5
+    search: float = 0.3  # smallest kernel width, in box widths (at least 8 px)
 
 
 @dataclass(frozen=True)
@@ -123,15 +124,21 @@ class AntColonyTracker:
         self._last = state
 
     def correct(self, image: np.ndarray, box: np.ndarray) -> None:
-        """A detection of the target: re-seed around it and blend the template (rate 0.5)."""
-        if self._template is None:
-            self.init(image, box)
-            return
-        old_template, last = self._template, self._last
+        """A detection of the target: re-seed around it, keeping what the track knew.
+
+        If the track was following the detected target (found last frame, within one box
+        width of the detection), the templates are blended (rate 0.5) and the velocity
+        kept; otherwise the track restarts from the detection alone.
+        """
+        old_template, last, missed = self._template, self._last, self._missed
+        old_velocity = self._velocity.copy()
         self.init(image, box)
+        if old_template is None or last is None or missed > 0:
+            return
+        if np.hypot(*(self._last[:2] - last[:2])) > max(self._last[2], 4.0):
+            return
         self._template = 0.5 * self._template + 0.5 * old_template
-        if last is not None:
-            self._velocity = 0.5 * (self._last[:2] - last[:2])
+        self._velocity = old_velocity
 
     def update(self, image: np.ndarray) -> TrackState:
         """Search ``image`` (RGB uint8) for the target; call once per frame."""
@@ -153,7 +160,7 @@ class AntColonyTracker:
             order = np.argsort(-scores)
             archive, scores = archive[order], scores[order]
             spread = np.abs(archive[:, None, :] - archive[None, :, :]).sum(1) / max(k - 1, 1)
-            floor = np.array([1.0, 1.0, 0.02]) * np.maximum(archive[:, 2:3], 4.0) * 0.1 * widen
+            floor = np.array([1.0, 1.0, 0.02]) * np.maximum(archive[:, 2:3], 8.0) * c.search * widen
             sigma = np.maximum(c.xi * spread, floor)
             pick = self._rng.choice(k, size=c.n_ants, p=weights)
             ants = archive[pick] + self._rng.normal(0, 1, (c.n_ants, 3)) * sigma[pick]
