@@ -57,3 +57,18 @@ def test_lost_after_too_many_missed_frames(sequence):
     states = [tracker.update(blank) for _ in range(tracker.config.max_missed + 2)]
     assert not states[0].visible
     assert states[-1].lost and not tracker.active
+
+
+def test_a_detection_elsewhere_restarts_the_track(sequence):
+    """A track on the wrong thing is not carried into the detection's track."""
+    tracker = AntColonyTracker(seed=0)
+    image = sequence[0][0]
+    wrong = np.array([20.0, 20.0, 30.0, 32.0])
+    tracker.init(image, wrong)
+    for image, _ in sequence[1:4]:
+        tracker.update(image)
+    tracker.correct(sequence[4][0], sequence[4][1])
+    states = [tracker.update(image) for image, _ in sequence[5:10]]
+    for s, (_, truth) in zip(states, sequence[5:10], strict=True):
+        assert s.visible
+        assert box_iou_np(s.box[None], truth[None])[0, 0] > 0.6
