@@ -1,5 +1,6 @@
 """MAVProxy, non-interactive (commands on its stdin), connected on the vehicle's GCS port:
-it downloads the parameters, changes mode, arms, takes off and lands.
+it downloads the parameters, changes mode, arms, takes off and lands, while a client on the
+API link (where MAVSDK connects) keeps getting telemetry and its own answers.
 
 MAVProxy is installed by the Makefile beside the venv (``.venv/mavproxy``) or found through
 ``PIDA_MAVPROXY_PATH``. Its ``mode NAME`` command hands pymavlink's PX4 mode tuple to
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.sitl import instance_ports
 
 MAVPROXY_DIR = Path(os.environ.get("PIDA_MAVPROXY_PATH", Path(sys.prefix) / "mavproxy"))
@@ -68,6 +70,16 @@ def test_mavproxy_params_mode_arm_takeoff_land(sitl_factory, tmp_path):
         wait_for("Takeoff complete")
         send("status GLOBAL_POSITION_INT")
         wait_for("relative_alt")
+        api = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
+        try:
+            ack = api.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            assert api.recv("HOME_POSITION", 5.0) is not None
+            hb = api.wait_heartbeat(lambda m: True)
+            assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        finally:
+            api.close()
+        assert not any("COMMAND_ACK: REQUEST_MESSAGE" in line for line in lines)
         status = next(line for line in lines if "GLOBAL_POSITION_INT {" in line)
         relative_alt_mm = int(status.split("relative_alt :")[1].split(",")[0])
         assert relative_alt_mm == pytest.approx(6000, abs=500)
