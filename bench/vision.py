@@ -24,6 +24,45 @@ def _median_ms(fn, repeat: int) -> float:
     return 1e3 * float(np.median(times))
 
 
+def approach(jitter_rad: float, n_frames: int = 60, seed: int = 0) -> dict:
+    """The paper's approach in paper-room: [0 0 -5] m straight to 2 m from the face.
+
+    The camera looks at the face, with ``jitter_rad`` of random roll, pitch and yaw added
+    to every frame; 10 frames per simulated second; the true pose is passed to
+    perception as its estimate.
+    """
+    from autopilot.vision.perception import TargetPerception
+    from sim.camera import StereoCamera
+    from sim.rotation import quat_from_euler
+    from sim.world import named_world
+
+    world = named_world("paper-room")
+    camera = StereoCamera(world, seed=3)
+    perception = TargetPerception.from_rig(camera.rig)
+    rng = np.random.default_rng(seed)
+    face, start = world.target_face_center, np.array(world.drone_start)
+    goal = face + 2.0 * (start - face) / np.linalg.norm(start - face)
+    errors, sources = [], {"detector": 0, "tracker": 0}
+    for k in range(n_frames):
+        pos = start + (goal - start) * k / (n_frames - 1)
+        rel = face - pos
+        attitude = np.array(
+            [0.0, np.arctan2(-rel[2], np.hypot(*rel[:2])), np.arctan2(rel[1], rel[0])]
+        )
+        q = quat_from_euler(*(attitude + rng.normal(0.0, jitter_rad, 3)))
+        frame = camera.render(pos, q, time_s=k / 10, body_rates=rng.normal(0.0, 0.3, 3))
+        m = perception.update(frame, position_ned=pos, quaternion=q)
+        if m.visible:
+            sources[m.source] += 1
+            errors.append(float(np.linalg.norm(m.position_ned - face)))
+    return {
+        "measured": len(errors),
+        **sources,
+        "median_m": float(np.median(errors)) if errors else float("nan"),
+        "max_m": float(np.max(errors)) if errors else float("nan"),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.vision", description=__doc__)
     parser.add_argument("--repeat", type=int, default=10)
@@ -88,6 +127,18 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---:|")
     for name, fn in rows:
         print(f"| {name} | {_median_ms(fn, args.repeat):.2f} |")
+    print("\nPaper approach, 60 frames from [0 0 -5] m to 2 m from the face (perception only)\n")
+    print(
+        "| attitude jitter per frame | frames measured | by detector | by tracker |"
+        " median NED error m | worst m |"
+    )
+    print("|---|---:|---:|---:|---:|---:|")
+    for jitter in (0.0, 0.03):
+        r = approach(jitter)
+        print(
+            f"| {jitter:g} rad | {r['measured']} | {r['detector']} | {r['tracker']} |"
+            f" {r['median_m']:.3f} | {r['max_m']:.2f} |"
+        )
 
 
 if __name__ == "__main__":
