@@ -13,6 +13,8 @@
     param save FILE [--format mavproxy|qgc] | param load FILE   (both formats load)
     mission upload|download FILE.plan | mission start [--wait] | mission pause|clear
                                   QGroundControl plans (see groundstation/mission_cli.py)
+    offboard goto NORTH EAST UP [--yaw DEG] | offboard velocity VN VE VUP --for S
+                                  streamed setpoints (see groundstation/offboard_cli.py)
     approach start [--distance M] [--n N] [--wait] | approach stop | approach watch
                                   the vision approach (see groundstation/approach_cli.py)
 
@@ -30,7 +32,7 @@ import struct
 import sys
 import time
 
-from groundstation import approach_cli, mission_cli
+from groundstation import approach_cli, mission_cli, offboard_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
     float_as_int,
@@ -381,6 +383,13 @@ def cmd_mission(client: MavlinkClient, args) -> None:
         raise GcsError(str(exc), exc.code) from None
 
 
+def cmd_offboard(client: MavlinkClient, args) -> None:
+    try:
+        offboard_cli.run(client, args)
+    except offboard_cli.OffboardCommandError as exc:
+        raise GcsError(str(exc), exc.code) from None
+
+
 def cmd_approach(client: MavlinkClient, args) -> None:
     try:
         approach_cli.run(client, args)
@@ -433,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("mission")
     mission_cli.add_arguments(s)
     s.set_defaults(fn=cmd_mission)
+    s = sub.add_parser("offboard")
+    offboard_cli.add_arguments(s)
+    s.set_defaults(fn=cmd_offboard)
     s = sub.add_parser("approach")
     approach_cli.add_arguments(s)
     s.set_defaults(fn=cmd_approach)
