@@ -35,7 +35,7 @@ class DetectorTraining:
     n_train: int = 1600
     n_eval: int = 300
     n_paper_room: int = 80
-    epochs: int = 6
+    epochs: int = 10
     batch: int = 16
     lr: float = 3e-3
     seed: int = 1
