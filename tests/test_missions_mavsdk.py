@@ -13,9 +13,10 @@ import asyncio
 import contextlib
 import json
 import math
-import socket
 
 import pytest
+from mavsdk_helpers import first as _first
+from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 from mavsdk_grpc.mission import MissionItem, MissionPlan  # noqa: E402
@@ -27,22 +28,6 @@ SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0
 CORRIDOR_M = 5.0
 NAN = float("nan")
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def _first(stream, predicate, timeout_s: float):
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        return None
-
-    return await asyncio.wait_for(scan(), timeout_s)
 
 
 @contextlib.asynccontextmanager

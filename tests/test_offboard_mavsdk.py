@@ -20,29 +20,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import time
 
 import pytest
+from mavsdk_helpers import SimClock
+from mavsdk_helpers import first as _first
+from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 SPEED_FACTOR = 10.0
 EARTH_M_PER_DEG = 111_195.0
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def _first(stream, predicate, timeout_s: float):
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        return None
-
-    return await asyncio.wait_for(scan(), timeout_s)
 
 
 @contextlib.asynccontextmanager
@@ -55,26 +41,6 @@ async def _classic(url: str):
         yield drone
     finally:
         drone._stop_mavsdk_server()
-
-
-class SimClock:
-    """Vehicle time (s) from the attitude stream."""
-
-    def __init__(self, drone) -> None:
-        self.now_s = 0.0
-        self._task = asyncio.ensure_future(self._follow(drone))
-
-    async def _follow(self, drone) -> None:
-        async for q in drone.telemetry.attitude_quaternion():
-            self.now_s = q.timestamp_us * 1e-6
-
-    async def sleep(self, sim_s: float) -> None:
-        end = self.now_s + sim_s
-        while self.now_s < end:
-            await asyncio.sleep(0.01)
-
-    def cancel(self) -> None:
-        self._task.cancel()
 
 
 def _ground_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:

@@ -19,29 +19,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import time
 
 import pytest
+from mavsdk_helpers import first as _first
+from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def _first(stream, predicate, timeout_s: float):
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        return None
-
-    return await asyncio.wait_for(scan(), timeout_s)
 
 
 @contextlib.asynccontextmanager

@@ -11,9 +11,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 
 import pytest
+from mavsdk_helpers import SimClock
+from mavsdk_helpers import first as _first
+from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 # mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
@@ -21,41 +23,6 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 SPEED_FACTOR = 10.0
 TAKEOFF_ALT_M = 10.0
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class SimClock:
-    """Vehicle time in seconds, from the attitude stream."""
-
-    def __init__(self, drone) -> None:
-        self.now_s = 0.0
-        self._task = asyncio.ensure_future(self._follow(drone))
-
-    async def _follow(self, drone) -> None:
-        async for q in drone.telemetry.attitude_quaternion():
-            self.now_s = q.timestamp_us * 1e-6
-
-    async def wait_until(self, t_s: float) -> None:
-        while self.now_s < t_s:
-            await asyncio.sleep(0.01)
-
-    def cancel(self) -> None:
-        self._task.cancel()
-
-
-async def _first(stream, predicate, timeout_s: float):
-    async def scan():
-        async for item in stream:
-            if predicate(item):
-                return item
-        return None
-
-    return await asyncio.wait_for(scan(), timeout_s)
 
 
 @contextlib.asynccontextmanager

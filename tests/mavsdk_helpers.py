@@ -1,0 +1,48 @@
+"""Helpers the MAVSDK classic-API (``mavsdk_grpc``) tests share."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+
+def free_tcp_port() -> int:
+    """A free local TCP port, for a test's own mavsdk_server."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def first(stream, predicate, timeout_s: float):
+    """The first item of ``stream`` that satisfies ``predicate``, within ``timeout_s``."""
+
+    async def scan():
+        async for item in stream:
+            if predicate(item):
+                return item
+        return None
+
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+class SimClock:
+    """Vehicle time in seconds, from the attitude stream (ATTITUDE_QUATERNION.time_boot_ms,
+    as PX4's test harness keeps time)."""
+
+    def __init__(self, drone) -> None:
+        self.now_s = 0.0
+        self._task = asyncio.ensure_future(self._follow(drone))
+
+    async def _follow(self, drone) -> None:
+        async for q in drone.telemetry.attitude_quaternion():
+            self.now_s = q.timestamp_us * 1e-6
+
+    async def wait_until(self, t_s: float) -> None:
+        while self.now_s < t_s:
+            await asyncio.sleep(0.01)
+
+    async def sleep(self, sim_s: float) -> None:
+        await self.wait_until(self.now_s + sim_s)
+
+    def cancel(self) -> None:
+        self._task.cancel()
