@@ -236,11 +236,13 @@ def test_mavsdk_native_set_current_onto_do_jump(drone):
     drone.action.arm()
     drone.mission_raw.start_mission()
     _wait(lambda: drone.mission_raw.mission_progress().current == 2, 60, "item 2")
-    drone.mission_raw.set_current_mission_item(3)  # raises unless MISSION_CURRENT echoes 3
     mark = len(currents)
+    drone.mission_raw.set_current_mission_item(3)  # raises unless MISSION_CURRENT echoes 3
     _wait(drone.mission_raw.is_mission_finished, 120, "mission finished")
     _wait(lambda: not drone.telemetry.armed(), 60, "landed and disarmed")
-    after = currents[mark - 1 :]
+    # How soon the progress callbacks show the 3 depends on the machine's load: only the
+    # order after the request counts.
+    after = currents[mark:]
     print(currents)
     # The jump sends the mission back to item 1 (reported as 2 once reached), then on.
     assert 3 in after and 2 in after[after.index(3) :]
