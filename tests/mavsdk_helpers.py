@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import time
 
 
 def free_tcp_port() -> int:
@@ -46,3 +47,15 @@ class SimClock:
 
     def cancel(self) -> None:
         self._task.cancel()
+
+
+def wait_for(predicate, wall_timeout_s: float, what: str, poll_s: float = 0.01):
+    """Poll ``predicate`` (for the native binding's blocking API) until it returns a true
+    value, which is returned; AssertionError naming ``what`` after ``wall_timeout_s``."""
+    deadline = time.monotonic() + wall_timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out waiting for {what}")

@@ -5,9 +5,9 @@ holds at the safe distance, ``follow_me.stop()`` returns to Hold."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
+from mavsdk_helpers import wait_for as _wait
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
@@ -16,15 +16,6 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
 #: The paper's target face in the vehicle's local frame (paper-room, start below [0 0 -5]).
 TARGET_NED = (4.926, 4.926, -1.8)
-
-
-def _wait(predicate, wall_timeout_s: float, what: str):
-    deadline = time.monotonic() + wall_timeout_s
-    while time.monotonic() < deadline:
-        if value := predicate():
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_follow_me_starts_and_stops_the_approach(sitl_factory):

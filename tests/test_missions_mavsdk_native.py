@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import math
 import threading
-import time
 
 import pytest
+from mavsdk_helpers import wait_for as _wait
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
@@ -26,16 +26,6 @@ SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0
 CORRIDOR_M = 5.0
 NAN = float("nan")
-
-
-def _wait(predicate, wall_timeout_s: float, what: str, poll_s: float = 0.02):
-    deadline = time.monotonic() + wall_timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Drone:

@@ -20,12 +20,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
 
 import pytest
 from mavsdk_helpers import SimClock
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import free_tcp_port as _free_tcp_port
+from mavsdk_helpers import wait_for as _wait
 
 SPEED_FACTOR = 10.0
 EARTH_M_PER_DEG = 111_195.0
@@ -158,15 +158,6 @@ def test_mavsdk_classic_offboard_attitude(sitl_factory):
     assert abs(report["roll_deg"]) < 5.0 and abs(report["pitch_deg"] + 20.0) < 5.0
     assert report["moved_north_m"] > 5.0  # nose down at heading 0 flies north
     assert report["disarmed"]
-
-
-def _wait(predicate, wall_timeout_s: float, what: str):
-    deadline = time.monotonic() + wall_timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_native_offboard_takeoff_goto_land(sitl_factory):

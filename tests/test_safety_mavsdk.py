@@ -24,6 +24,7 @@ import time
 import pytest
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import free_tcp_port as _free_tcp_port
+from mavsdk_helpers import wait_for as _wait
 
 SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0
@@ -226,15 +227,6 @@ def test_mavsdk_classic_critical_battery_returns(sitl_factory, tmp_path):
     assert report["rtl"] is not None
     assert report["remaining_pct"] <= 7.0  # BAT_CRIT_THR 0.07
     assert any("battery critical" in t for t in report["texts"])
-
-
-def _wait(predicate, wall_timeout_s: float, what: str):
-    deadline = time.monotonic() + wall_timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_native_failure_injection(sitl_factory):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from mavsdk_helpers import wait_for as _wait
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
@@ -18,16 +19,6 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
 SPEED_FACTOR = 10.0
 TAKEOFF_ALT_M = 10.0
-
-
-def _wait(predicate, wall_timeout_s: float, what: str, poll_s: float = 0.01):
-    deadline = time.monotonic() + wall_timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_native_takeoff_hold_land(sitl_factory):
