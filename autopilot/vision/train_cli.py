@@ -44,6 +44,12 @@ def _print_table(metrics: dict, indent: str = "") -> None:
             print(f"{indent}{key:<22} {value}")
 
 
+def _with_options(cfg, args, fields: tuple[str, ...]):
+    """``cfg`` with each of ``fields`` replaced by the option of that name, where given."""
+    given = {f: getattr(args, f) for f in fields if getattr(args, f) is not None}
+    return replace(cfg, **given)
+
+
 def _detector(args) -> dict:
     import torch
 
@@ -52,16 +58,11 @@ def _detector(args) -> dict:
     from autopilot.vision.train_detector import DetectorTraining, evaluate_detector, train_detector
     from autopilot.vision.weights import DETECTOR_FILE
 
-    cfg = DetectorTraining(threads=args.threads, two_step=not args.one_step)
-    for field, value in (
-        ("seed", args.seed),
-        ("n_train", args.n_train),
-        ("n_eval", args.n_eval),
-        ("n_paper_room", args.n_paper_room),
-        ("epochs", args.epochs),
-    ):
-        if value is not None:
-            cfg = replace(cfg, **{field: value})
+    cfg = _with_options(
+        DetectorTraining(threads=args.threads, two_step=not args.one_step),
+        args,
+        ("seed", "n_train", "n_eval", "n_paper_room", "epochs"),
+    )
     path = args.weights or DETECTOR_FILE
     if not args.eval:
         _, metrics = train_detector(cfg, path, progress=not args.no_progress)
@@ -86,15 +87,9 @@ def _stereo(args) -> dict:
     )
     from autopilot.vision.weights import STEREO_FILE
 
-    cfg = StereoTraining(threads=args.threads)
-    for field, value in (
-        ("seed", args.seed),
-        ("n_train", args.n_train),
-        ("n_eval", args.n_eval),
-        ("steps", args.steps),
-    ):
-        if value is not None:
-            cfg = replace(cfg, **{field: value})
+    cfg = _with_options(
+        StereoTraining(threads=args.threads), args, ("seed", "n_train", "n_eval", "steps")
+    )
     path = args.weights or STEREO_FILE
     if not args.eval:
         _, metrics = train_stereo(cfg, path, progress=not args.no_progress)
