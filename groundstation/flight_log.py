@@ -15,21 +15,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-#: PX4 custom_mode (main mode << 16 | sub mode << 24) -> mode name, for the log's mode names.
-PX4_MODE_NAMES = {
-    1 << 16: "Manual",
-    2 << 16: "Altitude",
-    3 << 16: "Position",
-    (4 << 16) | (1 << 24): "Ready",
-    (4 << 16) | (2 << 24): "Takeoff",
-    (4 << 16) | (3 << 24): "Hold",
-    (4 << 16) | (4 << 24): "Mission",
-    (4 << 16) | (5 << 24): "Return",
-    (4 << 16) | (6 << 24): "Land",
-    (4 << 16) | (8 << 24): "Approach",
-    6 << 16: "Offboard",
-    7 << 16: "Stabilized",
-}
+from groundstation.cli import mode_name
 
 
 @dataclass
@@ -80,7 +66,7 @@ def read_tlog(path: Path, sysid: int | None = None) -> FlightRecord:
                 )  # fmt: skip
             elif kind == "HEARTBEAT":
                 armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                name = PX4_MODE_NAMES.get(msg.custom_mode, f"mode {msg.custom_mode:#x}")
+                name = mode_name(msg.custom_mode)
                 if not modes or modes[-1][1:] != (name, armed):
                     modes.append((last_t, name, armed))
             elif kind == "HOME_POSITION":
