@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from gcs_runner import run_gcs
 
 from groundstation import approach_cli
 from groundstation.mavlink_client import MavlinkClient, mavlink
@@ -23,8 +23,7 @@ def _client(vehicle) -> MavlinkClient:
 
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "groundstation.cli", "--instance", str(vehicle.instance), *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return run_gcs(vehicle.instance, *args, timeout=60)
 
 
 def _refusal(client: MavlinkClient, *params: float) -> tuple[int, str]:

@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import subprocess
-import sys
+
+from gcs_runner import run_gcs
 
 from groundstation.mavlink_client import MavlinkClient
 
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "--instance", str(vehicle.instance), *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_gcs(vehicle.instance, *args, timeout=120)
 
 
 def test_offboard_goto_and_velocity_then_hold(sitl_factory):

@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import pytest
+from gcs_runner import run_gcs as gcs
 
 from groundstation.plan import PlanItem, load_plan
 from groundstation.pytest_plugin import start_vehicle
@@ -17,14 +16,6 @@ from groundstation.pytest_plugin import start_vehicle
 M_PER_DEG = 111_195.0
 # PX4 SITL's default home, where the vehicle starts.
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
-
-
-def gcs(instance: int, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "groundstation.cli", "--instance", str(instance)]
-    try:
-        return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        return subprocess.CompletedProcess(exc.cmd, -1, exc.stdout or "", f"timeout: {exc}")
 
 
 def _at(north: float, east: float) -> tuple[float, float]:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 
 import pytest
+from gcs_runner import run_gcs
 
 from autopilot.params.definitions import default_registry
 from autopilot.params.persistence import ParamFile, default_param_file
@@ -109,12 +109,7 @@ def test_parameters_survive_kill_9_and_restart(tmp_path):
 
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "--instance", str(vehicle.instance), *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    return run_gcs(vehicle.instance, *args, timeout=60)
 
 
 def test_gcs_param_save_and_load_in_mavproxy_and_qgc_formats(tmp_path):

@@ -2,20 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
+from gcs_runner import run_gcs as gcs
 
 from groundstation.pytest_plugin import instance_ports, udp_port_free
-
-
-def gcs(vehicle_instance: int, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "groundstation.cli", "--instance", str(vehicle_instance)]
-    try:
-        return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        return subprocess.CompletedProcess(exc.cmd, -1, exc.stdout or "", f"timeout: {exc}")
 
 
 @pytest.fixture(scope="module")
