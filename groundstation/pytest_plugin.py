@@ -105,11 +105,10 @@ def _keep(vehicle: SitlVehicle, folder: Path) -> list[Path]:
 def _param_args(params, folder: Path, k: int) -> list[str]:
     if params is None:
         return []
+    path = folder / f"vehicle{k}.params"
     if isinstance(params, dict):
-        path = folder / f"vehicle{k}.params"
         path.write_text("".join(f"{name} {value}\n" for name, value in params.items()))
     else:
-        path = folder / f"vehicle{k}.params"
         shutil.copy2(params, path)  # the vehicle rewrites its file; keep the user's intact
     return ["--params", str(path)]
 
