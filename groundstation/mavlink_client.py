@@ -17,6 +17,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 MAVSDK_ID = (245, 190)
+#: Sends of one command before giving up. Besides a lost datagram, this covers an ACK
+#: dropped because the socket's receive buffer filled while the caller was not reading.
+COMMAND_TRIES = 3
 
 
 def px4_mode(main: int, sub: int = 0) -> int:
@@ -108,23 +111,38 @@ class MavlinkClient:
                 return None
 
     def command(self, cmd: int, *params: float, confirmation: int = 0, timeout: float = 2.0):
+        """COMMAND_LONG, sent up to ``COMMAND_TRIES`` times within ``timeout`` (wall s) with
+        the confirmation counter raised on each resend, as MAVSDK does; the ACK or None."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.conn.mav.command_long_send(self.target, 1, cmd, confirmation, *p)
-        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        self.drain()
+        for attempt in range(COMMAND_TRIES):
+            self.conn.mav.command_long_send(self.target, 1, cmd, confirmation + attempt, *p)
+            ack = self.recv("COMMAND_ACK", timeout / COMMAND_TRIES, lambda m: m.command == cmd)
+            if ack is not None:
+                return ack
+        return None
 
     def command_int(self, cmd: int, frame: int, params, x: int, y: int, z: float, timeout=2.0):
-        self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z)
-        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        """COMMAND_INT, resent as ``command`` does; the ACK or None."""
+        self.drain()
+        for _ in range(COMMAND_TRIES):
+            self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z)
+            ack = self.recv("COMMAND_ACK", timeout / COMMAND_TRIES, lambda m: m.command == cmd)
+            if ack is not None:
+                return ack
+        return None
 
     def set_mode(self, main: int, sub: int = 0):
         nan = math.nan
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub, nan, nan, nan, nan)
 
     def param_set(self, name: str, value: float, ptype: int):
+        self.drain()
         self.conn.mav.param_set_send(self.target, 1, name.encode(), value, ptype)
         return self.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
 
     def param_get(self, name: str):
+        self.drain()
         self.conn.mav.param_request_read_send(self.target, 1, name.encode(), -1)
         return self.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
 

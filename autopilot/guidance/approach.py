@@ -17,7 +17,9 @@ States, in order:
   a candidate awaits confirmation (a trusted fix within ``lost_timeout_s``) the scan stops
   and the nose turns to it, rather than sweeping the camera past it.
 - ``CLOSING``: fly to the *stop point*, the point at ``safe_distance`` from the target
-  horizontally and at the target's height, on the line from the vehicle to the target.
+  horizontally and at the target's height (but never lower than ``min_height_m`` above
+  the local origin, home on the ground: a target estimate near the floor, wrong or not,
+  must not fly the vehicle into it), on the line from the vehicle to the target.
   The relative position ``R`` = stop point - pursuer is steered by PPN (Eq 36-37, ``n``)
   plus the closing law of :mod:`autopilot.guidance.ppn`; the acceleration is integrated
   into the velocity command the position stack flies. The nose points at the target.
@@ -55,7 +57,8 @@ class ApproachState(Enum):
 @dataclass(frozen=True)
 class ApproachConfig:
     """Parameters (PPN_* in the registry): navigation constant ``n``, ``safe_distance``
-    (m), timeouts (s), ``scan_rate`` (rad/s), arrival tolerances (m, m/s)."""
+    (m), timeouts (s), ``scan_rate`` (rad/s), arrival tolerances (m, m/s), the lowest
+    stop point ``min_height_m`` (m above the local origin)."""
 
     n: float = 1.0
     safe_distance: float = 2.0
@@ -67,6 +70,7 @@ class ApproachConfig:
     arrive_speed: float = 0.25
     z_speed_max: float = 1.5  # descent/climb limit of the velocity command, m/s
     confirm_fixes: int = 3
+    min_height_m: float = 1.0  # lowest stop point above the local origin (home), m
 
 
 @dataclass(frozen=True)
@@ -196,7 +200,9 @@ class VisionApproach:
             u = np.array([to_target[0], to_target[1], 0.0]) / horizontal
         else:
             u = np.zeros(3)
-        return self.target.position - self.config.safe_distance * u, horizontal
+        stop = self.target.position - self.config.safe_distance * u
+        stop[2] = min(stop[2], -self.config.min_height_m)
+        return stop, horizontal
 
     def _guide(self, dt: float, p: np.ndarray, v: np.ndarray, ref: np.ndarray) -> ApproachCommand:
         c = self.config
@@ -249,4 +255,5 @@ def config_from_params(params, safe_distance: float | None = None, n: float | No
         lost_timeout_s=float(params["PPN_LOST_T"]),
         scan_rate=math.radians(float(params["PPN_SCAN_RATE"])),
         z_speed_max=float(params["MPC_Z_VEL_MAX_DN"]),
+        min_height_m=float(params["PPN_MIN_ALT"]),
     )

@@ -241,6 +241,7 @@ def _guidance_definitions() -> list[ParamDef]:
         ParamDef("PPN_SEARCH_T", 20.0, 1.0, 300.0, "Approach: yaw scan before giving up", "s"),
         ParamDef("PPN_LOST_T", 1.0, 0.1, 10.0, "Approach: target unseen this long is lost", "s"),
         ParamDef("PPN_SCAN_RATE", 30.0, 5.0, 90.0, "Approach: yaw rate of the scan", "deg/s"),
+        ParamDef("PPN_MIN_ALT", 1.0, 0.3, 20.0, "Approach: lowest stop point above home", "m"),
     ]
 
 

@@ -43,6 +43,12 @@ class PerceptionConfig:
     depth_method: str = "sgbm"  # or "psmnet"
     max_disparity: int = 48
     roi_margin_px: int = 12
+    #: Width and height (m) of what is sought: the front of a head. A box whose size at its
+    #: measured depth is off by more than ``size_tolerance`` times is something else (the
+    #: detector's false alarms on floor and wall textures are mostly two to five times
+    #: too large or too small); None turns the check off.
+    target_size_m: tuple[float, float] | None = (0.20, 0.26)
+    size_tolerance: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -136,19 +142,18 @@ class TargetPerception:
             disp = sgbm_disparity(left[y0:y1, x0:x1], right[y0:y1, x0:x1], c.max_disparity)
         return disp, (x0, y0)
 
-    def _find(self, image: np.ndarray) -> tuple[np.ndarray | None, str, float, bool]:
-        c = self.config
-        run_detector = not self.tracker.active or self._frame % c.detect_every == 0
+    def _detect_if_due(self, image: np.ndarray) -> tuple[bool, tuple[np.ndarray, float] | None]:
+        """(whether the detector ran this frame, its best box and score or None)."""
+        run_detector = not self.tracker.active or self._frame % self.config.detect_every == 0
         self._frame += 1
-        if run_detector:
-            found = self.detect(image)
-            if found is not None:
-                self._detector_misses = 0
-                self.tracker.correct(image, found[0])
-                return found[0], "detector", found[1], True
-            self._detector_misses += 1
-            if self._detector_misses > c.max_detector_misses:
-                self.tracker.reset()
+        return run_detector, self.detect(image) if run_detector else None
+
+    def _detector_missed(self) -> None:
+        self._detector_misses += 1
+        if self._detector_misses > self.config.max_detector_misses:
+            self.tracker.reset()
+
+    def _track(self, image: np.ndarray) -> tuple[np.ndarray | None, str, float, bool]:
         if not self.tracker.active:
             return None, "none", 0.0, False
         state = self.tracker.update(image)
@@ -156,22 +161,59 @@ class TargetPerception:
             return None, "none", 0.0, False
         return state.box, "tracker" if state.visible else "coasting", state.fitness, state.visible
 
+    def plausible_size(self, box: np.ndarray, depth_m: float, image_shape) -> bool:
+        """Whether ``box`` (px) at ``depth_m`` (m, along the optical axis) has the size of
+        the target; a box cut by the image border is only checked for being too large."""
+        c = self.config
+        if c.target_size_m is None or not np.isfinite(depth_m) or depth_m <= 0:
+            return True
+        size = np.array(
+            [(box[2] - box[0]) / self.geometry.fu, (box[3] - box[1]) / self.geometry.fv]
+        )
+        ratio = size * depth_m / np.asarray(c.target_size_m, float)
+        h, w = image_shape[:2]
+        inside = box[0] > 1 and box[1] > 1 and box[2] < w - 1 and box[3] < h - 1
+        too_small = inside and bool(np.any(ratio < 1.0 / c.size_tolerance))
+        return not too_small and bool(np.all(ratio <= c.size_tolerance))
+
     def update(
         self,
         frame,
         position_ned: np.ndarray | None = None,
         quaternion: np.ndarray | None = None,
     ) -> TargetMeasurement:
-        """One stereo frame in, the target measurement out (see the module docstring)."""
-        box, source, score, found = self._find(frame.left)
-        empty = TargetMeasurement(
+        """One stereo frame in, the target measurement out (see the module docstring).
+
+        A detection re-seeds the tracker unless its depth shows it has the wrong size
+        (``plausible_size``); such a detection counts as a miss and the tracker, if it
+        has a track, carries the box this frame.
+        """
+        pose = (position_ned, quaternion)
+        ran, found = self._detect_if_due(frame.left)
+        if found is not None:
+            m = self._measure(frame, found[0], "detector", found[1], pose)
+            if m is not None:
+                self._detector_misses = 0
+                self.tracker.correct(frame.left, found[0])
+                return m
+        if ran:
+            self._detector_missed()
+        box, source, score, seen = self._track(frame.left)
+        if box is not None and seen:
+            m = self._measure(frame, box, source, score, pose)
+            if m is not None:
+                return m
+        return TargetMeasurement(
             frame.time_s, False, box, source, score, float("nan"), None, None, None, None, None
         )
-        if box is None or not found:
-            return empty
+
+    def _measure(self, frame, box, source: str, score: float, pose) -> TargetMeasurement | None:
+        """The localised target for ``box``; None when it has no depth or the wrong size.
+        A detector box without depth still counts (empty measurement) so the tracker is
+        re-seeded on it."""
         h, w = frame.left.shape[:2]
         if box[2] <= 0 or box[3] <= 0 or box[0] >= w or box[1] >= h:
-            return empty  # the coasting box has left the image
+            return None  # the coasting box has left the image
         disp, (x0, y0) = self.disparity_window(frame.left, frame.right, box)
         g = self.geometry
         # Eq 45-46 in window pixels: the principal point moves with the window.
@@ -180,9 +222,16 @@ class TargetPerception:
         )
         point = localise_box(np.asarray(box, float) - [x0, y0, x0, y0], disp, window)
         if point is None:
-            return empty
+            if source != "detector":
+                return None
+            return TargetMeasurement(
+                frame.time_s, False, box, source, score, float("nan"), None, None, None, None, None
+            )
+        if not self.plausible_size(box, float(point.position[2]), frame.left.shape):
+            return None
         p_body, _ = to_body(point, self.geometry)
         p_ned = cov_ned = None
+        position_ned, quaternion = pose
         if position_ned is not None and quaternion is not None:
             p_ned, cov_ned = to_ned(
                 point, self.geometry, np.asarray(position_ned, float), _rotation(quaternion)
