@@ -8,8 +8,9 @@
     approach watch      the live view alone (until holding, or the approach ends)
 
 The live view reads what the vehicle sends: its status texts (``Approach: ...``), the
-target it measures (LANDING_TARGET, local NED) and its position (LOCAL_POSITION_NED,
-asked for at 10 Hz). Each line: simulated time, state, range to the target, horizontal
+approach state it streams (NAMED_VALUE_INT ``APPR_STATE``, 2 Hz), the target it
+measures (LANDING_TARGET, local NED) and its position (LOCAL_POSITION_NED, asked for at
+10 Hz). Each line: simulated time, state, range to the target, horizontal
 distance and height difference (target minus vehicle, up positive).
 
 Exit status as the rest of ``pida-gcs``: 0 done (started; with --wait: holding), 1 refused
@@ -32,6 +33,8 @@ PIDA_CMD_APPROACH = 31010
 APPROACH_MODE = (4, 8)
 #: Simulated seconds between two lines of the live view.
 PRINT_EVERY_S = 0.5
+#: The vehicle's NAMED_VALUE_INT ``APPR_STATE`` values (autopilot/mavlink/telemetry.py).
+STATE_NAMES = {0: "searching", 1: "closing", 2: "holding", 3: "failed"}
 
 
 class ApproachCommandError(Exception):
@@ -91,14 +94,21 @@ def watch(client: MavlinkClient, timeout_s: float, print_fn=print) -> str:
     state, last_print = "searching", -math.inf
     seen_texts = len(client.texts)
     deadline = time.monotonic() + timeout_s
+    kinds = ["STATUSTEXT", "LANDING_TARGET", "HEARTBEAT", "NAMED_VALUE_INT"]
     while time.monotonic() < deadline:
-        msg = client.recv(["STATUSTEXT", "LANDING_TARGET", "HEARTBEAT"], 0.5)
+        msg = client.recv(kinds, 0.5)
         for text in client.texts[seen_texts:]:
             new = state_of(text)
             if new is not None:
                 print_fn(f"{client.sim_s:7.1f} s  {text}")
                 state = new
         seen_texts = len(client.texts)
+        if msg is not None and msg.get_type() == "NAMED_VALUE_INT" and msg.name == "APPR_STATE":
+            # The state the vehicle streams: what a watcher that joined late goes by.
+            streamed = STATE_NAMES.get(msg.value, state)
+            if streamed != state and streamed in ("holding", "failed"):
+                print_fn(f"{client.sim_s:7.1f} s  approach {streamed}")
+            state = streamed
         if state in ("holding", "failed"):
             return state
         if msg is None:

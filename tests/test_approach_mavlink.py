@@ -92,3 +92,36 @@ def test_approach_holds_two_metres_from_the_target_in_paper_room(tmp_path):
     seen = np.array([target_msg.x, target_msg.y, target_msg.z])
     assert np.linalg.norm(seen - vision["target_ned"]) < 0.5
     assert any("Approach: holding" in line for line in lines)
+
+
+def test_gcs_approach_start_wait_shows_it_live_and_watch_joins_late(sitl_factory):
+    vehicle = sitl_factory(speed_factor=1000.0, extra=["--world", "paper-room"])
+    client = _client(vehicle)
+    try:
+        assert client.wait_armable(60.0) is not None
+        client.param_set("MIS_TAKEOFF_ALT", 5.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        nan = math.nan
+        assert (
+            client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
+        )
+        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert client.recv("STATUSTEXT", 120.0, lambda m: m.text == "Takeoff complete")
+        out = run_gcs(vehicle.instance, "--timeout", "240", "approach", "start", "--wait")
+        assert out.returncode == 0, out.stdout + out.stderr
+        lines = out.stdout.splitlines()
+        assert lines[0] == "approach started"
+        assert any("Approach: target found" in line for line in lines), out.stdout
+        live = [line for line in lines if "range" in line and "horizontal" in line]
+        assert len(live) >= 3, out.stdout
+        assert any("Approach: holding" in line for line in lines), out.stdout
+        # A watcher that starts after the announcement learns the state from the stream.
+        late = _gcs(vehicle, "approach", "watch")
+        assert late.returncode == 0, late.stdout + late.stderr
+        assert "approach holding" in late.stdout
+        stop = _gcs(vehicle, "approach", "stop")
+        assert stop.returncode == 0 and "holding" in stop.stdout
+        assert client.wait_heartbeat(lambda m: (m.custom_mode >> 24) == 3, 10.0) is not None
+        ended = _gcs(vehicle, "approach", "watch")
+        assert ended.returncode == 1 and "mode changed" in ended.stdout, ended.stdout
+    finally:
+        client.close()

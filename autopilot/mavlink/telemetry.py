@@ -341,6 +341,21 @@ def landing_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message 
     )
 
 
+#: NAMED_VALUE_INT ``APPR_STATE`` values, one per approach state.
+APPROACH_STATE_CODES = {"searching": 0, "closing": 1, "holding": 2, "failed": 3}
+
+
+def approach_state(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """NAMED_VALUE_INT ``APPR_STATE`` while an approach is engaged (None otherwise): its
+    state as ``APPROACH_STATE_CODES``, so a ground station that joins late still knows it."""
+    state = v.approach.state
+    if state is None:
+        return None
+    return mav.named_value_int_encode(
+        v.time_boot_ms, b"APPR_STATE", APPROACH_STATE_CODES[state.value]
+    )
+
+
 # -- streams ---------------------------------------------------------------------------------
 
 Builder = Callable[[mavlink.MAVLink, Vehicle], "mavlink.MAVLink_message | None"]
@@ -363,6 +378,7 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", mission_current),
     mavlink.MAVLINK_MSG_ID_FENCE_STATUS: ("FENCE_STATUS", fence_status),
     mavlink.MAVLINK_MSG_ID_LANDING_TARGET: ("LANDING_TARGET", landing_target),
+    mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT: ("NAMED_VALUE_INT", approach_state),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.
@@ -382,6 +398,7 @@ ONBOARD_RATES = {
     "SYSTEM_TIME": 1.0,
     "MISSION_CURRENT": 1.0,
     "LANDING_TARGET": 10.0,
+    "NAMED_VALUE_INT": 2.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,
@@ -399,6 +416,7 @@ NORMAL_RATES = {
     "SYSTEM_TIME": 1.0,
     "MISSION_CURRENT": 1.0,
     "LANDING_TARGET": 10.0,
+    "NAMED_VALUE_INT": 2.0,
 }
 
 NAME_TO_ID = {name: msg_id for msg_id, (name, _) in STREAMABLE.items()}

@@ -212,6 +212,8 @@ class TargetPerception:
         A detector box without depth still counts (empty measurement) so the tracker is
         re-seeded on it."""
         h, w = frame.left.shape[:2]
+        if not (np.all(np.isfinite(box)) and box[2] > box[0] and box[3] > box[1]):
+            return None
         if box[2] <= 0 or box[3] <= 0 or box[0] >= w or box[1] >= h:
             return None  # the coasting box has left the image
         disp, (x0, y0) = self.disparity_window(frame.left, frame.right, box)
