@@ -61,6 +61,7 @@ MODE_NAMES = {
     (1, 0): "Manual",
     (2, 0): "Altitude",
     (3, 0): "Position",
+    (3, 1): "Orbit",
     (4, 1): "Ready",
     (4, 2): "Takeoff",
     (4, 3): "Hold",

@@ -15,6 +15,8 @@ class FlightMode(Enum):
     MANUAL = (1, 0)
     ALTCTL = (2, 0)
     POSCTL = (3, 0)
+    #: DO_ORBIT's mode, PX4's POSCTL sub mode ORBIT (MAVSDK reports it as Posctl).
+    ORBIT = (3, 1)
     READY = (4, 1)
     TAKEOFF = (4, 2)
     HOLD = (4, 3)  # AUTO.LOITER
@@ -54,11 +56,11 @@ class FlightMode(Enum):
     def from_px4(cls, main: int, sub: int = 0) -> FlightMode | None:
         """The mode with these PX4 main/sub numbers; None if there is none.
 
-        A sub mode is only meaningful for AUTO (main 4); for the others it is ignored, as
-        PX4 does (POSCTL sub 1 is PX4's orbit, reported as POSCTL here).
+        A sub mode is only meaningful for AUTO (main 4) and POSCTL (main 3, sub 1 is the
+        orbit); for the others it is ignored, as PX4 does.
         """
         for mode in cls:
-            if mode.main == main and (main != 4 or mode.sub == sub):
+            if mode.main == main and (main not in (3, 4) or mode.sub == sub):
                 return mode
         return None
 

@@ -92,6 +92,7 @@ class CommandService:
             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl,
             mavlink.MAV_CMD_DO_SET_MODE: self._set_mode,
             mavlink.MAV_CMD_DO_REPOSITION: self._reposition,
+            mavlink.MAV_CMD_DO_ORBIT: self._orbit,
             mavlink.MAV_CMD_DO_CHANGE_SPEED: self._change_speed,
             mavlink.MAV_CMD_DO_SET_HOME: self._set_home,
             mavlink.MAV_CMD_DO_FLIGHTTERMINATION: self._terminate,
@@ -169,6 +170,17 @@ class CommandService:
         if _finite(speed) and speed > 0:
             self.vehicle.change_speed(speed)
         return self._result(self.vehicle.reposition(lat, lon, alt, yaw))
+
+    def _orbit(self, cmd: Command, _link):
+        """MAV_CMD_DO_ORBIT: param1 radius (m, sign = direction), param2 speed (m/s),
+        param3 yaw behaviour, centre lat/lon (COMMAND_INT 0/0 or NaN: see
+        ``Vehicle.orbit``), altitude read as AMSL whatever the frame, as PX4 does (MAVSDK
+        sends an AMSL value in a relative-altitude frame)."""
+        radius, speed, yaw_behaviour, _ = cmd.params
+        lat, lon = cmd.lat, cmd.lon
+        if cmd.frame is not None and int(round(lat * 1e7)) == 0 and int(round(lon * 1e7)) == 0:
+            lat = lon = math.nan
+        return self._result(self.vehicle.orbit(radius, speed, yaw_behaviour, lat, lon, cmd.alt))
 
     def _change_speed(self, cmd: Command, _link):
         return self._result(self.vehicle.change_speed(cmd.params[1]))

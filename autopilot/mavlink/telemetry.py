@@ -341,6 +341,25 @@ def landing_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message 
     )
 
 
+def orbit_execution_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """ORBIT_EXECUTION_STATUS while orbiting (None otherwise): signed radius (m, positive
+    clockwise), centre latitude/longitude (degE7, frame GLOBAL) and altitude AMSL (m)."""
+    plan = v.navigator.orbit_plan
+    if v.mode is not FlightMode.ORBIT or plan is None:
+        return None
+    center = np.array([plan.center_ne[0], plan.center_ne[1], plan.down])
+    lat, lon, alt = ned_to_geodetic(center, v.origin)
+    radius = plan.radius if plan.speed >= 0 else -plan.radius
+    return mav.orbit_execution_status_encode(
+        int(v.time_s * 1e6),
+        float(radius),
+        mavlink.MAV_FRAME_GLOBAL,
+        int(round(float(lat) * 1e7)),
+        int(round(float(lon) * 1e7)),
+        float(alt),
+    )
+
+
 #: NAMED_VALUE_INT ``APPR_STATE`` values, one per approach state.
 APPROACH_STATE_CODES = {"searching": 0, "closing": 1, "holding": 2, "failed": 3}
 
@@ -379,6 +398,10 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     mavlink.MAVLINK_MSG_ID_FENCE_STATUS: ("FENCE_STATUS", fence_status),
     mavlink.MAVLINK_MSG_ID_LANDING_TARGET: ("LANDING_TARGET", landing_target),
     mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT: ("NAMED_VALUE_INT", approach_state),
+    mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: (
+        "ORBIT_EXECUTION_STATUS",
+        orbit_execution_status,
+    ),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.
@@ -399,6 +422,7 @@ ONBOARD_RATES = {
     "MISSION_CURRENT": 1.0,
     "LANDING_TARGET": 10.0,
     "NAMED_VALUE_INT": 2.0,
+    "ORBIT_EXECUTION_STATUS": 2.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,
@@ -417,6 +441,7 @@ NORMAL_RATES = {
     "MISSION_CURRENT": 1.0,
     "LANDING_TARGET": 10.0,
     "NAMED_VALUE_INT": 2.0,
+    "ORBIT_EXECUTION_STATUS": 2.0,
 }
 
 NAME_TO_ID = {name: msg_id for msg_id, (name, _) in STREAMABLE.items()}

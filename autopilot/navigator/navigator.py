@@ -1,7 +1,8 @@
 """Navigator: turns what the vehicle is doing into a position setpoint, 50 times a second.
 
 One ``Phase`` at a time: on the ground, taking off, holding a point (Hold, Position, the
-end of a goto), landing, and the three legs of a return (climb, fly home, land). The
+end of a goto), landing, the three legs of a return (climb, fly home, land), offboard,
+and an orbit (DO_ORBIT: out to the circle, then round it; see :class:`OrbitPlan`). The
 setpoint does not jump to the target: it moves towards it at PX4's speed limits
 (``MPC_XY_CRUISE`` or the speed of the last DO_CHANGE_SPEED horizontally,
 ``MPC_Z_VEL_MAX_UP`` / ``MPC_Z_V_AUTO_DN`` vertically, ``MPC_LAND_SPEED`` near the
@@ -13,7 +14,9 @@ Everything is local NED about the estimator's origin, SI units.
 
 from __future__ import annotations
 
-from enum import Enum
+import math
+from dataclasses import dataclass
+from enum import Enum, IntEnum
 
 import numpy as np
 
@@ -44,10 +47,36 @@ class Phase(Enum):
     RTL_RETURN = "rtl return"
     RTL_LAND = "rtl land"
     OFFBOARD = "offboard"
+    ORBIT = "orbit"
 
     @property
     def landing(self) -> bool:
         return self in (Phase.LAND, Phase.RTL_LAND)
+
+
+class OrbitYaw(IntEnum):
+    """MAVLink's ORBIT_YAW_BEHAVIOUR: where the nose points while orbiting."""
+
+    FRONT_TO_CENTER = 0
+    INITIAL_HEADING = 1
+    UNCONTROLLED = 2
+    FRONT_TANGENT = 3
+    RC_CONTROLLED = 4  # no sticks here: as UNCONTROLLED
+
+
+@dataclass(frozen=True)
+class OrbitPlan:
+    """A circle to fly round: ``center_ne`` (m, local north/east), ``radius`` (m, > 0),
+    ``speed`` (m/s along the circle; positive clockwise seen from above, as MAVLink's
+    DO_ORBIT), ``down`` (m, local NED height of the circle), nose per ``yaw``, and the
+    heading (rad) to keep for ``OrbitYaw.INITIAL_HEADING``."""
+
+    center_ne: np.ndarray
+    radius: float
+    speed: float
+    down: float
+    yaw: OrbitYaw = OrbitYaw.FRONT_TO_CENTER
+    initial_heading: float = 0.0
 
 
 class Navigator:
@@ -68,6 +97,11 @@ class Navigator:
         #: Horizontal speed (m/s) to keep on reaching the target: a mission waypoint that
         #: is flown through rather than stopped at.
         self.pass_speed = 0.0
+        #: The orbit being flown (Phase.ORBIT); its angle on the circle (rad from north,
+        #: None while still flying out to it) and the speed reached along it (m/s).
+        self.orbit_plan: OrbitPlan | None = None
+        self.orbit_angle: float | None = None
+        self._orbit_speed = 0.0
 
     # -- starting phases ------------------------------------------------------------------
 
@@ -99,6 +133,19 @@ class Navigator:
         self.pass_speed = max(float(pass_speed), 0.0)
         if yaw is not None and np.isfinite(yaw):
             self.yaw_target = float(yaw)
+
+    def orbit(self, plan: OrbitPlan) -> None:
+        """Fly out to the nearest point of ``plan``'s circle at its height (at the usual
+        limits), then round it, speeding up to ``plan.speed`` at ACCEL_XY."""
+        start = self.setpoint.position_ned
+        out = np.asarray(start[:2], float) - plan.center_ne
+        dist = float(np.hypot(out[0], out[1]))
+        unit = out / dist if dist > 1e-6 else np.array([1.0, 0.0])
+        entry = plan.center_ne + plan.radius * unit
+        self._start(Phase.ORBIT, start, [entry[0], entry[1], plan.down])
+        self.orbit_plan = plan
+        self.orbit_angle = None
+        self._orbit_speed = 0.0
 
     def land(self, position: np.ndarray) -> None:
         self._start(Phase.LAND, position, position)
@@ -153,6 +200,10 @@ class Navigator:
             self._follow_velocity(dt, position)
             self._turn(dt)
             return self.setpoint
+        if self.phase is Phase.ORBIT:
+            self._follow_orbit(dt, position)
+            self._turn(dt)
+            return self.setpoint
         self._move_setpoint(dt, position)
         self._turn(dt)
         self._advance_phase(position)
@@ -169,7 +220,6 @@ class Navigator:
             self.yaw_target = None
 
     def _move_setpoint(self, dt: float, position: np.ndarray) -> None:
-        p = self.params
         sp = self.setpoint.position_ned
         # Horizontal: towards the target at cruise speed, speeding up and braking at
         # ACCEL_XY, not beyond the leash. North and east as floats: numpy's per-call
@@ -199,8 +249,14 @@ class Navigator:
         sp[0] = s_n + m_n
         sp[1] = s_e + m_e
         self.setpoint.velocity_ne = np.array([v_n, v_e])
-        # Vertical: a velocity that ramps up and brakes at ACCEL_Z, so that the thrust
-        # feed-forward of its acceleration stays small and smooth.
+        self._move_vertical(dt, position)
+
+    def _move_vertical(self, dt: float, position: np.ndarray) -> None:
+        """The setpoint's height towards the target's: a velocity that ramps up and brakes
+        at ACCEL_Z, so that the thrust feed-forward of its acceleration stays small and
+        smooth."""
+        p = self.params
+        sp = self.setpoint.position_ned
         d_z = self.target[2] - sp[2]
         if d_z < 0:
             takeoff = self.phase is Phase.TAKEOFF
@@ -221,6 +277,45 @@ class Navigator:
         sp[2] += step_z
         self.setpoint.velocity_down = vz
         self.setpoint.accel_down = (vz - vz_prev) / dt
+
+    def _follow_orbit(self, dt: float, position: np.ndarray) -> None:
+        """Out to the circle as a goto, then round it: the setpoint moves along the circle
+        at the speed reached so far (its velocity the feed-forward), not while it leads
+        the vehicle by more than the leash; the height goes on towards the circle's."""
+        plan = self.orbit_plan
+        sp = self.setpoint.position_ned
+        if self.orbit_angle is None:
+            self._move_setpoint(dt, position)
+            if float(np.hypot(sp[0] - self.target[0], sp[1] - self.target[1])) < 1e-6:
+                self.orbit_angle = math.atan2(sp[1] - plan.center_ne[1], sp[0] - plan.center_ne[0])
+        else:
+            step = ACCEL_XY * dt
+            self._orbit_speed += min(max(plan.speed - self._orbit_speed, -step), step)
+            lead = float(np.hypot(sp[0] - position[0], sp[1] - position[1]))
+            speed = self._orbit_speed if lead <= LEASH_XY_M else 0.0
+            self.orbit_angle += speed / plan.radius * dt
+            c, s = math.cos(self.orbit_angle), math.sin(self.orbit_angle)
+            sp[0] = plan.center_ne[0] + plan.radius * c
+            sp[1] = plan.center_ne[1] + plan.radius * s
+            self.setpoint.velocity_ne = np.array([-s * speed, c * speed])
+            self.target[:2] = sp[:2]
+            self._move_vertical(dt, position)
+        self.yaw_target = self._orbit_heading(plan, position)
+
+    def _orbit_heading(self, plan: OrbitPlan, position: np.ndarray) -> float | None:
+        """The heading ``plan.yaw`` asks for, seen from the vehicle's ``position``."""
+        to_center = plan.center_ne - np.asarray(position[:2], float)
+        if plan.yaw is OrbitYaw.FRONT_TO_CENTER:
+            if float(np.hypot(*to_center)) < 0.5:
+                return self.yaw_target
+            return math.atan2(to_center[1], to_center[0])
+        if plan.yaw is OrbitYaw.INITIAL_HEADING:
+            return plan.initial_heading
+        if plan.yaw is OrbitYaw.FRONT_TANGENT and self.orbit_angle is not None:
+            # Clockwise (speed > 0) the tangent is the radius turned 90 deg right.
+            sign = 1.0 if plan.speed >= 0 else -1.0
+            return math.atan2(-sign * to_center[0], sign * to_center[1])
+        return self.yaw_target
 
     def _follow_velocity(self, dt: float, position: np.ndarray) -> None:
         """Offboard velocity: the setpoint moves at the commanded velocity (reached at

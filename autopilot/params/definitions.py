@@ -131,6 +131,16 @@ def _vehicle_definitions() -> list[ParamDef]:
         ParamDef("MPC_LAND_SPEED", 0.7, 0.6, 2.0, "Landing descent rate", "m/s"),
         ParamDef("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "Return altitude above home", "m"),
         ParamDef("RTL_TYPE", 0, 0, 6, "Return type (0: direct to home)", "", i32),
+        ParamDef("MC_ORBIT_RAD_MAX", 1000.0, 1.0, 10000.0, "Maximum orbit radius", "m"),
+        ParamDef(
+            "MC_ORBIT_YAW_MOD",
+            0,
+            0,
+            4,
+            "Orbit heading: 0 front to centre, 1 initial heading, 2 uncontrolled, 3 tangent, 4 RC",
+            "",
+            i32,
+        ),
         ParamDef("NAV_ACC_RAD", 2.0, 0.05, 200.0, "Waypoint acceptance radius", "m"),
         ParamDef("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "Waypoint altitude acceptance", "m"),
         ParamDef(

@@ -1,0 +1,241 @@
+"""DO_ORBIT as PX4 flies it: POSCTL.ORBIT, round a centre at a radius, speed, height and
+heading asked for, ORBIT_EXECUTION_STATUS streamed; refusals; MAVSDK's ``do_orbit``."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import math
+
+import pytest
+from mavsdk_helpers import SimClock
+from mavsdk_helpers import first as _first
+from mavsdk_helpers import free_tcp_port as _free_tcp_port
+
+from groundstation.mavlink_client import MavlinkClient, mavlink
+
+M_PER_DEG_LAT = 111_195.0
+
+
+def _client(vehicle) -> MavlinkClient:
+    return MavlinkClient(
+        f"udpout:127.0.0.1:{18570 + vehicle.instance}", vehicle.sysid, ids=(255, 190)
+    )
+
+
+def _take_off(client: MavlinkClient, height: float) -> None:
+    assert client.wait_armable(30.0) is not None
+    client.param_set("MIS_TAKEOFF_ALT", height, mavlink.MAV_PARAM_TYPE_REAL32)
+    nan = math.nan
+    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert client.recv("STATUSTEXT", 60.0, lambda m: m.text == "Takeoff complete")
+
+
+def _orbit(client, radius, speed, yaw_behaviour, lat_e7, lon_e7, alt_amsl):
+    return client.command_int(
+        mavlink.MAV_CMD_DO_ORBIT,
+        mavlink.MAV_FRAME_GLOBAL,
+        [radius, speed, yaw_behaviour, math.nan],
+        lat_e7,
+        lon_e7,
+        alt_amsl,
+    )
+
+
+def _track(client: MavlinkClient, seconds: float, center_ne) -> list[tuple]:
+    """(time s, radius m, height m, angle rad, yaw error to the centre rad, speed m/s) of
+    every LOCAL_POSITION_NED (asked for at 10 Hz) over ``seconds`` of vehicle time."""
+    client.command(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e5
+    )
+    client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e5)
+    out = []
+    end = client.sim_s + seconds
+    while client.sim_s < end:
+        m = client.recv("LOCAL_POSITION_NED", 2.0)
+        att = client.last.get("ATTITUDE")
+        if m is None or att is None:
+            continue
+        dn, de = m.x - center_ne[0], m.y - center_ne[1]
+        to_center = math.atan2(-de, -dn)
+        yaw_err = (att.yaw - to_center + math.pi) % (2 * math.pi) - math.pi
+        out.append(
+            (
+                m.time_boot_ms * 1e-3,
+                math.hypot(dn, de),
+                -m.z,
+                math.atan2(de, dn),
+                yaw_err,
+                math.hypot(m.vx, m.vy),
+            )
+        )
+    return out
+
+
+def _turned(track: list[tuple]) -> float:
+    """Angle (rad) swept round the centre over ``track``; positive clockwise from above."""
+    return sum(
+        (b[3] - a[3] + math.pi) % (2 * math.pi) - math.pi for a, b in itertools.pairwise(track)
+    )
+
+
+def test_orbit_refused_on_the_ground_and_with_a_bad_yaw_behaviour(sitl_factory):
+    vehicle = sitl_factory(speed_factor=50.0)
+    client = _client(vehicle)
+    try:
+        assert client.wait_armable(30.0) is not None
+        nan = math.nan
+        ack = _orbit(client, 5.0, 1.0, nan, 0, 0, nan)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert client.recv("STATUSTEXT", 1.0, lambda m: m.text == "Orbit denied: not flying")
+        _take_off(client, 5.0)
+        ack = _orbit(client, 5.0, 1.0, 7.0, 0, 0, nan)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        hb = client.wait_heartbeat(lambda m: True)
+        assert ((hb.custom_mode >> 16) & 0xFF, hb.custom_mode >> 24) == (4, 3)  # still Hold
+    finally:
+        client.close()
+
+
+def test_orbit_flies_round_the_centre_facing_it_then_hold_stops_it(sitl_factory):
+    vehicle = sitl_factory(speed_factor=50.0)
+    client = _client(vehicle)
+    try:
+        _take_off(client, 10.0)
+        gp = client.recv("GLOBAL_POSITION_INT", 5.0)
+        home_alt = gp.alt * 1e-3 - gp.relative_alt * 1e-3
+        # Centre 12 m north of the vehicle, radius 8 m clockwise at 2 m/s, 15 m above home,
+        # altitude AMSL in a relative frame as MAVSDK sends it.
+        lat_e7 = gp.lat + round(12.0 / M_PER_DEG_LAT * 1e7)
+        lp = client.recv("LOCAL_POSITION_NED", 5.0)
+        center = (lp.x + 12.0, lp.y)
+        ack = client.command_int(
+            mavlink.MAV_CMD_DO_ORBIT,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            [8.0, 2.0, 0.0, math.nan],
+            lat_e7,
+            gp.lon,
+            home_alt + 15.0,
+        )
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        hb = client.wait_heartbeat(lambda m: (m.custom_mode >> 16) & 0xFF == 3)
+        assert hb.custom_mode >> 24 == 1  # PX4's POSCTL.ORBIT
+        status = client.recv("ORBIT_EXECUTION_STATUS", 5.0)
+        assert status is not None and status.radius == pytest.approx(8.0)
+        assert status.z == pytest.approx(home_alt + 15.0, abs=0.01)
+        assert status.x == pytest.approx(lat_e7, abs=2)
+        client.wait_sim(15.0)  # out to the circle (4 m), up 5 m, up to speed
+        track = _track(client, 30.0, center)  # more than one lap: 2 pi 8 / 2 = 25 s
+        radii = [t[1] for t in track]
+        assert max(abs(r - 8.0) for r in radii) < 0.6, (min(radii), max(radii))
+        assert max(abs(t[2] - 15.0) for t in track) < 0.3
+        # The nose trails the centre by 10-13 deg at 0.25 rad/s: the PIDA yaw loop gets no
+        # yaw-rate feed-forward (PX4's orbit sends one).
+        assert max(abs(t[4]) for t in track) < math.radians(20.0)
+        speeds = [t[5] for t in track]
+        assert sum(speeds) / len(speeds) == pytest.approx(2.0, abs=0.2)
+        # Clockwise seen from above: the angle from north grows.
+        turned = _turned(track)
+        assert turned > 2 * math.pi
+        # Hold stops it where it is.
+        assert client.set_mode(4, 3).result == mavlink.MAV_RESULT_ACCEPTED
+        client.wait_sim(8.0)
+        lp = client.recv("LOCAL_POSITION_NED", 2.0)
+        assert math.hypot(lp.vx, lp.vy) < 0.2
+        assert client.recv("ORBIT_EXECUTION_STATUS", 1.0) is None
+    finally:
+        client.close()
+
+
+def test_orbit_anticlockwise_with_a_negative_radius_here(sitl_factory):
+    vehicle = sitl_factory(speed_factor=50.0)
+    client = _client(vehicle)
+    try:
+        _take_off(client, 6.0)
+        lp = client.recv("LOCAL_POSITION_NED", 5.0)
+        nan = math.nan
+        # No centre (COMMAND_INT 0/0): round where the vehicle is, at its height.
+        assert _orbit(client, -4.0, 1.5, 1.0, 0, 0, nan).result == mavlink.MAV_RESULT_ACCEPTED
+        yaw0 = client.last["ATTITUDE"].yaw
+        client.wait_sim(10.0)
+        track = _track(client, 15.0, (lp.x, lp.y))
+        assert max(abs(t[1] - 4.0) for t in track) < 0.5
+        assert max(abs(t[2] - 6.0) for t in track) < 0.3
+        turned = _turned(track)
+        assert turned < -math.pi  # anticlockwise
+        yaw = client.last["ATTITUDE"].yaw  # yaw behaviour 1: the heading it had
+        assert abs((yaw - yaw0 + math.pi) % (2 * math.pi) - math.pi) < math.radians(5.0)
+    finally:
+        client.close()
+
+
+mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
+
+
+@contextlib.asynccontextmanager
+async def _connected(url: str):
+    drone = mavsdk_grpc.System(port=_free_tcp_port())
+    try:
+        await drone.connect(system_address=url)
+        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+        yield drone
+    finally:
+        drone._stop_mavsdk_server()
+
+
+async def _mavsdk_orbit(url: str) -> dict:
+    from mavsdk_grpc.action import OrbitYawBehavior
+
+    report = {}
+    async with _connected(url) as drone:
+        clock = SimClock(drone)
+        try:
+            await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
+            await drone.action.set_takeoff_altitude(5.0)
+            await drone.action.arm()
+            await drone.action.takeoff()
+            hold = mavsdk_grpc.telemetry.FlightMode.HOLD
+            await _first(drone.telemetry.flight_mode(), lambda m: m == hold, 30)
+            here = await _first(drone.telemetry.position(), lambda p: True, 5)
+            # What MAVSDK-Python's examples/do_orbit.py sends: an AMSL altitude.
+            await drone.action.do_orbit(
+                radius_m=5.0,
+                velocity_ms=1.5,
+                yaw_behavior=OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
+                latitude_deg=here.latitude_deg + 10.0 / M_PER_DEG_LAT,
+                longitude_deg=here.longitude_deg,
+                absolute_altitude_m=here.absolute_altitude_m + 3.0,
+            )
+            report["mode"] = await _first(drone.telemetry.flight_mode(), lambda m: m != hold, 10)
+            start = clock.now_s
+            worst = 0.0
+            async for p in drone.telemetry.position():
+                if clock.now_s - start < 15.0:
+                    continue
+                north = (p.latitude_deg - here.latitude_deg) * M_PER_DEG_LAT - 10.0
+                east = (
+                    (p.longitude_deg - here.longitude_deg)
+                    * M_PER_DEG_LAT
+                    * math.cos(math.radians(here.latitude_deg))
+                )
+                worst = max(worst, abs(math.hypot(north, east) - 5.0))
+                report["height_m"] = p.relative_altitude_m
+                if clock.now_s - start > 35.0:
+                    break
+            report["worst_radius_error_m"] = worst
+            await drone.action.return_to_launch()
+            return report
+        finally:
+            clock.cancel()
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_mavsdk_classic_do_orbit_as_its_example_sends_it(sitl_factory):
+    vehicle = sitl_factory(speed_factor=10.0)
+    report = asyncio.run(asyncio.wait_for(_mavsdk_orbit(vehicle.url), 120))
+    print(report)
+    assert report["mode"] == mavsdk_grpc.telemetry.FlightMode.POSCTL  # MAVSDK's name for it
+    assert report["worst_radius_error_m"] < 0.6
+    assert report["height_m"] == pytest.approx(8.0, abs=0.3)
