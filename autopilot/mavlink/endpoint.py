@@ -246,6 +246,10 @@ class MavlinkEndpoint:
             )  # fmt: skip
         elif kind in offboard.DECODERS:
             self.vehicle.offboard_setpoint(offboard.DECODERS[kind](msg, self.vehicle))
+        elif kind == "FOLLOW_TARGET":
+            # est_capabilities bit 1: the velocity is valid.
+            vel = tuple(msg.vel[:3]) if msg.est_capabilities & 2 else None
+            self.vehicle.follow_target_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, vel)
         elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
             self.vehicle.gcs_heartbeat()
         # HEARTBEAT from ground stations, REQUEST_DATA_STREAM (legacy; the default streams

@@ -49,6 +49,7 @@ from autopilot.params.registry import ParamRegistry
 from autopilot.vehicle.approach_mode import ApproachMode
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
+from autopilot.vehicle.follow_me import FollowMe, TargetFix
 from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
 from sim.sensor_failures import Fault
 
@@ -159,6 +160,8 @@ class Vehicle:
         self.mission = MissionExecutor(self.missions, self.params, say=self.commander.say)
         #: The vision approach (mode APPROACH); it needs a camera task (pida-sitl --world).
         self.approach = ApproachMode(self.params)
+        #: PX4's follow-me, the same mode on a vehicle without a camera.
+        self.follow_me = FollowMe(self.params)
         self.home: GeoPoint | None = None
         self.home_ned = np.zeros(3)
         #: Incremented whenever home changes, so telemetry can re-send HOME_POSITION.
@@ -361,8 +364,12 @@ class Vehicle:
             self.mission.pause()  # left AUTO.MISSION other than by a mode command (failsafe)
         if self.commander.armed and self.commander.mode is FlightMode.APPROACH:
             self._follow_approach(pos)
-        elif self.approach.active:
-            self.approach.stop()
+            self._follow_target(pos)
+        else:
+            if self.approach.active:
+                self.approach.stop()
+            if self.follow_me.active:
+                self.follow_me.stop()
         self.commander.update(dt, landed, taking_off=nav.phase is Phase.TAKEOFF)
         if not self.commander.armed:
             core.motors = Motors.OFF
@@ -576,6 +583,45 @@ class Vehicle:
             step = cmd.yaw_rate * self.core.position_dt
             nav.yaw_target = float((nav.setpoint.yaw + step + math.pi) % (2 * math.pi) - math.pi)
 
+    # -- follow-me ------------------------------------------------------------------------
+
+    def follow_target_fix(self, lat: float, lon: float, alt_amsl: float, velocity_ned) -> None:
+        """A FOLLOW_TARGET arrived: the target at ``lat``/``lon`` (deg), ``alt_amsl`` (m),
+        moving at ``velocity_ned`` (m/s, None if unknown)."""
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt_amsl)):
+            return
+        ned = geodetic_to_ned(lat, lon, alt_amsl, self.origin)
+        vel = None if velocity_ned is None else np.asarray(velocity_ned, float)
+        self.follow_me.target_fix(TargetFix(self.time_s, np.asarray(ned, float), vel))
+
+    def start_follow_me(self) -> Outcome:
+        """AUTO.FOLLOW_TARGET without a camera: follow FOLLOW_TARGET (see follow_me)."""
+        if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
+            return self.commander._refuse(Result.DENIED, "Follow-me denied: not flying")
+        outcome = self.commander.check_mode(FlightMode.APPROACH, self.health())
+        if not outcome.accepted:
+            return outcome
+        if self.commander.mode is FlightMode.APPROACH and self.follow_me.active:
+            return ACCEPTED
+        self._failsafe_action = None
+        if self.commander.mode is FlightMode.MISSION:
+            self.mission.pause()
+        self.follow_me.start()
+        self.navigator.hold(self.core.estimate.position_ned[0])
+        self.commander.set_mode(FlightMode.APPROACH)
+        if self.follow_me.latest is None:
+            self.commander.say(Severity.INFO, "Follow-me: waiting for the target (FOLLOW_TARGET)")
+        return ACCEPTED
+
+    def _follow_target(self, pos: np.ndarray) -> None:
+        if not self.follow_me.active or self.navigator.phase is Phase.GROUND:
+            return
+        cmd = self.follow_me.step(self.time_s, pos, self.home_ned)
+        for text in cmd.events:
+            self.commander.say(Severity.WARNING if "lost" in text else Severity.INFO, text)
+        if cmd.point_ned is not None:
+            self.navigator.goto(cmd.point_ned, cmd.yaw, pass_speed=cmd.speed)
+
     # -- manual input ---------------------------------------------------------------------
 
     def manual_input(self, sticks: ManualInput) -> None:
@@ -671,7 +717,7 @@ class Vehicle:
 
     def set_mode(self, mode: FlightMode) -> Outcome:
         if mode is FlightMode.APPROACH:
-            return self.start_approach()
+            return self.start_approach() if self.approach.camera else self.start_follow_me()
         if mode is FlightMode.ORBIT:
             nan = math.nan
             return self.orbit(nan, nan, nan, nan, nan, nan)
