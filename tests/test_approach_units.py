@@ -51,6 +51,10 @@ def test_status_texts_read_as_states() -> None:
 
 def test_refused_on_the_ground_and_without_a_camera() -> None:
     v = Vehicle()
-    out = v.set_mode(FlightMode.APPROACH)
+    out = v.start_approach()
     assert out.result is Result.DENIED and v.mode is not FlightMode.APPROACH
     assert list(v.messages)[-1][1] == "Approach denied: not flying"
+    # Without a camera the mode is PX4's follow-me, refused on the ground too.
+    out = v.set_mode(FlightMode.APPROACH)
+    assert out.result is Result.DENIED and v.mode is not FlightMode.APPROACH
+    assert list(v.messages)[-1][1] == "Follow-me denied: not flying"
