@@ -8,6 +8,8 @@
                                   arms after it, as QGC does
     land [--wait] | rtl [--wait] | hold
     goto NORTH EAST UP [--wait]   metres from home (local NED, up positive)
+    orbit RADIUS [--speed V] [--direction cw|ccw] [--yaw center|initial|free|tangent]
+          [--center N E] [--up U] circle a point (DO_ORBIT; default round where it is)
     mode NAME                     hold, position, altitude, land, rtl, takeoff, mission, ...
     param get NAME | param set NAME VALUE | param list
     param save FILE [--format mavproxy|qgc] | param load FILE   (both formats load)
@@ -225,17 +227,23 @@ def cmd_mode(client: MavlinkClient, args) -> None:
     _command(client, f"mode {args.name}", mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)
 
 
-def cmd_goto(client: MavlinkClient, args) -> None:
-    home = _home(client)
-    # Local NED about home -> geodetic on PX4's spherical projection (small distances).
+def _from_home(home, north: float, east: float) -> tuple[int, int]:
+    """Latitude and longitude (degE7) of the point ``north``/``east`` metres from home, on
+    PX4's spherical projection (small distances)."""
     r = 6371000.0
     lat0 = math.radians(home.latitude * 1e-7)
-    lat = home.latitude * 1e-7 + math.degrees(args.north / r)
-    lon = home.longitude * 1e-7 + math.degrees(args.east / (r * math.cos(lat0)))
+    lat = home.latitude * 1e-7 + math.degrees(north / r)
+    lon = home.longitude * 1e-7 + math.degrees(east / (r * math.cos(lat0)))
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def cmd_goto(client: MavlinkClient, args) -> None:
+    home = _home(client)
+    lat, lon = _from_home(home, args.north, args.east)
     alt = home.altitude * 1e-3 + args.up
     client.conn.mav.command_int_send(
         client.target, 1, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
-        -1, 1, 0, _nan, int(round(lat * 1e7)), int(round(lon * 1e7)), alt,
+        -1, 1, 0, _nan, lat, lon, alt,
     )  # fmt: skip
     ack = client.recv("COMMAND_ACK", 2.0, lambda m: m.command == mavlink.MAV_CMD_DO_REPOSITION)
     if ack is None:
@@ -251,6 +259,37 @@ def cmd_goto(client: MavlinkClient, args) -> None:
             args.timeout,
             "the vehicle to arrive",
         )
+
+
+#: ``orbit --yaw`` names of MAVLink's ORBIT_YAW_BEHAVIOUR.
+ORBIT_YAW = {"center": 0, "initial": 1, "free": 2, "tangent": 3}
+
+
+def cmd_orbit(client: MavlinkClient, args) -> None:
+    """DO_ORBIT round ``--center N E`` (m from home; default: where the vehicle is)."""
+    lat = lon = 0  # COMMAND_INT's "here"
+    alt = _nan
+    if args.center is not None or args.up is not None:
+        home = _home(client)
+        if args.center is not None:
+            lat, lon = _from_home(home, *args.center)
+        if args.up is not None:
+            alt = home.altitude * 1e-3 + args.up
+    radius = args.radius if args.direction == "cw" else -args.radius
+    yaw = ORBIT_YAW[args.yaw] if args.yaw is not None else _nan
+    ack = client.command_int(
+        mavlink.MAV_CMD_DO_ORBIT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        [radius, args.speed, yaw, _nan],
+        lat,
+        lon,
+        alt,
+    )
+    if ack is None:
+        raise GcsError("orbit: no answer from the vehicle", EXIT_TIMEOUT)
+    if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+        raise _refusal(client, "orbit", ack.result)
+    print(f"orbiting: radius {args.radius:g} m {args.direction}")
 
 
 def _param_value(msg) -> str:
@@ -434,6 +473,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("up", type=float)
     s.add_argument("--wait", action="store_true")
     s.set_defaults(fn=cmd_goto)
+    s = sub.add_parser("orbit", help="circle a point (DO_ORBIT)")
+    s.add_argument("radius", type=float, help="m")
+    s.add_argument("--speed", type=float, default=_nan, help="m/s along the circle")
+    s.add_argument("--direction", choices=("cw", "ccw"), default="cw", help="seen from above")
+    s.add_argument("--yaw", choices=sorted(ORBIT_YAW), help="nose (default MC_ORBIT_YAW_MOD)")
+    s.add_argument("--center", type=float, nargs=2, metavar=("N", "E"), help="m from home")
+    s.add_argument("--up", type=float, help="height above home, m (default: current)")
+    s.set_defaults(fn=cmd_orbit)
     s = sub.add_parser("param")
     s.add_argument("action", choices=("get", "set", "list", "save", "load"))
     s.add_argument("name", nargs="?", help="parameter NAME (get, set) or FILE (save, load)")

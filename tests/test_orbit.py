@@ -9,6 +9,7 @@ import itertools
 import math
 
 import pytest
+from gcs_runner import run_gcs
 from mavsdk_helpers import SimClock
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import free_tcp_port as _free_tcp_port
@@ -167,6 +168,29 @@ def test_orbit_anticlockwise_with_a_negative_radius_here(sitl_factory):
         assert turned < -math.pi  # anticlockwise
         yaw = client.last["ATTITUDE"].yaw  # yaw behaviour 1: the heading it had
         assert abs((yaw - yaw0 + math.pi) % (2 * math.pi) - math.pi) < math.radians(5.0)
+    finally:
+        client.close()
+
+
+def test_gcs_orbit_command(sitl_factory):
+    vehicle = sitl_factory(speed_factor=50.0)
+    client = _client(vehicle)
+    try:
+        assert client.wait_armable(30.0) is not None
+        out = run_gcs(vehicle.instance, "orbit", "5")
+        assert out.returncode == 1 and "not flying" in out.stderr, out.stderr
+        _take_off(client, 5.0)
+        out = run_gcs(
+            vehicle.instance, "orbit", "5", "--speed", "1.5", "--direction", "ccw",
+            "--center", "10", "0", "--up", "8",
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        status = client.recv("ORBIT_EXECUTION_STATUS", 5.0)
+        assert status is not None and status.radius == pytest.approx(-5.0)
+        client.wait_sim(20.0)
+        lp = client.recv("LOCAL_POSITION_NED", 2.0)
+        assert math.hypot(lp.x - 10.0, lp.y) == pytest.approx(5.0, abs=0.6)
+        assert -lp.z == pytest.approx(8.0, abs=0.3)
     finally:
         client.close()
 

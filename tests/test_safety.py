@@ -114,6 +114,16 @@ def test_fence_items_become_zones_in_local_metres():
     assert not fence.contains(10.5, 10.5) and not fence.contains(-14.0, -14.0)
 
 
+def test_circle_of_radius_zero_is_passed_over():
+    # MAVSDK-Python's geofence example uploads one beside its polygon, as PX4 takes it.
+    items = [_item(i, FENCE_POLYGON_INCLUSION, n, e, 4) for i, (n, e) in
+             enumerate([(-10, -10), (10, -10), (10, 10), (-10, 10)])]  # fmt: skip
+    items.append(_item(4, FENCE_CIRCLE_INCLUSION, 0, 0, 0.0))
+    fence = Geofence.from_items(items, PX4_SITL_HOME)
+    assert [type(z).__name__ for z in fence.zones] == ["Polygon"]
+    assert fence.contains(0.0, 0.0) and not fence.contains(20.0, 0.0)
+
+
 def test_polygon_with_missing_vertices_is_dropped():
     items = [_item(0, FENCE_POLYGON_INCLUSION, 0, 0, 4), _item(1, FENCE_POLYGON_INCLUSION, 5, 0, 4)]
     assert not Geofence.from_items(items, PX4_SITL_HOME)

@@ -93,8 +93,8 @@ class Geofence:
     def from_items(cls, items, origin: GeoPoint) -> Geofence:
         """Zones from fence items (objects with MISSION_ITEM_INT fields), in their order.
 
-        Items that are not fence zones (a return point, say) are passed over; a polygon
-        whose vertices run out early is dropped.
+        Items that are not fence zones (a return point, say) are passed over, as are
+        circles of radius 0; a polygon whose vertices run out early is dropped.
         """
         zones: list[Zone] = []
         i = 0
@@ -103,8 +103,10 @@ class Geofence:
             item = items[i]
             cmd = int(item.command)
             if cmd in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
-                north, east = _local(item, origin)
-                zones.append(Circle(north, east, float(item.param1), cmd == FENCE_CIRCLE_INCLUSION))
+                if float(item.param1) > 0:
+                    north, east = _local(item, origin)
+                    inclusion = cmd == FENCE_CIRCLE_INCLUSION
+                    zones.append(Circle(north, east, float(item.param1), inclusion))
                 i += 1
             elif cmd in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
                 count = int(item.param1)

@@ -191,8 +191,10 @@ def _check_params(item) -> Rejection | None:
         if not _finite(p1) or p1 < 3 or p1 != int(p1):
             return Rejection(MissionResult.INVALID_PARAM1, seq, f"item {seq}: vertex count")
     elif cmd in (NAV_FENCE_CIRCLE_INCLUSION, NAV_FENCE_CIRCLE_EXCLUSION) and (
-        not _finite(p1) or p1 <= 0
+        not _finite(p1) or p1 < 0
     ):
+        # Radius 0 is stored (PX4 takes it, and MAVSDK-Python's geofence example sends one
+        # beside its polygon); the geofence passes over a circle without area.
         return Rejection(MissionResult.INVALID_PARAM1, seq, f"item {seq}: radius")
     return None
 
