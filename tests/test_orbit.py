@@ -8,6 +8,7 @@ import contextlib
 import itertools
 import math
 
+import numpy as np
 import pytest
 from gcs_runner import run_gcs
 from mavsdk_helpers import SimClock
@@ -263,3 +264,23 @@ def test_mavsdk_classic_do_orbit_as_its_example_sends_it(sitl_factory):
     assert report["mode"] == mavsdk_grpc.telemetry.FlightMode.POSCTL  # MAVSDK's name for it
     assert report["worst_radius_error_m"] < 0.6
     assert report["height_m"] == pytest.approx(8.0, abs=0.3)
+
+
+def test_orbit_parameters_resolved_as_px4_limits_them():
+    from autopilot.params.definitions import default_registry
+    from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
+
+    params = default_registry()
+    nan, here = math.nan, np.zeros(2)
+    plan = resolve_orbit(params, None, 0.5, 5.0, nan, None, None, 0.3, -10.0, here)
+    assert plan.radius == 1.0  # the smallest radius
+    assert plan.speed == pytest.approx(math.sqrt(2.0))  # 2 m/s^2 round 1 m
+    assert plan.down == -10.0 and plan.yaw == 0 and plan.initial_heading == 0.3
+    wide = resolve_orbit(params, None, -100.0, 30.0, 3.0, here + 5, -8.0, 0.0, -10.0, here)
+    assert wide.speed == pytest.approx(-12.0)  # MPC_XY_VEL_MAX, anticlockwise
+    assert list(wide.center_ne) == [5.0, 5.0] and wide.yaw == 3
+    # NaN radius and speed keep the orbit under way's; its direction too.
+    kept = resolve_orbit(params, wide, nan, nan, nan, None, None, 0.0, -3.0, here)
+    assert (kept.radius, kept.speed, kept.down) == (100.0, wide.speed, -8.0)
+    assert known_yaw_behaviour(nan) and known_yaw_behaviour(4.0)
+    assert not known_yaw_behaviour(5.0)

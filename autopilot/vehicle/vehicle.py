@@ -43,13 +43,14 @@ from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.modes import FlightMode
 from autopilot.guidance.approach import ApproachState
 from autopilot.navigator.mission import MissionExecutor, MissionStore
-from autopilot.navigator.navigator import ACCEL_XY, Navigator, OrbitPlan, OrbitYaw, Phase
+from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamRegistry
 from autopilot.vehicle.approach_mode import ApproachMode
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from autopilot.vehicle.follow_me import FollowMe, TargetFix
+from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
 from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
 from sim.sensor_failures import Fault
 
@@ -132,12 +133,6 @@ MANUAL_SPEED = 5.0
 MANUAL_YAW_RATE = math.radians(45.0)
 #: Sticks older than this (s of wall clock, scaled like offboard) count as released.
 MANUAL_TIMEOUT_S = 0.5
-#: DO_ORBIT limits: smallest radius (m, PX4's), speed when none is given (m/s, PX4's), and
-#: the largest centripetal acceleration (m/s^2): the navigator's, what the position loop
-#: of this airframe follows without drifting outwards.
-ORBIT_RADIUS_MIN_M = 1.0
-ORBIT_DEFAULT_SPEED = 1.0
-ORBIT_ACCEL_MAX = ACCEL_XY
 
 
 class Vehicle:
@@ -828,20 +823,13 @@ class Vehicle:
         lon: float,
         alt_amsl: float,
     ) -> Outcome:
-        """DO_ORBIT: circle a point (POSCTL.ORBIT, as PX4).
-
-        ``radius`` (m; positive clockwise seen from above, negative anticlockwise;
-        NaN: the orbit under way's, else ORBIT_RADIUS_MIN_M), limited to
-        [ORBIT_RADIUS_MIN_M, MC_ORBIT_RAD_MAX]; ``speed`` (m/s along the circle; NaN: the
-        orbit under way's, else ORBIT_DEFAULT_SPEED), limited to MPC_XY_VEL_MAX and to what
-        the airframe's ORBIT_ACCEL_MAX allows round that radius; ``yaw_behaviour``
-        (ORBIT_YAW_BEHAVIOUR, NaN: MC_ORBIT_YAW_MOD); centre ``lat``/``lon`` (deg; NaN:
-        the orbit under way's, else here); ``alt_amsl`` (m, AMSL whatever the command's
-        frame, as PX4 reads it; NaN: the current height).
-        """
+        """DO_ORBIT: circle a point (POSCTL.ORBIT, as PX4); the parameters as
+        :mod:`autopilot.vehicle.orbit_command` reads them. Centre ``lat``/``lon`` (deg)
+        and ``alt_amsl`` (m, AMSL whatever the command's frame, as PX4 reads it); NaN
+        keeps the orbit under way's, else here and the current height."""
         if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
             return self.commander._refuse(Result.DENIED, "Orbit denied: not flying")
-        if math.isfinite(yaw_behaviour) and int(yaw_behaviour) not in OrbitYaw._value2member_map_:
+        if not known_yaw_behaviour(yaw_behaviour):
             return self.commander._refuse(
                 Result.DENIED, f"Orbit denied: yaw behaviour {yaw_behaviour:g} unknown"
             )
@@ -849,45 +837,22 @@ class Vehicle:
         if not outcome.accepted:
             return outcome
         nav = self.navigator
-        under_way = nav.orbit_plan if self.commander.mode is FlightMode.ORBIT else None
-        clockwise = (
-            radius > 0
-            if math.isfinite(radius) and radius != 0
-            else (under_way is None or under_way.speed >= 0)
-        )
-        if math.isfinite(radius) and radius != 0:
-            r = abs(radius)
-        else:
-            r = under_way.radius if under_way is not None else ORBIT_RADIUS_MIN_M
-        r = min(max(r, ORBIT_RADIUS_MIN_M), float(self.params["MC_ORBIT_RAD_MAX"]))
-        if math.isfinite(speed):
-            v = abs(speed)
-        else:
-            v = abs(under_way.speed) if under_way is not None else ORBIT_DEFAULT_SPEED
-        # A small radius matters more than a high speed, as PX4 has it.
-        v = min(v, float(self.params["MPC_XY_VEL_MAX"]), math.sqrt(ORBIT_ACCEL_MAX * r))
-        if math.isfinite(yaw_behaviour):
-            yaw = OrbitYaw(int(yaw_behaviour))
-        else:
-            yaw = OrbitYaw(int(self.params["MC_ORBIT_YAW_MOD"]))
-        pos = self.core.estimate.position_ned[0]
+        center = down = None
         if math.isfinite(lat) and math.isfinite(lon):
             center = geodetic_to_ned(lat, lon, self.origin.alt_amsl_m, self.origin)[:2]
-        elif under_way is not None:
-            center = under_way.center_ne
-        else:
-            center = pos[:2]
         if math.isfinite(alt_amsl):
             down = self.origin.alt_amsl_m - alt_amsl
-        else:
-            down = float(nav.setpoint.position_ned[2])
-        plan = OrbitPlan(
-            np.array(center, dtype=float),
-            r,
-            v if clockwise else -v,
+        plan = resolve_orbit(
+            self.params,
+            nav.orbit_plan if self.commander.mode is FlightMode.ORBIT else None,
+            radius,
+            speed,
+            yaw_behaviour,
+            center,
             down,
-            yaw,
-            float(self.core.estimate.euler[0, 2]),
+            heading=float(self.core.estimate.euler[0, 2]),
+            default_down=float(nav.setpoint.position_ned[2]),
+            here_ne=np.array(self.core.estimate.position_ned[0][:2], dtype=float),
         )
         self._failsafe_action = None
         if self.commander.mode is FlightMode.MISSION:
