@@ -232,8 +232,8 @@ def test_loiter_time_and_delay_wait_their_seconds():
         (cmd(0, mc.NAV_RALLY_POINT), 0, MissionResult.UNSUPPORTED),
         (cmd(0, mc.DO_CHANGE_SPEED, 1, NAN), 0, MissionResult.INVALID_PARAM2),
         (cmd(0, 2000, 0, 0, 1), 0, None),
-        (MissionItem(0, 0, 5003, 0, 1, 0.0, 0, 0, 0, *_e7(0, 0), 0.0), 1,
-         MissionResult.INVALID_PARAM1),  # a circle of radius 0
+        (MissionItem(0, 0, 5003, 0, 1, -1.0, 0, 0, 0, *_e7(0, 0), 0.0), 1,
+         MissionResult.INVALID_PARAM1),  # a circle of negative radius (0 is stored, as PX4)
         (wp(0, 1, 1), 1, MissionResult.UNSUPPORTED),
         (wp(0, 1, 1), 7, MissionResult.UNSUPPORTED),
     ],
