@@ -90,6 +90,8 @@ class Navigator:
         self.home_ned = np.zeros(3)
         #: Horizontal speed of DO_CHANGE_SPEED, m/s; None = MPC_XY_CRUISE.
         self.speed_override: float | None = None
+        #: Horizontal speed of the current goto alone (follow-me's), m/s; None: as above.
+        self.leg_speed: float | None = None
         #: Heading to turn to (rad), None when there is none.
         self.yaw_target: float | None = None
         #: Offboard velocity setpoint (NED, m/s), None for position setpoints.
@@ -111,6 +113,7 @@ class Navigator:
         self.phase = phase
         self.target = np.array(target, dtype=float)
         self.pass_speed = 0.0
+        self.leg_speed = None
 
     def on_ground(self, position: np.ndarray, yaw: float) -> None:
         self.phase = Phase.GROUND
@@ -126,11 +129,19 @@ class Navigator:
         self._start(Phase.HOLD, position, position)
         self.setpoint.position_ned = np.array(position, dtype=float)
 
-    def goto(self, target: np.ndarray, yaw: float | None = None, pass_speed: float = 0.0) -> None:
+    def goto(
+        self,
+        target: np.ndarray,
+        yaw: float | None = None,
+        pass_speed: float = 0.0,
+        speed: float | None = None,
+    ) -> None:
         """Fly to ``target`` (NED, m) and hold there; ``pass_speed`` (m/s) is the speed to
-        arrive with when another target follows at once (0: stop there)."""
+        arrive with when another target follows at once (0: stop there); ``speed`` (m/s)
+        the horizontal speed of this leg (None: DO_CHANGE_SPEED's or MPC_XY_CRUISE)."""
         self._start(Phase.HOLD, self.setpoint.position_ned, target)
         self.pass_speed = max(float(pass_speed), 0.0)
+        self.leg_speed = None if speed is None else max(float(speed), 0.1)
         if yaw is not None and np.isfinite(yaw):
             self.yaw_target = float(yaw)
 
@@ -186,6 +197,8 @@ class Navigator:
 
     @property
     def cruise_speed(self) -> float:
+        if self.leg_speed is not None:
+            return self.leg_speed
         if self.speed_override is not None:
             return self.speed_override
         return float(self.params["MPC_XY_CRUISE"])

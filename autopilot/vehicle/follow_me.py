@@ -18,6 +18,8 @@ gets the course that puts the follow point on the vehicle's side of it, so follo
 starts without a detour. Without a fix for ``TARGET_TIMEOUT_S`` the vehicle holds at the
 last follow point.
 
+The vehicle flies to the follow point at up to ``FLW_TGT_MAX_VEL`` (and ``MPC_XY_VEL_MAX``).
+
 Frames: local NED about the estimator's origin, metres, m/s; times in simulated seconds.
 """
 

@@ -615,7 +615,10 @@ class Vehicle:
         for text in cmd.events:
             self.commander.say(Severity.WARNING if "lost" in text else Severity.INFO, text)
         if cmd.point_ned is not None:
-            self.navigator.goto(cmd.point_ned, cmd.yaw, pass_speed=cmd.speed)
+            limit = min(float(self.params["FLW_TGT_MAX_VEL"]), float(self.params["MPC_XY_VEL_MAX"]))
+            self.navigator.goto(
+                cmd.point_ned, cmd.yaw, pass_speed=min(cmd.speed, limit), speed=limit
+            )
 
     # -- manual input ---------------------------------------------------------------------
 
