@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
 import time
+
+import pytest
 
 
 def free_tcp_port() -> int:
@@ -59,3 +62,19 @@ def wait_for(predicate, wall_timeout_s: float, what: str, poll_s: float = 0.01):
             return value
         time.sleep(poll_s)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+@contextlib.asynccontextmanager
+async def classic_system(url: str):
+    """A classic-API (``mavsdk_grpc``) ``System`` with its own mavsdk_server, connected to
+    the vehicle at ``url``; the server stops on exit (the test is skipped without
+    mavsdk_grpc)."""
+    mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
+
+    drone = mavsdk_grpc.System(port=free_tcp_port())
+    try:
+        await drone.connect(system_address=url)
+        await first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+        yield drone
+    finally:
+        drone._stop_mavsdk_server()

@@ -3,23 +3,17 @@ refusals when the vehicle is not flying or has no camera; pida-gcs approach exit
 
 from __future__ import annotations
 
-import math
 import subprocess
 
 import numpy as np
 import pytest
 from gcs_runner import run_gcs
+from mavlink_helpers import gcs_client, take_off
 
 from groundstation import approach_cli
 from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.paper_approach import fly, metrics, text_times
 from groundstation.sitl import start_vehicle
-
-
-def _client(vehicle) -> MavlinkClient:
-    return MavlinkClient(
-        f"udpout:127.0.0.1:{18570 + vehicle.instance}", vehicle.sysid, ids=(255, 190)
-    )
 
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
@@ -34,7 +28,7 @@ def _refusal(client: MavlinkClient, *params: float) -> tuple[int, str]:
 
 def test_approach_refused_when_not_flying_or_without_a_camera(sitl_factory):
     vehicle = sitl_factory(speed_factor=50.0)
-    client = _client(vehicle)
+    client = gcs_client(vehicle)
     try:
         assert client.wait_armable(30.0) is not None
         result, text = _refusal(client, 1.0)
@@ -46,13 +40,7 @@ def test_approach_refused_when_not_flying_or_without_a_camera(sitl_factory):
         assert out.returncode == 1 and "not flying" in out.stderr
         # Stopping an approach that is not under way is a no-op.
         assert client.command(approach_cli.PIDA_CMD_APPROACH, 0.0).result == 0
-        client.param_set("MIS_TAKEOFF_ALT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        nan = math.nan
-        assert (
-            client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
-        )
-        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-        assert client.recv("STATUSTEXT", 60.0, lambda m: m.text == "Takeoff complete")
+        take_off(client, 3.0)
         result, text = _refusal(client, 1.0)
         assert result == mavlink.MAV_RESULT_DENIED
         assert text == "Approach denied: no camera (pida-sitl --world)"
@@ -67,7 +55,7 @@ def test_approach_holds_two_metres_from_the_target_in_paper_room(tmp_path):
     vehicle = start_vehicle(1000.0, ["--world", "paper-room", "--log-dir", str(log_dir)])
     lines: list[str] = []
     try:
-        client = _client(vehicle)
+        client = gcs_client(vehicle)
         try:
             state = fly(client, say=lines.append)
             target_msg = client.last.get("LANDING_TARGET")
@@ -96,16 +84,9 @@ def test_approach_holds_two_metres_from_the_target_in_paper_room(tmp_path):
 
 def test_gcs_approach_start_wait_shows_it_live_and_watch_joins_late(sitl_factory):
     vehicle = sitl_factory(speed_factor=1000.0, extra=["--world", "paper-room"])
-    client = _client(vehicle)
+    client = gcs_client(vehicle)
     try:
-        assert client.wait_armable(60.0) is not None
-        client.param_set("MIS_TAKEOFF_ALT", 5.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        nan = math.nan
-        assert (
-            client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
-        )
-        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-        assert client.recv("STATUSTEXT", 120.0, lambda m: m.text == "Takeoff complete")
+        take_off(client, 5.0)
         out = run_gcs(vehicle.instance, "--timeout", "240", "approach", "start", "--wait")
         assert out.returncode == 0, out.stdout + out.stderr
         lines = out.stdout.splitlines()

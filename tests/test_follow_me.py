@@ -8,19 +8,13 @@ import asyncio
 import math
 
 import pytest
-from mavsdk_helpers import SimClock
+from mavlink_helpers import gcs_client, take_off
+from mavsdk_helpers import SimClock, classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
-from groundstation.mavlink_client import MavlinkClient, mavlink
+from groundstation.mavlink_client import mavlink
 
 M_PER_DEG_LAT = 111_195.0
-
-
-def _client(vehicle) -> MavlinkClient:
-    return MavlinkClient(
-        f"udpout:127.0.0.1:{18570 + vehicle.instance}", vehicle.sysid, ids=(255, 190)
-    )
 
 
 class _Target:
@@ -56,29 +50,24 @@ def _fly_with(client, target: _Target, seconds: float) -> list[tuple]:
         if client.sim_s >= next_send:
             target.send(client.sim_s)
             next_send = client.sim_s + 0.2
-        m = client.recv("LOCAL_POSITION_NED", 0.05)
-        att = client.last.get("ATTITUDE")
-        if m is not None and att is not None:
+        att = client.recv("ATTITUDE", 0.05)
+        m = client.last.get("LOCAL_POSITION_NED")
+        # A position of nearly the same moment: the streams reach a busy client apart.
+        if m is not None and att is not None and abs(att.time_boot_ms - m.time_boot_ms) <= 200:
             out.append((client.sim_s, m.x, m.y, -m.z, att.yaw))
     return out
 
 
 def test_follow_me_follows_a_walking_target_and_holds_when_it_is_lost(sitl_factory):
     vehicle = sitl_factory(speed_factor=20.0)
-    client = _client(vehicle)
+    client = gcs_client(vehicle)
     try:
         assert client.wait_armable(30.0) is not None
         assert client.set_mode(4, 8).result == mavlink.MAV_RESULT_DENIED  # on the ground
         assert client.recv("STATUSTEXT", 1.0, lambda m: m.text == "Follow-me denied: not flying")
         for name, value in (("FLW_TGT_DST", 4.0), ("FLW_TGT_HT", 10.0), ("FLW_TGT_FA", 180.0)):
             client.param_set(name, value, mavlink.MAV_PARAM_TYPE_REAL32)
-        client.param_set("MIS_TAKEOFF_ALT", 5.0, mavlink.MAV_PARAM_TYPE_REAL32)
-        nan = math.nan
-        assert (
-            client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
-        )
-        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-        assert client.recv("STATUSTEXT", 60.0, lambda m: m.text == "Takeoff complete")
+        take_off(client, 5.0)
         home = client.recv("HOME_POSITION", 10.0)
         if home is None:
             client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
@@ -120,10 +109,7 @@ async def _mavsdk_follow_me(url: str) -> dict:
     from mavsdk_grpc.follow_me import Config, TargetLocation
 
     report = {}
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    async with classic_system(url) as drone:
         clock = SimClock(drone)
         try:
             await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
@@ -153,8 +139,6 @@ async def _mavsdk_follow_me(url: str) -> dict:
             return report
         finally:
             clock.cancel()
-    finally:
-        drone._stop_mavsdk_server()
 
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")

@@ -15,8 +15,8 @@ import json
 import math
 
 import pytest
+from mavsdk_helpers import classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 from mavsdk_grpc.mission import MissionItem, MissionPlan  # noqa: E402
@@ -33,14 +33,9 @@ NAN = float("nan")
 @contextlib.asynccontextmanager
 async def _connected(url: str):
     """A ready-to-arm classic-API ``System``; its server stops on exit."""
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
         yield drone
-    finally:
-        drone._stop_mavsdk_server()
 
 
 class Home:

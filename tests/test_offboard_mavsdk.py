@@ -22,25 +22,12 @@ import contextlib
 import math
 
 import pytest
-from mavsdk_helpers import SimClock
+from mavsdk_helpers import SimClock, classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 from mavsdk_helpers import wait_for as _wait
 
 SPEED_FACTOR = 10.0
 EARTH_M_PER_DEG = 111_195.0
-
-
-@contextlib.asynccontextmanager
-async def _classic(url: str):
-    mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
-        yield drone
-    finally:
-        drone._stop_mavsdk_server()
 
 
 def _ground_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
@@ -62,7 +49,7 @@ async def _offboard_position_control(url: str) -> dict:
     from mavsdk_grpc.telemetry import FlightMode
 
     report: dict = {"reached": []}
-    async with _classic(url) as drone:
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
         await drone.telemetry.set_rate_ground_truth(15)
         home = await _first(drone.telemetry.home(), lambda h: True, 10)
@@ -115,7 +102,7 @@ async def _offboard_attitude(url: str) -> dict:
     from mavsdk_grpc.telemetry import FlightMode
 
     report: dict = {}
-    async with _classic(url) as drone:
+    async with classic_system(url) as drone:
         clock = SimClock(drone)
         try:
             await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)

@@ -4,35 +4,19 @@ heading asked for, ORBIT_EXECUTION_STATUS streamed; refusals; MAVSDK's ``do_orbi
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import itertools
 import math
 
 import numpy as np
 import pytest
 from gcs_runner import run_gcs
-from mavsdk_helpers import SimClock
+from mavlink_helpers import gcs_client, take_off
+from mavsdk_helpers import SimClock, classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 from groundstation.mavlink_client import MavlinkClient, mavlink
 
 M_PER_DEG_LAT = 111_195.0
-
-
-def _client(vehicle) -> MavlinkClient:
-    return MavlinkClient(
-        f"udpout:127.0.0.1:{18570 + vehicle.instance}", vehicle.sysid, ids=(255, 190)
-    )
-
-
-def _take_off(client: MavlinkClient, height: float) -> None:
-    assert client.wait_armable(30.0) is not None
-    client.param_set("MIS_TAKEOFF_ALT", height, mavlink.MAV_PARAM_TYPE_REAL32)
-    nan = math.nan
-    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan).result == 0
-    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-    assert client.recv("STATUSTEXT", 60.0, lambda m: m.text == "Takeoff complete")
 
 
 def _orbit(client, radius, speed, yaw_behaviour, lat_e7, lon_e7, alt_amsl):
@@ -47,22 +31,29 @@ def _orbit(client, radius, speed, yaw_behaviour, lat_e7, lon_e7, alt_amsl):
 
 
 def _track(client: MavlinkClient, seconds: float, center_ne) -> list[tuple]:
-    """(time s, radius m, height m, angle rad, yaw error to the centre rad, speed m/s) of
-    every LOCAL_POSITION_NED (asked for at 10 Hz) over ``seconds`` of vehicle time."""
+    """(time s, radius m, height m, angle rad, yaw error to the centre rad or NaN, speed
+    m/s) of every LOCAL_POSITION_NED (asked for at 10 Hz) over ``seconds`` of vehicle
+    time."""
     client.command(
         mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e5
     )
     client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e5)
     out = []
     end = client.sim_s + seconds
+    att = None
     while client.sim_s < end:
-        m = client.recv("LOCAL_POSITION_NED", 2.0)
-        att = client.last.get("ATTITUDE")
-        if m is None or att is None:
+        m = client.recv(["LOCAL_POSITION_NED", "ATTITUDE"], 2.0)
+        if m is None:
             continue
+        if m.get_type() == "ATTITUDE":
+            att = m
+            continue
+        # The heading of nearly the same moment (0.2 s: under 3 deg of bearing at 2 m/s
+        # round 8 m), NaN if none: the two streams reach a busy client apart.
+        fresh = att is not None and abs(att.time_boot_ms - m.time_boot_ms) <= 200
         dn, de = m.x - center_ne[0], m.y - center_ne[1]
         to_center = math.atan2(-de, -dn)
-        yaw_err = (att.yaw - to_center + math.pi) % (2 * math.pi) - math.pi
+        yaw_err = (att.yaw - to_center + math.pi) % (2 * math.pi) - math.pi if fresh else math.nan
         out.append(
             (
                 m.time_boot_ms * 1e-3,
@@ -85,14 +76,14 @@ def _turned(track: list[tuple]) -> float:
 
 def test_orbit_refused_on_the_ground_and_with_a_bad_yaw_behaviour(sitl_factory):
     vehicle = sitl_factory(speed_factor=50.0)
-    client = _client(vehicle)
+    client = gcs_client(vehicle)
     try:
         assert client.wait_armable(30.0) is not None
         nan = math.nan
         ack = _orbit(client, 5.0, 1.0, nan, 0, 0, nan)
         assert ack.result == mavlink.MAV_RESULT_DENIED
         assert client.recv("STATUSTEXT", 1.0, lambda m: m.text == "Orbit denied: not flying")
-        _take_off(client, 5.0)
+        take_off(client, 5.0)
         ack = _orbit(client, 5.0, 1.0, 7.0, 0, 0, nan)
         assert ack.result == mavlink.MAV_RESULT_DENIED
         hb = client.wait_heartbeat(lambda m: True)
@@ -102,10 +93,12 @@ def test_orbit_refused_on_the_ground_and_with_a_bad_yaw_behaviour(sitl_factory):
 
 
 def test_orbit_flies_round_the_centre_facing_it_then_hold_stops_it(sitl_factory):
-    vehicle = sitl_factory(speed_factor=50.0)
-    client = _client(vehicle)
+    # Speed factor 10: each stream still reaches the client at 5 Hz of vehicle time under
+    # the 50 Hz wall-clock cap, often enough to pair a heading with a position.
+    vehicle = sitl_factory(speed_factor=10.0)
+    client = gcs_client(vehicle)
     try:
-        _take_off(client, 10.0)
+        take_off(client, 10.0)
         gp = client.recv("GLOBAL_POSITION_INT", 5.0)
         home_alt = gp.alt * 1e-3 - gp.relative_alt * 1e-3
         # Centre 12 m north of the vehicle, radius 8 m clockwise at 2 m/s, 15 m above home,
@@ -135,7 +128,8 @@ def test_orbit_flies_round_the_centre_facing_it_then_hold_stops_it(sitl_factory)
         assert max(abs(t[2] - 15.0) for t in track) < 0.3
         # The nose trails the centre by 10-13 deg at 0.25 rad/s: the PIDA yaw loop gets no
         # yaw-rate feed-forward (PX4's orbit sends one).
-        assert max(abs(t[4]) for t in track) < math.radians(20.0)
+        yaw_errors = [abs(t[4]) for t in track if math.isfinite(t[4])]
+        assert len(yaw_errors) > 10 and max(yaw_errors) < math.radians(20.0)
         speeds = [t[5] for t in track]
         assert sum(speeds) / len(speeds) == pytest.approx(2.0, abs=0.2)
         # Clockwise seen from above: the angle from north grows.
@@ -152,10 +146,10 @@ def test_orbit_flies_round_the_centre_facing_it_then_hold_stops_it(sitl_factory)
 
 
 def test_orbit_anticlockwise_with_a_negative_radius_here(sitl_factory):
-    vehicle = sitl_factory(speed_factor=50.0)
-    client = _client(vehicle)
+    vehicle = sitl_factory(speed_factor=10.0)
+    client = gcs_client(vehicle)
     try:
-        _take_off(client, 6.0)
+        take_off(client, 6.0)
         lp = client.recv("LOCAL_POSITION_NED", 5.0)
         nan = math.nan
         # No centre (COMMAND_INT 0/0): round where the vehicle is, at its height.
@@ -175,12 +169,12 @@ def test_orbit_anticlockwise_with_a_negative_radius_here(sitl_factory):
 
 def test_gcs_orbit_command(sitl_factory):
     vehicle = sitl_factory(speed_factor=50.0)
-    client = _client(vehicle)
+    client = gcs_client(vehicle)
     try:
         assert client.wait_armable(30.0) is not None
         out = run_gcs(vehicle.instance, "orbit", "5")
         assert out.returncode == 1 and "not flying" in out.stderr, out.stderr
-        _take_off(client, 5.0)
+        take_off(client, 5.0)
         out = run_gcs(
             vehicle.instance, "orbit", "5", "--speed", "1.5", "--direction", "ccw",
             "--center", "10", "0", "--up", "8",
@@ -199,22 +193,11 @@ def test_gcs_orbit_command(sitl_factory):
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 
 
-@contextlib.asynccontextmanager
-async def _connected(url: str):
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
-        yield drone
-    finally:
-        drone._stop_mavsdk_server()
-
-
 async def _mavsdk_orbit(url: str) -> dict:
     from mavsdk_grpc.action import OrbitYawBehavior
 
     report = {}
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         clock = SimClock(drone)
         try:
             await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)

@@ -22,8 +22,8 @@ import math
 import time
 
 import pytest
+from mavsdk_helpers import classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 from mavsdk_helpers import wait_for as _wait
 
 SPEED_FACTOR = 10.0
@@ -33,24 +33,18 @@ M_PER_DEG = 111_195.0
 @contextlib.asynccontextmanager
 async def _classic(url: str):
     """A connected classic-API ``System`` and the status texts it receives."""
-    mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
     texts: list[str] = []
+    async with classic_system(url) as drone:
 
-    async def collect():
-        async for t in drone.telemetry.status_text():
-            texts.append(t.text)
+        async def collect():
+            async for t in drone.telemetry.status_text():
+                texts.append(t.text)
 
-    task = None
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
         task = asyncio.ensure_future(collect())
-        yield drone, texts
-    finally:
-        if task is not None:
+        try:
+            yield drone, texts
+        finally:
             task.cancel()
-        drone._stop_mavsdk_server()
 
 
 async def _take_off(drone, height: float) -> None:

@@ -9,13 +9,11 @@ does; the vehicle runs at speed factor 10, so 60 s of hover take about 6 s of wa
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 
 import pytest
-from mavsdk_helpers import SimClock
+from mavsdk_helpers import SimClock, classic_system
 from mavsdk_helpers import first as _first
-from mavsdk_helpers import free_tcp_port as _free_tcp_port
 
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 # mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
@@ -23,18 +21,6 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 SPEED_FACTOR = 10.0
 TAKEOFF_ALT_M = 10.0
-
-
-@contextlib.asynccontextmanager
-async def _connected(url: str):
-    """A classic-API ``System`` connected to the vehicle at ``url``; its server stops on exit."""
-    drone = mavsdk_grpc.System(port=_free_tcp_port())
-    try:
-        await drone.connect(system_address=url)
-        await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
-        yield drone
-    finally:
-        drone._stop_mavsdk_server()
 
 
 async def _horizontal_distance_from_home(drone) -> float:
@@ -53,7 +39,7 @@ def _ready_to_fly(h) -> bool:
 
 
 async def _takeoff_hold_land(url: str) -> dict:
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         clock = SimClock(drone)
         report = {}
         try:
@@ -106,7 +92,7 @@ def test_mavsdk_classic_takeoff_hold_land(sitl_factory):
 
 async def _goto_and_return(url: str) -> dict:
     report = {}
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
         home = await _first(drone.telemetry.home(), lambda h: True, 10)
         await drone.action.set_takeoff_altitude(5.0)
@@ -149,7 +135,7 @@ async def _square_mission(url: str) -> dict:
     from mavsdk_grpc.mission import MissionItem, MissionPlan
 
     report = {}
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
         home = await _first(drone.telemetry.home(), lambda h: True, 10)
         await drone.action.set_return_to_launch_altitude(15.0)
@@ -213,7 +199,7 @@ async def _offboard_flight(url: str) -> dict:
 
         return check
 
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
         await drone.action.arm()
         # As PX4's "Offboard takeoff and land": position setpoints, then a velocity land.
