@@ -109,9 +109,11 @@ def test_swarm_refuses_a_taken_instance_and_stops_the_others():
 
 async def _mavsdk_takeoff_and_land(url: str) -> float:
     """Classic MAVSDK: arm, take off to 5 m, land; returns the highest altitude seen."""
-    from test_vehicle_mavsdk import _connected, _first, _ready_to_fly
+    from mavsdk_helpers import classic_system
+    from mavsdk_helpers import first as _first
+    from test_vehicle_mavsdk import _ready_to_fly
 
-    async with _connected(url) as drone:
+    async with classic_system(url) as drone:
         await _first(drone.telemetry.health(), _ready_to_fly, 30)
         await drone.action.set_takeoff_altitude(5.0)
         await drone.action.arm()
