@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.flight_log import FlightRecord
-from groundstation.flight_plots import _pyplot
+from groundstation.flight_plots import _pyplot, save_figure
 
 
 def _columns(vision: dict, *names: str) -> np.ndarray:
@@ -69,10 +69,7 @@ def plot_approach(
     side.invert_xaxis()
     side.legend(fontsize=8)
     side.set_title("Side view")
-    fig.tight_layout()
-    written.append(out_dir / "trajectory.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    written.append(save_figure(plt, fig, out_dir / "trajectory.png", dpi=110))
 
     # Distance and height error over time.
     fig, (ax, az) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
@@ -95,10 +92,7 @@ def plot_approach(
         a.legend(fontsize=8)
         a.grid(alpha=0.3)
     ax.set_title("Distance to the target (red: frames without the target; dotted: holding)")
-    fig.tight_layout()
-    written.append(out_dir / "distance.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    written.append(save_figure(plt, fig, out_dir / "distance.png", dpi=110))
 
     # Angles and rates during the approach.
     ta = record.attitude_time_s
@@ -114,10 +108,7 @@ def plot_approach(
         a.legend(fontsize=8)
         a.grid(alpha=0.3)
     axes[0].set_title("Attitude (estimate, from ATTITUDE)")
-    fig.tight_layout()
-    written.append(out_dir / "attitude.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
+    written.append(save_figure(plt, fig, out_dir / "attitude.png", dpi=110))
 
     written.append(_plot_frames(plt, vision, start, out_dir / "frames.png"))
     return written
@@ -150,7 +141,4 @@ def _plot_frames(plt, vision: dict, start: float, path: Path, count: int = 6) ->
             a.set_xticks([])
             a.set_yticks([])
     fig.suptitle("Left camera (green: perception's box, red: true face) and depth (0-12 m)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(plt, fig, path, dpi=110)

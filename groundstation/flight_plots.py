@@ -18,6 +18,14 @@ def _pyplot():
     return plt
 
 
+def save_figure(plt, fig, path: Path, dpi: int) -> Path:
+    """Lay ``fig`` out, write it to ``path`` and free it; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_flight(
     record: FlightRecord,
     out_dir: Path,
@@ -50,10 +58,7 @@ def plot_flight(
     alt.set_ylabel("altitude above origin [m]")
     alt.grid(alpha=0.3)
     alt.set_title("Altitude and flight modes")
-    fig.tight_layout()
-    written.append(out_dir / "trajectory.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(save_figure(plt, fig, out_dir / "trajectory.png", dpi=120))
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     ta = record.attitude_time_s
@@ -65,8 +70,5 @@ def plot_flight(
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time since boot [s]")
     fig.suptitle("Attitude (ATTITUDE messages)")
-    fig.tight_layout()
-    written.append(out_dir / "attitude.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(save_figure(plt, fig, out_dir / "attitude.png", dpi=120))
     return written
