@@ -78,3 +78,32 @@ async def classic_system(url: str):
         yield drone
     finally:
         drone._stop_mavsdk_server()
+
+
+@contextlib.contextmanager
+def native_system(url: str):
+    """The autopilot at ``url`` through MAVSDK's native binding (``mavsdk``), connected
+    as a ground station; the core is destroyed on exit (skipped without ``mavsdk``)."""
+    mavsdk = pytest.importorskip("mavsdk")
+    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+    sdk = mavsdk.Mavsdk(config)
+    try:
+        assert sdk.add_any_connection(url) == mavsdk.ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(20.0)
+        assert system is not None, f"no autopilot at {url}"
+        yield system
+    finally:
+        sdk.destroy()
+
+
+async def classic_take_off(drone, height: float) -> None:
+    """Classic API: wait until armable, take off to ``height`` (m above home), and wait
+    for Hold and the height (within 0.5 m)."""
+    from mavsdk_grpc.telemetry import FlightMode
+
+    await first(drone.telemetry.health(), lambda h: h.is_armable, 30)
+    await drone.action.set_takeoff_altitude(height)
+    await drone.action.arm()
+    await drone.action.takeoff()
+    await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.HOLD, 60)
+    await first(drone.telemetry.position(), lambda p: p.relative_altitude_m > height - 0.5, 30)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from mavsdk_helpers import native_system
 from mavsdk_helpers import wait_for as _wait
 
 mavsdk = pytest.importorskip("mavsdk")
@@ -20,11 +21,7 @@ TARGET_NED = (4.926, 4.926, -1.8)
 
 def test_follow_me_starts_and_stops_the_approach(sitl_factory):
     vehicle = sitl_factory(speed_factor=100.0, extra=["--world", "paper-room"])
-    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    sdk = mavsdk.Mavsdk(config)
-    try:
-        assert sdk.add_any_connection(vehicle.url) == mavsdk.ConnectionResult.SUCCESS
-        system = sdk.first_autopilot(20.0)
+    with native_system(vehicle.url) as system:
         telemetry, action, follow_me = Telemetry(system), Action(system), FollowMe(system)
         _wait(lambda: telemetry.health().is_armable, 30, "armable")
         action.set_takeoff_altitude(5.0)
@@ -43,5 +40,3 @@ def test_follow_me_starts_and_stops_the_approach(sitl_factory):
         _wait(lambda: telemetry.flight_mode() == FlightMode.HOLD, 10, "Hold after stop")
         action.land()
         _wait(lambda: not telemetry.armed(), 60, "disarmed")
-    finally:
-        sdk.destroy()

@@ -9,7 +9,7 @@ import math
 
 import pytest
 from mavlink_helpers import gcs_client, take_off
-from mavsdk_helpers import SimClock, classic_system
+from mavsdk_helpers import SimClock, classic_system, classic_take_off
 from mavsdk_helpers import first as _first
 
 from groundstation.mavlink_client import mavlink
@@ -112,14 +112,11 @@ async def _mavsdk_follow_me(url: str) -> dict:
     async with classic_system(url) as drone:
         clock = SimClock(drone)
         try:
-            await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
             await drone.follow_me.set_config(
                 Config(8.0, 3.0, 0.1, Config.FollowAltitudeMode.CONSTANT, 5.0, 180.0)
             )
-            await drone.action.arm()
-            await drone.action.takeoff()
+            await classic_take_off(drone, 2.5)
             hold = mavsdk_grpc.telemetry.FlightMode.HOLD
-            await _first(drone.telemetry.flight_mode(), lambda m: m == hold, 30)
             home = await _first(drone.telemetry.home(), lambda h: True, 10)
             await drone.follow_me.start()
             report["mode"] = await _first(drone.telemetry.flight_mode(), lambda m: m != hold, 10)

@@ -22,7 +22,7 @@ import contextlib
 import math
 
 import pytest
-from mavsdk_helpers import SimClock, classic_system
+from mavsdk_helpers import SimClock, classic_system, native_system
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import wait_for as _wait
 
@@ -148,17 +148,13 @@ def test_mavsdk_classic_offboard_attitude(sitl_factory):
 
 
 def test_mavsdk_native_offboard_takeoff_goto_land(sitl_factory):
-    mavsdk = pytest.importorskip("mavsdk")
+    pytest.importorskip("mavsdk")
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
     vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
-    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    sdk = mavsdk.Mavsdk(config)
-    try:
-        assert sdk.add_any_connection(vehicle.url) == mavsdk.ConnectionResult.SUCCESS
-        system = sdk.first_autopilot(20.0)
+    with native_system(vehicle.url) as system:
         telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
         _wait(lambda: telemetry.health().is_armable and telemetry.health_all_ok(), 30, "ready")
         action.arm()
@@ -180,5 +176,3 @@ def test_mavsdk_native_offboard_takeoff_goto_land(sitl_factory):
         _wait(lambda: not telemetry.armed(), 30, "auto-disarm")
         p = telemetry.position_velocity_ned().position
         assert math.hypot(p.north_m, p.east_m) < 2.0  # home is the local origin
-    finally:
-        sdk.destroy()

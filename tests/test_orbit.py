@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gcs_runner import run_gcs
 from mavlink_helpers import gcs_client, take_off
-from mavsdk_helpers import SimClock, classic_system
+from mavsdk_helpers import SimClock, classic_system, classic_take_off
 from mavsdk_helpers import first as _first
 
 from groundstation.mavlink_client import MavlinkClient, mavlink
@@ -200,12 +200,8 @@ async def _mavsdk_orbit(url: str) -> dict:
     async with classic_system(url) as drone:
         clock = SimClock(drone)
         try:
-            await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
-            await drone.action.set_takeoff_altitude(5.0)
-            await drone.action.arm()
-            await drone.action.takeoff()
+            await classic_take_off(drone, 5.0)
             hold = mavsdk_grpc.telemetry.FlightMode.HOLD
-            await _first(drone.telemetry.flight_mode(), lambda m: m == hold, 30)
             here = await _first(drone.telemetry.position(), lambda p: True, 5)
             # What MAVSDK-Python's examples/do_orbit.py sends: an AMSL altitude.
             await drone.action.do_orbit(

@@ -22,7 +22,7 @@ import math
 import time
 
 import pytest
-from mavsdk_helpers import classic_system
+from mavsdk_helpers import classic_system, classic_take_off, native_system
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import wait_for as _wait
 
@@ -47,17 +47,6 @@ async def _classic(url: str):
             task.cancel()
 
 
-async def _take_off(drone, height: float) -> None:
-    from mavsdk_grpc.telemetry import FlightMode
-
-    await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
-    await drone.action.set_takeoff_altitude(height)
-    await drone.action.arm()
-    await drone.action.takeoff()
-    await _first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.HOLD, 60)
-    await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > height - 0.5, 30)
-
-
 def _params_file(tmp_path, **values) -> list[str]:
     """``--params`` arguments for a vehicle started with these parameter values."""
     path = tmp_path / "safety.params"
@@ -70,7 +59,7 @@ async def _refused_when_disabled(url: str) -> dict:
 
     report: dict = {}
     async with _classic(url) as (drone, texts):
-        await _take_off(drone, 10.0)
+        await classic_take_off(drone, 10.0)
         try:
             await drone.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1)
             report["result"] = "SUCCESS"
@@ -101,7 +90,7 @@ async def _motor_off(url: str) -> dict:
 
     report: dict = {}
     async with _classic(url) as (drone, texts):
-        await _take_off(drone, 10.0)
+        await classic_take_off(drone, 10.0)
         await drone.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1)
         down = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m < 1.0, 30)
         report["fell"] = down is not None
@@ -127,7 +116,7 @@ async def _gps_lost(url: str) -> dict:
 
     report: dict = {}
     async with _classic(url) as (drone, texts):
-        await _take_off(drone, 8.0)
+        await classic_take_off(drone, 8.0)
         await drone.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
         mode = await _first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.LAND, 20)
         report["mode"] = mode.name if mode else None
@@ -167,7 +156,7 @@ async def _geofence_breach(url: str) -> dict:
         await drone.geofence.upload_geofence(GeofenceData([fence], []))
         await drone.param.set_param_int("GF_ACTION", 3)
         await drone.action.set_return_to_launch_altitude(10.0)
-        await _take_off(drone, 6.0)
+        await classic_take_off(drone, 6.0)
         await drone.action.goto_location(
             lat0 + 40 / M_PER_DEG, lon0, home.absolute_altitude_m + 6, 0
         )
@@ -201,7 +190,7 @@ async def _low_battery(url: str) -> dict:
     async with _classic(url) as (drone, texts):
         await drone.param.set_param_int("COM_LOW_BAT_ACT", 3)
         await drone.action.set_return_to_launch_altitude(8.0)
-        await _take_off(drone, 5.0)
+        await classic_take_off(drone, 5.0)
         await drone.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.WRONG, 0)
         rtl = FlightMode.RETURN_TO_LAUNCH
         report["rtl"] = await _first(drone.telemetry.flight_mode(), lambda m: m == rtl, 20)
@@ -224,7 +213,7 @@ def test_mavsdk_classic_critical_battery_returns(sitl_factory, tmp_path):
 
 
 def test_mavsdk_native_failure_injection(sitl_factory):
-    mavsdk = pytest.importorskip("mavsdk")
+    pytest.importorskip("mavsdk")
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.failure import (
         Failure,
@@ -237,11 +226,7 @@ def test_mavsdk_native_failure_injection(sitl_factory):
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
     vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
-    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    sdk = mavsdk.Mavsdk(config)
-    try:
-        assert sdk.add_any_connection(vehicle.url) == mavsdk.ConnectionResult.SUCCESS
-        system = sdk.first_autopilot(20.0)
+    with native_system(vehicle.url) as system:
         telemetry, action = Telemetry(system), Action(system)
         failure, param = Failure(system), Param(system)
         _wait(lambda: telemetry.health().is_armable and telemetry.health_all_ok(), 30, "ready")
@@ -263,5 +248,3 @@ def test_mavsdk_native_failure_injection(sitl_factory):
         _wait(lambda: not telemetry.armed(), 90, "landed and disarmed")
         assert failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0) == FailureResult.SUCCESS
         _wait(lambda: telemetry.gps_info().fix_type.value >= 3, 10, "GPS back")
-    finally:
-        sdk.destroy()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from mavsdk_helpers import native_system
 from mavsdk_helpers import wait_for as _wait
 
 mavsdk = pytest.importorskip("mavsdk")
@@ -23,11 +24,7 @@ TAKEOFF_ALT_M = 10.0
 
 def test_mavsdk_native_takeoff_hold_land(sitl_factory):
     vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
-    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    sdk = mavsdk.Mavsdk(config)
-    try:
-        assert sdk.add_any_connection(vehicle.url) == mavsdk.ConnectionResult.SUCCESS
-        system = sdk.first_autopilot(20.0)
+    with native_system(vehicle.url) as system:
         assert system is not None and system.has_autopilot()
         telemetry = Telemetry(system)
         action = Action(system)
@@ -63,17 +60,11 @@ def test_mavsdk_native_takeoff_hold_land(sitl_factory):
         _wait(lambda: not telemetry.in_air(), 60 / SPEED_FACTOR + 20, "landed")
         _wait(lambda: not telemetry.armed(), 10 / SPEED_FACTOR + 10, "auto-disarm")
         assert vehicle.alive()
-    finally:
-        sdk.destroy()
 
 
 def test_mavsdk_native_goto_and_rtl(sitl_factory):
     vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
-    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
-    sdk = mavsdk.Mavsdk(config)
-    try:
-        sdk.add_any_connection(vehicle.url)
-        system = sdk.first_autopilot(20.0)
+    with native_system(vehicle.url) as system:
         telemetry, action = Telemetry(system), Action(system)
         _wait(lambda: telemetry.health().is_armable and telemetry.health_all_ok(), 30, "ready")
         home = telemetry.home()
@@ -99,5 +90,3 @@ def test_mavsdk_native_goto_and_rtl(sitl_factory):
         _wait(lambda: not telemetry.armed(), 60, "landed at home and disarmed")
         p = telemetry.position_velocity_ned().position
         assert (p.north_m**2 + p.east_m**2) ** 0.5 < 1.5
-    finally:
-        sdk.destroy()
