@@ -514,6 +514,47 @@ def test_offboard_acceleration_builds_up_velocity():
     assert abs(f.height - 5.0) < 0.5
 
 
+def _track_error(with_velocity: bool) -> tuple[float, float]:
+    """Fly a setpoint that moves north-east at 3 m/s (as position + velocity, or as the
+    position alone); the largest and mean horizontal distance (m) from the vehicle to it
+    once it has been moving for 4 s."""
+    from autopilot.vehicle.vehicle import OffboardSetpoint
+
+    f = Flight()
+    f.hover(5.0)
+    start_time, start = f.v.time_s, np.array(f.v.estimate.position_ned[0], dtype=float)
+    velocity = np.array([3.0, 3.0, 0.0]) / math.sqrt(2.0)
+
+    def moving(v):
+        position = start + velocity * (v.time_s - start_time)
+        return OffboardSetpoint(
+            v.time_s, position=position, velocity=velocity if with_velocity else None
+        )
+
+    f.run(0.1, each=_stream(moving))
+    assert f.v.set_mode(FlightMode.OFFBOARD).accepted
+    f.run(4.0, each=_stream(moving))
+    errors = []
+
+    def measure(v):
+        v.offboard_setpoint(moving(v))
+        wanted = start + velocity * (v.time_s - start_time)
+        errors.append(float(np.hypot(*(v.core.truth_position_ned[:2] - wanted[:2]))))
+
+    f.run(6.0, each=measure)
+    assert f.v.mode is FlightMode.OFFBOARD and abs(f.height - 5.0) < 0.3
+    return max(errors), float(np.mean(errors))
+
+
+def test_offboard_position_with_velocity_tracks_a_moving_setpoint():
+    """The velocity is the position's feed-forward (as PX4 takes them): a setpoint moving at
+    3 m/s is followed within 0.3 m, where the position alone trails it."""
+    tracked_max, tracked_mean = _track_error(with_velocity=True)
+    _, alone_mean = _track_error(with_velocity=False)
+    assert tracked_max < 0.3
+    assert alone_mean > 3.0 * tracked_mean
+
+
 def test_geofence_terminate_cuts_the_motors():
     f = Flight(GF_ACTION=4, GF_MAX_VER_DIST=7.0)
     f.hover(5.0)

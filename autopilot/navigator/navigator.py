@@ -26,6 +26,11 @@ from autopilot.params.registry import ParamRegistry
 #: How far the moving setpoint may lead the estimate, m (horizontal, vertical).
 LEASH_XY_M = 4.0
 LEASH_Z_M = 1.5
+#: An offboard position with a velocity is tracked directly (the velocity its
+#: feed-forward) once the moving setpoint is this close to it horizontally, m; further
+#: away the setpoint moves to it as to a position alone, so a distant first setpoint is
+#: not one step of the whole distance.
+TRACK_XY_M = 2.0
 #: Distance at which a leg counts as reached, m (horizontal, vertical).
 REACHED_XY_M = 1.0
 REACHED_Z_M = 0.3
@@ -96,6 +101,9 @@ class Navigator:
         self.yaw_target: float | None = None
         #: Offboard velocity setpoint (NED, m/s), None for position setpoints.
         self.offboard_velocity: np.ndarray | None = None
+        #: The offboard setpoint has a position and a velocity: track the one with the
+        #: other as its feed-forward.
+        self.offboard_tracking = False
         #: Horizontal speed (m/s) to keep on reaching the target: a mission waypoint that
         #: is flown through rather than stopped at.
         self.pass_speed = 0.0
@@ -179,13 +187,15 @@ class Navigator:
         yaw: float | None,
     ) -> None:
         """Follow an offboard setpoint: a position (moved to at the usual limits), or a
-        velocity (NED, m/s; the setpoint position integrates it), or both (velocity as
-        feed-forward). NaN components of ``target`` keep the current setpoint there."""
+        velocity (NED, m/s; the setpoint position integrates it), or both (the position
+        tracked with the velocity as its feed-forward, as PX4's position controller takes
+        them). NaN components of ``target`` keep the current setpoint there."""
         if self.phase is not Phase.OFFBOARD:
             self._start(Phase.OFFBOARD, position, position)
             self.setpoint.position_ned = np.array(position, dtype=float)
             self.target = np.array(position, dtype=float)
         self.offboard_velocity = None if velocity is None else np.nan_to_num(velocity)
+        self.offboard_tracking = target is not None and velocity is not None
         if target is not None:
             self.target = np.where(np.isfinite(target), target, self.target)
         elif self.offboard_velocity is not None:
@@ -210,7 +220,10 @@ class Navigator:
         if self.phase.landing:
             self.target[2] = position[2] + LEASH_Z_M
         if self.phase is Phase.OFFBOARD and self.offboard_velocity is not None:
-            self._follow_velocity(dt, position)
+            if self.offboard_tracking:
+                self._follow_track(dt, position)
+            else:
+                self._follow_velocity(dt, position)
             self._turn(dt)
             return self.setpoint
         if self.phase is Phase.ORBIT:
@@ -352,6 +365,25 @@ class Navigator:
         self.target = sp.copy()
         self.setpoint.velocity_ne = v[:2].copy()
         vz_prev = self.setpoint.velocity_down
+        self.setpoint.velocity_down = float(v[2])
+        self.setpoint.accel_down = float(np.clip((v[2] - vz_prev) / dt, -ACCEL_Z, ACCEL_Z))
+
+    def _follow_track(self, dt: float, position: np.ndarray) -> None:
+        """Offboard position and velocity: within TRACK_XY_M horizontally (LEASH_Z_M
+        vertically) the setpoint is the commanded position and carries the commanded
+        velocity as its feed-forward; further away it moves there as for a position alone."""
+        sp = self.setpoint.position_ned
+        if float(np.hypot(*(self.target[:2] - sp[:2]))) > TRACK_XY_M:
+            self._move_setpoint(dt, position)
+            return
+        v = self.offboard_velocity
+        sp[:2] = self.target[:2]
+        self.setpoint.velocity_ne = np.array(v[:2], dtype=float)
+        if abs(self.target[2] - sp[2]) > LEASH_Z_M:
+            self._move_vertical(dt, position)
+            return
+        vz_prev = self.setpoint.velocity_down
+        sp[2] = self.target[2]
         self.setpoint.velocity_down = float(v[2])
         self.setpoint.accel_down = float(np.clip((v[2] - vz_prev) / dt, -ACCEL_Z, ACCEL_Z))
 

@@ -93,7 +93,8 @@ class OffboardSetpoint:
 
     Position stack: position, velocity and/or acceleration (local NED, m, m/s, m/s^2; None
     if not given; NaN position components keep the current value), yaw (rad) or yaw rate
-    (rad/s), each None if not given. A position with a velocity is flown to as a position.
+    (rad/s), each None if not given. A position with a velocity is tracked with the
+    velocity as its feed-forward.
 
     Attitude stack (SET_ATTITUDE_TARGET): ``thrust`` 0..1 (not None marks these), with
     ``attitude`` = Z-Y-X [roll, pitch, yaw] (rad) or ``body_rates`` (rad/s, FRD).
@@ -484,8 +485,10 @@ class Vehicle:
         else:
             self._accel_velocity = None
         target = sp.position
-        if target is not None and np.isfinite(target).any():
-            velocity = None  # flown to as a position; the navigator sets the speed
+        if target is not None and not np.isfinite(target).any():
+            target = None
+        if target is not None and sp.velocity is None:
+            velocity = None  # a position with an acceleration alone is flown as a position
         if nav.phase is Phase.GROUND:
             climb = (
                 target is not None and math.isfinite(target[2]) and target[2] < pos[2] - 0.3
