@@ -124,12 +124,13 @@ def test_orbit_flies_round_the_centre_facing_it_then_hold_stops_it(sitl_factory)
         client.wait_sim(15.0)  # out to the circle (4 m), up 5 m, up to speed
         track = _track(client, 30.0, center)  # more than one lap: 2 pi 8 / 2 = 25 s
         radii = [t[1] for t in track]
-        assert max(abs(r - 8.0) for r in radii) < 0.6, (min(radii), max(radii))
+        # 7.98-8.29 m measured: the centripetal feed-forward keeps it on the circle.
+        assert max(abs(r - 8.0) for r in radii) < 0.4, (min(radii), max(radii))
         assert max(abs(t[2] - 15.0) for t in track) < 0.3
-        # The nose trails the centre by 10-13 deg at 0.25 rad/s: the PIDA yaw loop gets no
-        # yaw-rate feed-forward (PX4's orbit sends one).
+        # Nose on the centre within 0.5-3 deg measured, most of it the up to 0.2 s between
+        # the paired heading and position (3 deg of bearing at 0.25 rad/s).
         yaw_errors = [abs(t[4]) for t in track if math.isfinite(t[4])]
-        assert len(yaw_errors) > 10 and max(yaw_errors) < math.radians(20.0)
+        assert len(yaw_errors) > 10 and max(yaw_errors) < math.radians(8.0)
         speeds = [t[5] for t in track]
         assert sum(speeds) / len(speeds) == pytest.approx(2.0, abs=0.2)
         # Clockwise seen from above: the angle from north grows.

@@ -217,6 +217,7 @@ class Navigator:
         """Advance the phase and the moving setpoint; ``position`` is the estimate (NED, m)."""
         if self.phase is Phase.GROUND:
             return self.setpoint
+        self.setpoint.accel_ne = None
         if self.phase.landing:
             self.target[2] = position[2] + LEASH_Z_M
         if self.phase is Phase.OFFBOARD and self.offboard_velocity is not None:
@@ -306,7 +307,8 @@ class Navigator:
 
     def _follow_orbit(self, dt: float, position: np.ndarray) -> None:
         """Out to the circle as a goto, then round it: the setpoint moves along the circle
-        at the speed reached so far (its velocity the feed-forward), not while it leads
+        at the speed reached so far (its velocity and centripetal acceleration the
+        feed-forwards), not while it leads
         the vehicle by more than the leash; the height goes on towards the circle's."""
         plan = self.orbit_plan
         sp = self.setpoint.position_ned
@@ -324,6 +326,9 @@ class Navigator:
             sp[0] = plan.center_ne[0] + plan.radius * c
             sp[1] = plan.center_ne[1] + plan.radius * s
             self.setpoint.velocity_ne = np.array([-s * speed, c * speed])
+            # Centripetal, towards the centre: without it the vehicle drifts outwards.
+            inward = speed * speed / plan.radius
+            self.setpoint.accel_ne = np.array([-c * inward, -s * inward])
             self.target[:2] = sp[:2]
             self._move_vertical(dt, position)
         self.yaw_target = self._orbit_heading(plan, position)

@@ -245,6 +245,7 @@ class FlightCore:
             est.euler[:, 2],
             sp.position_ned[None, :2],
             velocity_ff=sp.velocity_ne[None, :],
+            accel_ff=None if sp.accel_ne is None else sp.accel_ne[None, :],
         )
         self._attitude_sp = AttitudeAltitudeSetpoint(
             roll, pitch, np.array([sp.yaw]), np.array([-sp.position_ned[2]])
