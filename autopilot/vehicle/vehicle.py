@@ -540,6 +540,13 @@ class Vehicle:
 
     # -- vision approach ------------------------------------------------------------------
 
+    def _take_over(self) -> None:
+        """A command flies the vehicle from now on: a failsafe action under way no longer
+        stands in the way of others, and a mission under way is paused (resumable)."""
+        self._failsafe_action = None
+        if self.commander.mode is FlightMode.MISSION:
+            self.mission.pause()
+
     def start_approach(self, safe_distance: float | None = None, n: float | None = None) -> Outcome:
         """Enter APPROACH: fly to ``safe_distance`` (m; PPN_SAFE_DIST if None) from the
         target the camera sees, by PPN with constant ``n`` (PPN_N if None)."""
@@ -554,9 +561,7 @@ class Vehicle:
             return outcome
         if self.commander.mode is FlightMode.APPROACH and self.approach.active:
             return ACCEPTED  # a retransmission, or already under way
-        self._failsafe_action = None
-        if self.commander.mode is FlightMode.MISSION:
-            self.mission.pause()
+        self._take_over()
         self.approach.start(self.time_s, self.core.estimate.velocity_ned[0], safe_distance, n)
         self.commander.set_mode(FlightMode.APPROACH)
         self.commander.say(Severity.INFO, "Approach: started, searching for the target")
@@ -601,9 +606,7 @@ class Vehicle:
             return outcome
         if self.commander.mode is FlightMode.APPROACH and self.follow_me.active:
             return ACCEPTED
-        self._failsafe_action = None
-        if self.commander.mode is FlightMode.MISSION:
-            self.mission.pause()
+        self._take_over()
         self.follow_me.start()
         self.navigator.hold(self.core.estimate.position_ned[0])
         self.commander.set_mode(FlightMode.APPROACH)
@@ -860,9 +863,7 @@ class Vehicle:
             default_down=float(nav.setpoint.position_ned[2]),
             here_ne=np.array(self.core.estimate.position_ned[0][:2], dtype=float),
         )
-        self._failsafe_action = None
-        if self.commander.mode is FlightMode.MISSION:
-            self.mission.pause()
+        self._take_over()
         self.commander.set_mode(FlightMode.ORBIT)
         nav.orbit(plan)
         return ACCEPTED
