@@ -24,6 +24,7 @@ from autopilot.commander.geofence import (
 )
 from autopilot.commander.modes import FlightMode
 from autopilot.navigator.mission import MissionItem
+from autopilot.navigator.mission_check import NAV_RALLY_POINT
 from autopilot.params.definitions import default_registry
 from autopilot.vehicle.core import PHYSICS_HZ
 from autopilot.vehicle.vehicle import Vehicle
@@ -619,3 +620,52 @@ def test_gyro_garbage_shakes_the_vehicle_and_ok_restores_it():
     assert f.v.inject_failure(0, OK, 0).accepted
     f.run(3.0)
     assert _true_tilt_std_deg(f, 5.0) < 2.0 * healthy
+
+
+def _rally_point(seq: int, north: float, east: float) -> MissionItem:
+    lat, lon, _ = ned_to_geodetic(np.array([north, east, 0.0]), PX4_SITL_HOME)
+    return MissionItem(
+        seq,
+        3,
+        NAV_RALLY_POINT,
+        0,
+        1,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        10.0,
+        2,
+    )
+
+
+@pytest.mark.parametrize(
+    ("rtl_type", "fly_to", "lands_at", "announced"),
+    [
+        (0, (40.0, 0.0), (30.0, 0.0), "RTL: return to rally point 2,"),
+        (0, (5.0, 0.0), (0.0, 0.0), None),  # home is the closest safe point
+        (1, (5.0, 0.0), (30.0, 0.0), "RTL: return to rally point 2,"),
+        (2, (40.0, 0.0), (0.0, 0.0), None),  # mission-path types: straight home
+    ],
+)
+def test_return_lands_at_the_closest_safe_point(rtl_type, fly_to, lands_at, announced):
+    """RTL as PX4's multicopter: to the closest of home and the rally points (RTL_TYPE 0),
+    the closest rally point (1), home (the types that follow the mission)."""
+    f = Flight(RTL_TYPE=rtl_type, RTL_RETURN_ALT=12.0)
+    f.v.missions.replace(2, [_rally_point(0, -30.0, 30.0), _rally_point(1, 30.0, 0.0)])
+    f.hover(10.0)
+    lat, lon, alt = ned_to_geodetic(np.array([*fly_to, -10.0]), PX4_SITL_HOME)
+    assert f.v.reposition(float(lat), float(lon), float(alt), math.nan).accepted
+    target = np.array(fly_to)
+    assert f.run_until(lambda: np.hypot(*(f.v.core.truth_position_ned[:2] - target)) < 0.5, 40)
+    f.run(2.0)
+    assert f.v.return_to_launch().accepted
+    assert f.run_until(lambda: not f.v.armed, 120.0)
+    landed = f.v.core.truth_position_ned[:2]
+    assert float(np.hypot(*(landed - np.array(lands_at)))) < 1.0, landed
+    if announced is None:
+        assert not f.said("RTL: return to rally point")
+    else:
+        assert f.said(announced), f.texts

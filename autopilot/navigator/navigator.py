@@ -1,7 +1,8 @@
 """Navigator: turns what the vehicle is doing into a position setpoint, 50 times a second.
 
 One ``Phase`` at a time: on the ground, taking off, holding a point (Hold, Position, the
-end of a goto), landing, the three legs of a return (climb, fly home, land), offboard,
+end of a goto), landing, the three legs of a return (climb, fly to home or the closest rally
+point, land), offboard,
 and an orbit (DO_ORBIT: out to the circle, then round it; see :class:`OrbitPlan`). The
 setpoint does not jump to the target: it moves towards it at PX4's speed limits
 (``MPC_XY_CRUISE`` or the speed of the last DO_CHANGE_SPEED horizontally,
@@ -112,6 +113,13 @@ class Navigator:
         self.orbit_plan: OrbitPlan | None = None
         self.orbit_angle: float | None = None
         self._orbit_speed = 0.0
+        #: Rally points (local north/east, m): safe points a return may land at instead of
+        #: home, as RTL_TYPE says (see :meth:`return_destination`).
+        self.rally_points_ne: list[np.ndarray] = []
+        #: Where the return under way lands (north/east, m) and which rally point that is
+        #: (None: home).
+        self.rtl_destination_ne = np.zeros(2)
+        self.rtl_rally_index: int | None = None
 
     # -- starting phases ------------------------------------------------------------------
 
@@ -170,13 +178,32 @@ class Navigator:
         self._start(Phase.LAND, position, position)
         self.setpoint.position_ned = np.array(position, dtype=float)
 
+    def return_destination(self, position: np.ndarray) -> tuple[np.ndarray, int | None]:
+        """Where a return from ``position`` lands (north/east, m) and the rally point's
+        index (None: home), by RTL_TYPE as PX4's multicopter: 0 and 3 the closest of home
+        and the rally points, 1 the closest rally point (home if there is none); the
+        mission-path types (2, 4, 5, 6) are not modelled and return home directly."""
+        home = self.home_ned[:2]
+        rtl_type = int(self.params["RTL_TYPE"])
+        if rtl_type not in (0, 1, 3) or not self.rally_points_ne:
+            return np.array(home, dtype=float), None
+        here = np.asarray(position[:2], dtype=float)
+        distances = [float(np.hypot(*(p - here))) for p in self.rally_points_ne]
+        index = int(np.argmin(distances))
+        if rtl_type != 1 and float(np.hypot(*(home - here))) <= distances[index]:
+            return np.array(home, dtype=float), None
+        return np.array(self.rally_points_ne[index], dtype=float), index
+
     def return_to_launch(self, position: np.ndarray, home_ned: np.ndarray) -> None:
+        """RTL: climb to RTL_RETURN_ALT above home if lower, fly to the destination
+        :meth:`return_destination` picks, land there."""
         self.home_ned = np.array(home_ned, dtype=float)
+        self.rtl_destination_ne, self.rtl_rally_index = self.return_destination(position)
         climb_down = self.home_ned[2] - float(self.params["RTL_RETURN_ALT"])
         if position[2] > climb_down:
             self._start(Phase.RTL_CLIMB, position, [position[0], position[1], climb_down])
         else:
-            self._start(Phase.RTL_RETURN, position, [*self.home_ned[:2], position[2]])
+            self._start(Phase.RTL_RETURN, position, [*self.rtl_destination_ne, position[2]])
         self.setpoint.position_ned = np.array(position, dtype=float)
 
     def offboard(
@@ -404,10 +431,10 @@ class Navigator:
             self.phase = Phase.HOLD
         elif self.phase is Phase.RTL_CLIMB and self._reached(position):
             self.phase = Phase.RTL_RETURN
-            self.target = np.array([*self.home_ned[:2], self.target[2]])
+            self.target = np.array([*self.rtl_destination_ne, self.target[2]])
         elif self.phase is Phase.RTL_RETURN and self._reached(position):
             self.phase = Phase.RTL_LAND
-            self.target = np.array([*self.home_ned[:2], position[2]])
+            self.target = np.array([*self.rtl_destination_ne, position[2]])
 
     @property
     def takeoff_done(self) -> bool:

@@ -130,7 +130,16 @@ def _vehicle_definitions() -> list[ParamDef]:
         ParamDef("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "Descent rate in auto modes", "m/s"),
         ParamDef("MPC_LAND_SPEED", 0.7, 0.6, 2.0, "Landing descent rate", "m/s"),
         ParamDef("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "Return altitude above home", "m"),
-        ParamDef("RTL_TYPE", 0, 0, 6, "Return type (0: direct to home)", "", i32),
+        ParamDef(
+            "RTL_TYPE",
+            0,
+            0,
+            6,
+            "Return type: 0 and 3 closest of home and rally points, 1 closest rally point;"
+            " the mission-path types (2, 4-6) return home directly",
+            "",
+            i32,
+        ),
         ParamDef("MC_ORBIT_RAD_MAX", 1000.0, 1.0, 10000.0, "Maximum orbit radius", "m"),
         ParamDef(
             "MC_ORBIT_YAW_MOD",

@@ -172,6 +172,7 @@ class Vehicle:
         self.terminated = False
         self._fence_items: object = None
         self._fence = Geofence()
+        self._rally_items: object = None
         self._manual: ManualInput | None = None
         self._sticks_active = False
         self._was_landed = True
@@ -260,6 +261,19 @@ class Vehicle:
             self._fence = Geofence.from_items(items, self.origin)
         return self._fence
 
+    def _sync_rally_points(self) -> None:
+        """Hand the rally plan (mission type 2) to the navigator, in local metres."""
+        items = self.missions.items(2)
+        if items is self._rally_items:
+            return
+        self._rally_items = items
+        origin = self.origin
+        self.navigator.rally_points_ne = [
+            geodetic_to_ned(i.x * 1e-7, i.y * 1e-7, origin.alt_amsl_m, origin)[:2]
+            for i in items
+            if i.has_position
+        ]
+
     @property
     def fence_enabled(self) -> bool:
         """A fence is uploaded or a GF_MAX_* distance limit is set."""
@@ -328,6 +342,7 @@ class Vehicle:
         if self.home is None and not self.commander.armed and bool(est.position_valid[0]):
             self._set_home_here()
         nav = self.navigator
+        self._sync_rally_points()
         if (
             self.commander.armed
             and not landed
@@ -758,7 +773,14 @@ class Vehicle:
         elif mode is FlightMode.LAND:
             self.navigator.land(pos)
         elif mode is FlightMode.RTL:
-            self.navigator.return_to_launch(pos, self.home_ned)
+            nav = self.navigator
+            nav.return_to_launch(pos, self.home_ned)
+            if nav.rtl_rally_index is not None:
+                distance = float(np.hypot(*(nav.rtl_destination_ne - pos[:2])))
+                self.commander.say(
+                    Severity.INFO,
+                    f"RTL: return to rally point {nav.rtl_rally_index + 1}, {distance:.0f} m away",
+                )
         elif mode is FlightMode.OFFBOARD:
             self._follow_offboard(pos)
 
