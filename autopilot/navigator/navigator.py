@@ -395,6 +395,9 @@ class Navigator:
             step[2] = 0.0
         sp += step
         self.target = sp.copy()
+        if step[0] or step[1]:
+            # The velocity's change is the acceleration feed-forward; not while leashed.
+            self.setpoint.accel_ne = (v[:2] - v_prev) / dt
         self.setpoint.velocity_ne = v[:2].copy()
         vz_prev = self.setpoint.velocity_down
         self.setpoint.velocity_down = float(v[2])
