@@ -669,3 +669,52 @@ def test_return_lands_at_the_closest_safe_point(rtl_type, fly_to, lands_at, anno
         assert not f.said("RTL: return to rally point")
     else:
         assert f.said(announced), f.texts
+
+
+def _centred_sticks(v) -> None:
+    from autopilot.vehicle.vehicle import ManualInput
+
+    v.manual_input(ManualInput(v.time_s, 0.0, 0.0, 0.5, 0.0))
+
+
+def test_manual_control_loss_returns_by_default_and_regain_is_announced():
+    f = Flight()
+    f.hover(8.0)
+    f.run(1.0, each=_centred_sticks)
+    assert f.v.set_mode(FlightMode.POSCTL).accepted
+    f.run(2.0, each=_centred_sticks)
+    assert f.v.mode is FlightMode.POSCTL and not f.said("manual control lost")
+    f.run(1.0)  # sticks stop: COM_RC_LOSS_T is 0.5 s
+    assert f.said("Failsafe: manual control lost: returning")
+    assert f.v.mode is FlightMode.RTL and f.v.system_status is SystemStatus.CRITICAL
+    f.run(0.5, each=_centred_sticks)
+    assert f.said("Manual control regained")
+
+
+def test_manual_control_missing_since_arming_is_no_loss():
+    """PX4's rule: a vehicle armed without RC (MAVLink alone) has none to lose."""
+    f = Flight()
+    f.hover(5.0)
+    assert f.v.set_mode(FlightMode.POSCTL).accepted
+    f.run(3.0)
+    assert f.v.mode is FlightMode.POSCTL and not f.said("manual control lost")
+
+
+@pytest.mark.parametrize(
+    ("except_bits", "mode", "acts"),
+    [(2, FlightMode.HOLD, False), (0, FlightMode.HOLD, True), (4, FlightMode.HOLD, True)],
+)
+def test_manual_control_loss_exceptions(except_bits, mode, acts):
+    f = Flight(COM_RCL_EXCEPT=except_bits, NAV_RCL_ACT=3)
+    f.hover(5.0)
+    f.run(1.0, each=_centred_sticks)
+    assert f.v.set_mode(mode).accepted
+    f.run(1.5)
+    assert f.said("Failsafe: manual control lost: landing") is acts
+    assert (f.v.mode is FlightMode.LAND) is acts
+    if not acts:
+        # Out of the excepted mode, the loss counts.
+        assert f.v.set_mode(FlightMode.POSCTL).accepted
+        f.run(0.5)
+        assert f.said("Failsafe: manual control lost: landing")
+        assert f.v.mode is FlightMode.LAND

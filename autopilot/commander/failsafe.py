@@ -16,13 +16,19 @@ carries the action out. The actions and parameters are PX4's:
   and 1 Altitude mode; without it they give Hold, as PX4 without RC falls back to Hold;
 - geofence: on crossing out of the fence or its limits, per ``GF_ACTION`` (0 none,
   1 warn, 2 hold, 3 return, 4 terminate, 5 land).
+- manual control (RC; PX4 takes MANUAL_CONTROL as RC): none for ``COM_RC_LOSS_T``
+  seconds acts per ``NAV_RCL_ACT`` (as NAV_DLL_ACT; default 2, return), except in the
+  modes ``COM_RCL_EXCEPT`` names (bit 0 Mission, bit 1 Hold and Takeoff, bit 2 Offboard)
+  and, as PX4, not at all while it was already missing when the vehicle armed, until it
+  has been seen again (a vehicle flown by MAVLink alone never had RC to lose).
 
 Status texts stay within one STATUSTEXT (50 characters). Each trigger acts once, when the
-condition appears; the pilot may take over afterwards, as
-PX4 allows. A milder action never replaces a stronger one already under way (a geofence
-hold does not stop a battery landing). Terminate is PX4's flight termination: motors off,
-the vehicle falls. Timeouts are in simulated seconds, already scaled by the caller for
-inputs that arrive on the wall clock.
+condition appears; the pilot may take over afterwards, as PX4 allows. A milder action
+never replaces a stronger one already under way (a geofence hold does not stop a battery
+landing), nor a return or landing the pilot commanded that already does as much (the
+vehicle checks both). Terminate is PX4's flight termination: motors off, the vehicle
+falls. Timeouts are in simulated seconds, already scaled by the caller for inputs that
+arrive on the wall clock.
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ class Failsafe(Enum):
     DATA_LINK = "data link"
     OFFBOARD = "offboard"
     GEOFENCE = "geofence"
+    MANUAL_CONTROL = "manual control"
 
 
 @dataclass(frozen=True)
@@ -142,6 +149,12 @@ class Failsafes:
     breach_count: int = 0
     breach_time_s: float = 0.0
     _last_gcs_s: float | None = None
+    #: No manual control now; missing when the vehicle armed (PX4's rule: ignored until
+    #: seen again); the failsafe's condition at the last step.
+    rc_lost: bool = True
+    _rc_lost_at_arming: bool = True
+    _was_armed: bool = False
+    _rc_failsafe: bool = False
 
     def gcs_heartbeat(self, time_s: float) -> None:
         """A ground station's HEARTBEAT arrived at simulated time ``time_s``."""
@@ -154,16 +167,21 @@ class Failsafes:
         battery_remaining: float,
         breach: BreachType,
         link_timeout_scale: float = 1.0,
+        rc_lost: bool = True,
+        rc_exempt: bool = False,
     ) -> list[Decision]:
         """New decisions at simulated time ``time_s`` (s).
 
         ``battery_remaining`` is the reported state of charge (0..1), ``breach`` the
         geofence check of the current position, ``link_timeout_scale`` the factor by which
-        COM_DL_LOSS_T is stretched (heartbeats arrive on the wall clock).
+        COM_DL_LOSS_T is stretched (heartbeats arrive on the wall clock); ``rc_lost``
+        whether manual control has been missing for COM_RC_LOSS_T, ``rc_exempt`` whether
+        the current mode is excepted from its failsafe.
         """
         decisions = [*self._battery(battery_remaining, armed)]
         decisions += self._data_link(time_s, armed, link_timeout_scale)
         decisions += self._geofence(time_s, breach, armed)
+        decisions += self._manual_control(armed, rc_lost, rc_exempt)
         return decisions
 
     @property
@@ -181,6 +199,10 @@ class Failsafes:
                 (Failsafe.DATA_LINK, self.link_lost and int(p["NAV_DLL_ACT"]) not in (0, 4)),
                 (Failsafe.GEOFENCE, bool(self.breach) and int(p["GF_ACTION"]) >= 2),
                 (Failsafe.OFFBOARD, self.offboard_lost),
+                (
+                    Failsafe.MANUAL_CONTROL,
+                    self._rc_failsafe and int(p["NAV_RCL_ACT"]) not in (0, 4),
+                ),
             )
             if on
         }
@@ -248,3 +270,28 @@ class Failsafes:
         what = "altitude" if breach is BreachType.MAXALT else "boundary"
         text = describe(f"Geofence {what} breached", action)
         return [Decision(Failsafe.GEOFENCE, action, Severity.CRITICAL, text)]
+
+    def _manual_control(self, armed: bool, rc_lost: bool, exempt: bool) -> list[Decision]:
+        if not armed or not self._was_armed:
+            self._rc_lost_at_arming = rc_lost
+        self._was_armed = armed
+        if not rc_lost:
+            self._rc_lost_at_arming = False
+        regained = self.rc_lost and not rc_lost
+        self.rc_lost = rc_lost
+        action = _NAV_DLL_ACT.get(int(self.params["NAV_RCL_ACT"]), Action.WARN)
+        condition = (
+            armed and rc_lost and not exempt and not self._rc_lost_at_arming
+        ) and action is not Action.NONE
+        rising, was = condition and not self._rc_failsafe, self._rc_failsafe
+        self._rc_failsafe = condition
+        if rising:
+            text = describe("Failsafe: manual control lost", action)
+            return [Decision(Failsafe.MANUAL_CONTROL, action, Severity.CRITICAL, text)]
+        if regained and was:
+            return [
+                Decision(
+                    Failsafe.MANUAL_CONTROL, Action.NONE, Severity.INFO, "Manual control regained"
+                )
+            ]
+        return []

@@ -55,6 +55,8 @@ from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodeti
 from sim.sensor_failures import Fault
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
+#: What a mode already does, as a failsafe action: a milder action does not replace it.
+_MODE_ACTIONS = {FlightMode.RTL: Action.RTL, FlightMode.LAND: Action.LAND}
 #: MAVLink FAILURE_UNIT values the vehicle simulates: sensors, battery and motors.
 FAILURE_SENSOR_UNITS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}
 FAILURE_UNIT_BATTERY = 100
@@ -418,7 +420,13 @@ class Vehicle:
         else:
             breach = BreachType.NONE
         decisions = self.failsafes.update(
-            self.time_s, armed, self.battery.remaining, breach, self.time_scale
+            self.time_s,
+            armed,
+            self.battery.remaining,
+            breach,
+            self.time_scale,
+            rc_lost=self._manual_control_lost(),
+            rc_exempt=self._rc_loss_exempt(),
         )
         for decision in decisions:
             self._apply_failsafe(decision, pos)
@@ -433,6 +441,22 @@ class Vehicle:
         elif bool(est.position_valid[0]) and self.commander.mode is not FlightMode.LAND:
             self._position_failsafe = False
 
+    def _manual_control_lost(self) -> bool:
+        """No MANUAL_CONTROL for COM_RC_LOSS_T (wall clock, scaled like offboard's)."""
+        m = self._manual
+        timeout = float(self.params["COM_RC_LOSS_T"]) * max(self.time_scale, 1.0)
+        return m is None or self.time_s - m.time_s > max(timeout, MANUAL_TIMEOUT_S)
+
+    def _rc_loss_exempt(self) -> bool:
+        """The current mode is one COM_RCL_EXCEPT excepts from the RC-loss failsafe."""
+        mode = self.commander.mode
+        bits = int(self.params["COM_RCL_EXCEPT"])
+        return bool(
+            (mode is FlightMode.MISSION and bits & 1)
+            or (mode in (FlightMode.HOLD, FlightMode.TAKEOFF) and bits & 2)
+            or (mode is FlightMode.OFFBOARD and bits & 4)
+        )
+
     def _apply_failsafe(self, decision: Decision, pos: np.ndarray) -> None:
         """Announce ``decision`` and carry out its action, unless a stronger one is under
         way (see ``autopilot.commander.failsafe``)."""
@@ -443,6 +467,8 @@ class Vehicle:
         under_way = self._failsafe_action
         if under_way is not None and action <= under_way:
             return
+        if action <= _MODE_ACTIONS.get(self.commander.mode, Action.NONE):
+            return  # a return or landing already under way does as much
         self._failsafe_action = action
         if action is Action.TERMINATE:
             self.terminate()
