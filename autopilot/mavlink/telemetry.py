@@ -20,6 +20,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.commander.modes import FlightMode
 from autopilot.vehicle.vehicle import Vehicle
 from sim.geodesy import ned_to_geodetic
+from sim.rotation import quat_from_euler, rotate_to_body
+from sim.sensors import isa_temperature_c
 
 #: Most messages of one stream per wall-clock second on one link.
 WALL_RATE_CAP_HZ = 50.0
@@ -271,6 +273,154 @@ def hil_state_quaternion(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_me
     )
 
 
+#: HIGHRES_IMU.fields_updated: accelerometer, gyroscope, magnetometer, absolute
+#: pressure, pressure altitude and temperature (bits 0-9, 11, 12).
+_HIGHRES_FIELDS = 0x1BFF
+_G = 9.80665
+
+
+def _temperature_c(v: Vehicle) -> float:
+    """Air (and sensor) temperature, degC: ISA at the barometer's altitude."""
+    return float(isa_temperature_c(np.array(v.core.sensor_readings.pressure_alt_m)))
+
+
+def highres_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """The latest IMU, magnetometer and barometer readings in SI units (MAVSDK's
+    ``telemetry.imu()``): specific force m/s^2 and rates rad/s (FRD), field gauss,
+    pressure hPa, pressure altitude m."""
+    r = v.core.sensor_readings
+    return mav.highres_imu_encode(
+        int(v.time_s * 1e6),
+        *map(float, r.accel),
+        *map(float, r.gyro),
+        *map(float, r.mag),
+        r.pressure_pa / 100.0,
+        0.0,
+        r.pressure_alt_m,
+        _temperature_c(v),
+        _HIGHRES_FIELDS,
+    )
+
+
+def scaled_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """The same readings scaled as SCALED_IMU: mG, mrad/s, mgauss, cdegC."""
+    r = v.core.sensor_readings
+    return mav.scaled_imu_encode(
+        v.time_boot_ms,
+        *(_clamp_int16(a / _G * 1000.0) for a in r.accel),
+        *(_clamp_int16(w * 1000.0) for w in r.gyro),
+        *(_clamp_int16(m * 1000.0) for m in r.mag),
+        _clamp_int16(_temperature_c(v) * 100.0),
+    )
+
+
+def scaled_pressure(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """Barometer: absolute pressure hPa, no differential sensor, temperature cdegC."""
+    r = v.core.sensor_readings
+    return mav.scaled_pressure_encode(
+        v.time_boot_ms, r.pressure_pa / 100.0, 0.0, _clamp_int16(_temperature_c(v) * 100.0)
+    )
+
+
+def odometry(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """The estimate as PX4 sends it: position in local NED, attitude, velocity and rates
+    in the body frame (FRD); covariances unknown (NaN)."""
+    est = v.estimate
+    q = est.quaternion[0]
+    vel_body = rotate_to_body(q[None, :], est.velocity_ned[0][None, :])[0]
+    unknown = [math.nan] + [0.0] * 20
+    return mav.odometry_encode(
+        int(v.time_s * 1e6),
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+        *map(float, est.position_ned[0]),
+        [float(x) for x in q],
+        *map(float, vel_body),
+        *map(float, est.rates[0]),
+        unknown,
+        unknown,
+        0,
+        mavlink.MAV_ESTIMATOR_TYPE_GPS_INS,
+        100 if bool(est.position_valid[0]) else 0,
+    )
+
+
+#: ATTITUDE_TARGET.type_mask: body rates not given (PX4 sends the attitude and thrust).
+_ATTITUDE_ONLY = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)
+
+
+def attitude_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """What the attitude loops fly (QGC plots it against ATTITUDE); None on the ground."""
+    sp = v.core.attitude_setpoint
+    if sp is None:
+        return None
+    euler, thrust = sp
+    q = quat_from_euler(*(np.array([a]) for a in euler))[0]
+    return mav.attitude_target_encode(
+        v.time_boot_ms, _ATTITUDE_ONLY, [float(x) for x in q], 0.0, 0.0, 0.0, thrust
+    )
+
+
+#: POSITION_TARGET_LOCAL_NED.type_mask: position, velocity, acceleration and yaw given,
+#: yaw rate not.
+_POSITION_TARGET = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+
+
+def position_target_local_ned(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """The navigator's setpoint the position loop tracks (local NED); None on the ground."""
+    if not v.armed or v.landed:
+        return None
+    sp = v.core.setpoint
+    accel = sp.accel_ne if sp.accel_ne is not None else (0.0, 0.0)
+    return mav.position_target_local_ned_encode(
+        v.time_boot_ms,
+        mavlink.MAV_FRAME_LOCAL_NED,
+        _POSITION_TARGET,
+        *map(float, sp.position_ned),
+        float(sp.velocity_ne[0]),
+        float(sp.velocity_ne[1]),
+        float(sp.velocity_down),
+        float(accel[0]),
+        float(accel[1]),
+        float(sp.accel_down),
+        float(sp.yaw),
+        0.0,
+    )
+
+
+#: Motor PWM (us): disarmed, and the range the thrust fraction maps onto (PX4's defaults).
+PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000
+
+
+def servo_output_raw(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """The four motor outputs as PWM: the rotors' commanded thrust fractions mapped onto
+    PWM_MIN..PWM_MAX while armed (rotor order of the airframe), PWM_DISARMED otherwise."""
+    if v.armed:
+        pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * float(f))) for f in v.core.thrust_fraction]
+    else:
+        pwm = [PWM_DISARMED] * 4
+    return mav.servo_output_raw_encode(int(v.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+
+def rc_channels(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+    """MANUAL_CONTROL's sticks as four RC channels (roll, pitch, throttle, yaw; us), while
+    they arrive (None otherwise), signal strength unknown (255)."""
+    sticks = v.sticks
+    if sticks is None:
+        return None
+    us = lambda x: int(round(1500 + 500 * max(-1.0, min(1.0, x))))  # noqa: E731
+    channels = [us(sticks.y), us(sticks.x), us(2.0 * sticks.z - 1.0), us(sticks.r)]
+    return mav.rc_channels_encode(v.time_boot_ms, 4, *channels, *([_UINT16_UNKNOWN] * 14), 255)
+
+
+def _clamp_int16(x: float) -> int:
+    return int(max(-_INT16_MAX, min(_INT16_MAX, round(float(x)))))
+
+
 def fence_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
     """FENCE_STATUS, once a fence or a fence limit exists (none before)."""
     f = v.failsafes
@@ -402,6 +552,17 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
         "ORBIT_EXECUTION_STATUS",
         orbit_execution_status,
     ),
+    mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: ("HIGHRES_IMU", highres_imu),
+    mavlink.MAVLINK_MSG_ID_SCALED_IMU: ("SCALED_IMU", scaled_imu),
+    mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: ("SCALED_PRESSURE", scaled_pressure),
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: ("ODOMETRY", odometry),
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: ("ATTITUDE_TARGET", attitude_target),
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: (
+        "POSITION_TARGET_LOCAL_NED",
+        position_target_local_ned,
+    ),
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: ("SERVO_OUTPUT_RAW", servo_output_raw),
+    mavlink.MAVLINK_MSG_ID_RC_CHANNELS: ("RC_CHANNELS", rc_channels),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.
@@ -423,6 +584,15 @@ ONBOARD_RATES = {
     "LANDING_TARGET": 10.0,
     "NAMED_VALUE_INT": 2.0,
     "ORBIT_EXECUTION_STATUS": 2.0,
+    # PX4's onboard profile has HIGHRES_IMU at 50 Hz, ODOMETRY at 30; these are enough for
+    # MAVSDK's subscriptions and cheaper for the vehicle's loop.
+    "HIGHRES_IMU": 20.0,
+    "SCALED_PRESSURE": 1.0,
+    "ODOMETRY": 10.0,
+    "ATTITUDE_TARGET": 10.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0,
+    "SERVO_OUTPUT_RAW": 10.0,
+    "RC_CHANNELS": 20.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,
@@ -442,6 +612,11 @@ NORMAL_RATES = {
     "LANDING_TARGET": 10.0,
     "NAMED_VALUE_INT": 2.0,
     "ORBIT_EXECUTION_STATUS": 2.0,
+    "ATTITUDE_TARGET": 2.0,
+    "POSITION_TARGET_LOCAL_NED": 1.0,
+    "SERVO_OUTPUT_RAW": 1.0,
+    "RC_CHANNELS": 5.0,
+    "SCALED_PRESSURE": 1.0,
 }
 
 NAME_TO_ID = {name: msg_id for msg_id, (name, _) in STREAMABLE.items()}

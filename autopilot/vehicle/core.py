@@ -69,6 +69,20 @@ HOVER_THRUST = 0.5
 RATE_LEASH_RAD = 0.3
 
 
+@dataclass(frozen=True)
+class SensorReadings:
+    """The latest reading of each simulated sensor, as the autopilot saw it: ``gyro``
+    (rad/s, FRD), ``accel`` (specific force, m/s^2, FRD), ``mag`` (gauss, FRD),
+    ``pressure_pa`` (Pa) and the barometer's ``pressure_alt_m`` (m AMSL). Zero before
+    the first reading."""
+
+    gyro: np.ndarray
+    accel: np.ndarray
+    mag: np.ndarray
+    pressure_pa: float
+    pressure_alt_m: float
+
+
 class Motors(Enum):
     OFF = "off"
     IDLE = "idle"
@@ -380,6 +394,7 @@ class FlightCore:
         sample = self.sensors.sample(self.time_s, self.state, accel)
         if sample.gps is not None:
             self.last_gps = sample.gps
+        self._keep_readings(sample)
         self.estimator.update(sample)
 
     def _step_physics_compiled(
@@ -420,6 +435,45 @@ class FlightCore:
                 lat_deg=g[0:1], lon_deg=g[1:2], alt_amsl_m=g[2:3], vel_ned=g[None, 3:6],
                 eph_m=eph, epv_m=epv, fix_type=fix, satellites_visible=sats,
             )  # fmt: skip
+
+    def _keep_readings(self, sample) -> None:
+        """Store a Python-path sample's readings where the compiled path puts them."""
+        out, k = self._out, kernels
+        if sample.gyro is not None:
+            out[k.OUT_IMU : k.OUT_IMU + 3] = sample.gyro[0]
+        if sample.accel is not None:
+            out[k.OUT_IMU + 3 : k.OUT_IMU + 6] = sample.accel[0]
+        if sample.mag is not None:
+            out[k.OUT_MAG : k.OUT_MAG + 3] = sample.mag[0]
+        if sample.baro is not None:
+            out[k.OUT_BARO] = sample.baro.pressure_pa[0]
+            out[k.OUT_BARO + 1] = sample.baro.altitude_amsl_m[0]
+
+    @property
+    def sensor_readings(self) -> SensorReadings:
+        out, k = self._out, kernels
+        return SensorReadings(
+            gyro=out[k.OUT_IMU : k.OUT_IMU + 3].copy(),
+            accel=out[k.OUT_IMU + 3 : k.OUT_IMU + 6].copy(),
+            mag=out[k.OUT_MAG : k.OUT_MAG + 3].copy(),
+            pressure_pa=float(out[k.OUT_BARO]),
+            pressure_alt_m=float(out[k.OUT_BARO + 1]),
+        )
+
+    @property
+    def attitude_setpoint(self) -> tuple[np.ndarray, float] | None:
+        """What the attitude loops fly now: Z-Y-X [roll, pitch, yaw] (rad) and the
+        collective thrust as a fraction 0..1 of full thrust; None while not flying."""
+        if self._motors is not Motors.FLYING:
+            return None
+        thrust = float(np.mean(self.thrust_fraction))
+        if self.attitude_target is not None:
+            return np.array(self.attitude_target.euler, dtype=float), thrust
+        sp = self._attitude_sp
+        if sp is None:
+            return None
+        euler = np.array([float(sp.roll[0]), float(sp.pitch[0]), float(sp.yaw[0])])
+        return euler, thrust
 
     # -- ground truth (for logs and tests, never for control) -----------------------------
 

@@ -38,7 +38,10 @@ _C_EST = _C_SENSOR + _SENSOR_SIZE
 _C_GPS_OK = _C_EST + _EST_SIZE
 #: Layout of ``physics_steps``'s ``out``: kinematic acceleration (m/s^2, NED), then the GPS
 #: fix: latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s).
-OUT_ACCEL, OUT_GPS, OUT_SIZE = 0, 3, 9
+#: ``physics_steps``' ``out``: kinematic acceleration, last GPS fix (lat, lon, alt, NED
+#: velocity), last IMU reading (gyro, specific force), magnetometer, barometer (pressure
+#: Pa, pressure altitude m).
+OUT_ACCEL, OUT_GPS, OUT_IMU, OUT_MAG, OUT_BARO, OUT_SIZE = 0, 3, 9, 15, 18, 20
 
 
 def physics_constants(
@@ -92,8 +95,8 @@ def physics_steps(
     (3, 3) holds the wind (m/s, NED), force (N, NED) and torque (N m, FRD) rows, held over
     the steps; ``constants`` is ``physics_constants(...)``, ``noise`` exactly the draws of
     these steps' samples (``draws_due``), in order. ``out`` (``OUT_SIZE``) gets the last
-    step's kinematic acceleration and the last GPS fix due. Returns, per step i, the bits
-    ``CONTACT`` | ``*_DUE`` shifted left by ``i * STEP_BITS``.
+    step's kinematic acceleration and the last readings of each sensor due. Returns, per
+    step i, the bits ``CONTACT`` | ``*_DUE`` shifted left by ``i * STEP_BITS``.
     """
     dt = constants[_C_DT]
     air_params = constants[_C_AIR : _C_AIR + _AIR_SIZE]
@@ -142,6 +145,16 @@ def physics_steps(
                 z[0], t, due, timing, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params
             )
             est.update_end(z, shared, t, due, est_params)
+            if due[0]:
+                for j in range(3):
+                    out[OUT_IMU + j] = gyro[j]
+                    out[OUT_IMU + 3 + j] = specific[j]
+            if due[1]:
+                for j in range(3):
+                    out[OUT_MAG + j] = mag[j]
+            if due[2]:
+                out[OUT_BARO] = baro[0]
+                out[OUT_BARO + 1] = baro[1]
             if due[3]:
                 for j in range(3):
                     out[OUT_GPS + j] = geo[j]

@@ -674,6 +674,11 @@ class Vehicle:
         self._manual = sticks
 
     @property
+    def sticks(self) -> ManualInput | None:
+        """The latest MANUAL_CONTROL while it arrives, None otherwise."""
+        return self._fresh_sticks()
+
+    @property
     def rc_available(self) -> bool:
         """MANUAL_CONTROL is arriving (reported as the RC receiver, as PX4 does)."""
         return self._fresh_sticks() is not None
