@@ -551,7 +551,7 @@ def _fly_segment(
             )
             for c in range(4):
                 u[c] = pida_update(
-                    errors[c], pida_state[b, c], pida_gains[b, c], loop[_L_CONTROL_DT]
+                    errors[c], 0.0, pida_state[b, c], pida_gains[b, c], loop[_L_CONTROL_DT]
                 )
             tilt = np.cos(euler[0]) * np.cos(euler[1])
             tilt = min(max(tilt, 0.5), 1.0)

@@ -40,13 +40,27 @@ def gains_from_params(params: ParamRegistry) -> PIDAGains:
 class AttitudeAltitudeController:
     """Four PIDA channels for N vehicles: setpoint and estimate in, torque and thrust out."""
 
-    def __init__(self, n: int, gains: PIDAGains, model: VehicleModel, dt: float) -> None:
+    def __init__(
+        self,
+        n: int,
+        gains: PIDAGains,
+        model: VehicleModel,
+        dt: float,
+        derivative_on_measurement: tuple[bool, bool, bool, bool] = (False,) * 4,
+    ) -> None:
+        """``derivative_on_measurement`` per channel (roll, pitch, yaw, altitude): the
+        derivative and acceleration terms act on the estimate alone (setpoint weight 0,
+        see ``autopilot.control.pida``), so that a setpoint stream that moves in steps does
+        not kick the rotors; False is Eq 25."""
         self.model = model
         torque_max = model.torque_limits()
         thrust_max = 4 * model.max_rotor_thrust
         out_max = np.array([*torque_max, thrust_max - model.weight])
         out_min = np.array([*(-torque_max), -model.weight])
         self.pida = PIDA(gains, dt, (n, len(CHANNELS)), out_min, out_max)
+        self.derivative_on_measurement = np.array(derivative_on_measurement, dtype=bool)
+        #: The setpoint of the last step, ``(N, 4)`` [roll, pitch, yaw, altitude].
+        self.setpoint_prev = np.zeros((n, len(CHANNELS)))
 
     def set_gains(self, gains: PIDAGains) -> None:
         self.pida.set_gains(gains)
@@ -70,7 +84,15 @@ class AttitudeAltitudeController:
         height above home (m).
         """
         e, hover = self._errors_and_hover_thrust(sp, euler, altitude)
-        u = self.pida.step(e)
+        step = None
+        if self.derivative_on_measurement.any():
+            now = np.stack(np.broadcast_arrays(sp.roll, sp.pitch, sp.yaw, sp.altitude), -1)
+            now = now.reshape(self.setpoint_prev.shape)
+            step = np.where(
+                self.derivative_on_measurement, setpoint_steps(now, self.setpoint_prev), 0.0
+            )
+            self.setpoint_prev = now
+        u = self.pida.step(e, step)
         return u[:, :3], hover + u[:, 3]
 
     def _errors_and_hover_thrust(self, sp, euler, altitude) -> tuple[np.ndarray, np.ndarray]:
@@ -88,6 +110,14 @@ class AttitudeAltitudeController:
         hover = np.empty(n)
         _errors_and_hover_rows(setpoint, euler, altitude, self.model.weight, e, hover)
         return e, hover
+
+
+def setpoint_steps(now: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """How far each channel's setpoint moved, ``(N, 4)``; yaw wrapped to [-pi, pi)."""
+    step = now - before
+    for b in range(step.shape[0]):
+        step[b, 2] = wrap_pi_scalar(step[b, 2])  # as the compiled control step wraps it
+    return step
 
 
 @numba.njit(cache=True)

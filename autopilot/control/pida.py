@@ -10,6 +10,13 @@ the usual warping near Nyquist. The integral is the trapezoidal sum; ``s L(s)`` 
 filtered derivative ``y[k] = a y[k-1] + b (x[k] - x[k-1])`` with ``a = (2Tf - T)/(2Tf + T)``,
 ``b = 2/(2Tf + T)``; the acceleration term applies that filter twice.
 
+Setpoint weighting (optional, ``step(error, setpoint_step)``): the derivative and
+acceleration terms may act on the measurement alone, ``d/dt (c r - y)`` with ``c = 0``
+instead of ``d/dt (r - y)``, by subtracting the setpoint's change from the error's change
+in their filter input. The loop's poles are the same; a step of the setpoint no longer
+kicks the output through ``kd s`` and ``ka s^2`` (at Tf = 10 ms a 50 Hz stream of attitude
+setpoints drives the rotors from stop to stop). Eq 25 as written is ``c = 1`` (no step).
+
 Output limits clip ``u``; anti-windup is conditional integration: the integrator holds its
 value on any step where the unclipped output is beyond a limit and the error pushes further
 out. Tf must be at least T/2 for the filter pole ``a`` to stay non-negative (no ringing).
@@ -96,19 +103,25 @@ class PIDA:
             arr[m] = 0.0
         self._fresh[m] = True
 
-    def step(self, error: np.ndarray) -> np.ndarray:
+    def step(self, error: np.ndarray, setpoint_step: np.ndarray | None = None) -> np.ndarray:
         """Controller output for ``error`` (shape ``(N, C)``) after one step of ``dt``.
 
-        The first step after a reset takes its previous error equal to the current one, so
-        engaging the controller gives no derivative kick.
+        ``setpoint_step`` (same shape; None: zero) is how much the setpoint moved since the
+        last step: the derivative and acceleration terms then see the measurement alone
+        (module docstring). The first step after a reset takes its previous error equal to
+        the current one and no setpoint step, so engaging the controller gives no kick.
         """
         e = np.asarray(error, dtype=float)
         if e.shape != self.shape or not e.flags.c_contiguous:
             e = np.ascontiguousarray(np.broadcast_to(e, self.shape)).copy()
+        if setpoint_step is None:
+            ds = np.zeros(self.shape)
+        else:
+            ds = np.ascontiguousarray(np.broadcast_to(setpoint_step, self.shape), dtype=float)
         # New arrays each step (the old ones may be held by a caller).
         u, integral, d1, d2 = (np.empty(self.shape) for _ in range(4))
         _pida_rows(
-            e, self._fresh, self.integral, self.error_prev, self.d1, self.d2, self._gains,
+            e, ds, self._fresh, self.integral, self.error_prev, self.d1, self.d2, self._gains,
             self.dt, u, integral, d1, d2,
         )  # fmt: skip
         self._fresh = np.zeros(self.shape, dtype=bool)
@@ -141,19 +154,24 @@ class PIDA:
 
 
 @numba.njit(cache=True)
-def pida_update(error, state, gains, dt):  # pragma: no cover - compiled
+def pida_update(error, setpoint_step, state, gains, dt):  # pragma: no cover - compiled
     """``PIDA.step`` for one channel of one vehicle, for compiled loops.
 
-    ``state`` (5,) is updated in place (``STATE_FIELDS``), ``gains`` (8,) is
+    ``setpoint_step`` is the setpoint's change since the last step (0.0: Eq 25 as
+    written), ``state`` (5,) is updated in place (``STATE_FIELDS``), ``gains`` (8,) is
     ``GAIN_FIELDS``; returns the clipped output.
     """
     e = error
-    e_prev = e if state[4] != 0.0 else state[1]
+    fresh = state[4] != 0.0
+    e_prev = e if fresh else state[1]
+    change = e - e_prev
+    if not fresh:
+        change = change - setpoint_step
     state[4] = 0.0
     a, b = gains[4], gains[5]
     ki = gains[1]
     lo, hi = gains[6], gains[7]
-    d1 = a * state[2] + b * (e - e_prev)
+    d1 = a * state[2] + b * change
     d2 = a * state[3] + b * (d1 - state[2])
     integral = state[0] + 0.5 * dt * (e + e_prev)
     u = gains[0] * e + ki * integral + gains[2] * d1 + gains[3] * d2
@@ -187,7 +205,9 @@ def pida_transfer_function(kp: float, ki: float, kd: float, ka: float, tf: float
 
 
 @numba.njit(cache=True)
-def _pida_rows(e, fresh, integral, error_prev, d1, d2, gains, dt, u, integral_out, d1_out, d2_out):
+def _pida_rows(
+    e, ds, fresh, integral, error_prev, d1, d2, gains, dt, u, integral_out, d1_out, d2_out
+):  # pragma: no cover - compiled
     """``PIDA.step`` over ``(N, C)`` arrays into the ``*_out`` arrays and ``u``."""
     state = np.empty(5)
     for b in range(e.shape[0]):
@@ -197,7 +217,7 @@ def _pida_rows(e, fresh, integral, error_prev, d1, d2, gains, dt, u, integral_ou
             state[2] = d1[b, c]
             state[3] = d2[b, c]
             state[4] = 1.0 if fresh[b, c] else 0.0
-            u[b, c] = pida_update(e[b, c], state, gains[b, c], dt)
+            u[b, c] = pida_update(e[b, c], ds[b, c], state, gains[b, c], dt)
             integral_out[b, c] = state[0]
             d1_out[b, c] = state[2]
             d2_out[b, c] = state[3]

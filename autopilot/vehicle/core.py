@@ -139,9 +139,14 @@ class FlightCore:
         # Still air and no disturbance torque: the same zero loads every step.
         self._calm_loads = ExternalLoads.zeros(1) if calm else None
         self.estimator = Estimator(1, home=origin)
+        # Angles: derivative on the estimate, since the position loop's attitude setpoints
+        # step at 50 Hz and Eq 25's derivative of the error turned each step into a rotor
+        # kick. Altitude keeps Eq 25: its setpoint moves smoothly, and the derivative of
+        # its ramp is the climb's damping feed-forward.
         self.attitude = AttitudeAltitudeController(
-            1, gains_from_params(params), self.model, self.control_dt
-        )
+            1, gains_from_params(params), self.model, self.control_dt,
+            derivative_on_measurement=(True, True, True, False),
+        )  # fmt: skip
         self.position = HorizontalPositionController(
             1, PositionGains.from_params(params), self.airframe_params.gravity
         )
@@ -305,8 +310,10 @@ class FlightCore:
         pida = self.attitude.pida
         fractions = np.empty(4)
         rotor_cmd = np.empty((1, 4))
+        attitude = self.attitude
         total = kernels.control_step(
-            z, packed, self._vertical_feed_forward(),
+            z, packed, attitude.setpoint_prev[0], attitude.derivative_on_measurement,
+            self._vertical_feed_forward(),
             (pida.integral, pida.error_prev, pida.d1, pida.d2), pida._fresh, pida._gains,
             self._control_constants, self.mixer._inv, fractions, rotor_cmd,
         )  # fmt: skip

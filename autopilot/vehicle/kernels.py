@@ -176,12 +176,16 @@ def control_constants(
 
 @numba.njit(cache=True)
 def control_step(
-    z, setpoint, feed_forward, pida_state, fresh, gains, constants, inv, fractions, rotor_cmd
-):  # pragma: no cover - compiled
+    z, setpoint, setpoint_prev, measured, feed_forward, pida_state, fresh, gains, constants,
+    inv, fractions, rotor_cmd,
+):  # fmt: skip  # pragma: no cover - compiled
     """The PIDA loops, the yaw limit and the mixer on the packed estimate ``z`` (1, ...).
 
     ``FlightCore.step_control`` while the position stack flies: ``setpoint`` is
-    ``[roll, pitch, yaw (rad), altitude (m above home)]``, ``feed_forward`` the extra
+    ``[roll, pitch, yaw (rad), altitude (m above home)]``; ``setpoint_prev`` (4,) the last
+    step's, replaced by it; in the channels ``measured`` (4,) flags the derivative terms
+    act on the estimate alone (the setpoint's step is taken out, as the controller's
+    ``derivative_on_measurement``); ``feed_forward`` the extra
     collective thrust (N). ``pida_state`` is the controller's ``integral``, ``error_prev``,
     ``d1`` and ``d2`` arrays (each (1, 4), updated in place) and ``fresh`` its (1, 4) flags.
     ``constants`` is ``control_constants(...)``, ``inv`` the mixer's inverse allocation.
@@ -215,7 +219,13 @@ def control_step(
         state[2] = d1[0, c]
         state[3] = d2[0, c]
         state[4] = 1.0 if fresh[0, c] else 0.0
-        u[c] = pida_update(errors[c], state, gains[0, c], dt)
+        step = 0.0
+        if measured[c]:
+            step = setpoint[c] - setpoint_prev[c]
+            if c == 2:
+                step = wrap_pi_scalar(step)
+        setpoint_prev[c] = setpoint[c]
+        u[c] = pida_update(errors[c], step, state, gains[0, c], dt)
         integral[0, c] = state[0]
         error_prev[0, c] = errors[c]
         d1[0, c] = state[2]
