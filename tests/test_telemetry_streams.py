@@ -1,8 +1,9 @@
 """The sensor, estimator and setpoint telemetry PX4 streams beside position and attitude:
 HIGHRES_IMU, SCALED_IMU, SCALED_PRESSURE, ODOMETRY, ATTITUDE_TARGET,
-POSITION_TARGET_LOCAL_NED, SERVO_OUTPUT_RAW and RC_CHANNELS, on the ground and in a hover,
-read with pymavlink on the API link and with MAVSDK's ``telemetry.imu()`` /
-``odometry()`` / ``scaled_pressure()``."""
+POSITION_TARGET_LOCAL_NED, SERVO_OUTPUT_RAW, ACTUATOR_OUTPUT_STATUS, RC_CHANNELS and
+FLIGHT_INFORMATION, on the ground and in a hover, read with pymavlink on the API link and
+with MAVSDK's ``telemetry.imu()`` / ``odometry()`` / ``scaled_pressure()`` and
+``info.flight_information()``."""
 
 from __future__ import annotations
 
@@ -68,6 +69,18 @@ def test_scaled_imu_on_request(client):
     assert math.hypot(scaled.xmag, scaled.ymag, scaled.zmag) == pytest.approx(480, abs=50)
 
 
+def _flight_information(client):
+    ack = client.command(mavlink.MAV_CMD_REQUEST_FLIGHT_INFORMATION, 1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    return client.recv("FLIGHT_INFORMATION", 3.0)
+
+
+def test_flight_information_before_arming(client):
+    info = _flight_information(client)
+    assert info.arming_time_utc == 0 and info.takeoff_time_utc == 0
+    assert info.flight_uuid == 0
+
+
 def test_setpoint_odometry_and_motor_streams_in_a_hover(client):
     take_off(client, 5.0)
     client.wait_sim(3.0)
@@ -96,6 +109,16 @@ def test_setpoint_odometry_and_motor_streams_in_a_hover(client):
     # Hover at half thrust: about mid-range on every motor.
     assert np.all((pwm >= 1000) & (pwm <= 2000))
     assert abs(float(pwm.mean()) - 1500.0) < 60.0
+    outputs = client.recv("ACTUATOR_OUTPUT_STATUS", 2.0)
+    assert outputs.active == 0b1111
+    assert all(0.0 <= a <= 1.0 for a in outputs.actuator[:4])
+
+
+def test_flight_information_in_flight(client):
+    info = _flight_information(client)
+    # Times since boot in us, as PX4 fills them (and MAVSDK reads them).
+    assert 0 < info.arming_time_utc < info.takeoff_time_utc < info.time_boot_ms * 1000
+    assert info.flight_uuid == 1
 
 
 def test_rc_channels_follow_the_sticks(vehicle, client):
@@ -113,7 +136,8 @@ async def _mavsdk_telemetry(url: str) -> dict:
         imu = await _first(drone.telemetry.imu(), lambda m: True, 20)
         odometry = await _first(drone.telemetry.odometry(), lambda m: True, 20)
         pressure = await _first(drone.telemetry.scaled_pressure(), lambda m: True, 20)
-    return {"imu": imu, "odometry": odometry, "pressure": pressure}
+        flight = await _first(drone.info.flight_information(), lambda m: True, 20)
+    return {"imu": imu, "odometry": odometry, "pressure": pressure, "flight": flight}
 
 
 def test_mavsdk_imu_odometry_and_pressure_subscriptions():
@@ -127,3 +151,4 @@ def test_mavsdk_imu_odometry_and_pressure_subscriptions():
     assert got["imu"].temperature_degc == pytest.approx(HOME_TEMPERATURE_C, abs=0.5)
     assert got["odometry"].position_body.z_m == pytest.approx(0.0, abs=0.3)
     assert got["pressure"].absolute_pressure_hpa == pytest.approx(HOME_PRESSURE_HPA, abs=1.0)
+    assert got["flight"].duration_since_arming_ms == 0  # not armed (and no exception)

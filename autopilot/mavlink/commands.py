@@ -99,6 +99,7 @@ class CommandService:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._request_capabilities,
+            mavlink.MAV_CMD_REQUEST_FLIGHT_INFORMATION: self._request_flight_information,
             mavlink.MAV_CMD_RUN_PREARM_CHECKS: self._run_prearm_checks,
             mavlink.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             mavlink.MAV_CMD_MISSION_START: self._mission_start,
@@ -246,6 +247,15 @@ class CommandService:
         if not ep.can_build(msg_id):
             return mavlink.MAV_RESULT_UNSUPPORTED, None
         return mavlink.MAV_RESULT_ACCEPTED, lambda: ep.send_message_id(msg_id, link)
+
+    def _request_flight_information(self, cmd: Command, link):
+        """The legacy request MAVSDK's ``info.get_flight_information()`` sends."""
+        if cmd.params[0] != 1.0:
+            return mavlink.MAV_RESULT_ACCEPTED, None
+        ep = self.endpoint
+        return mavlink.MAV_RESULT_ACCEPTED, lambda: ep.send_message_id(
+            mavlink.MAVLINK_MSG_ID_FLIGHT_INFORMATION, link
+        )
 
     def _request_capabilities(self, cmd: Command, link):
         if cmd.params[0] != 1.0:

@@ -417,6 +417,23 @@ def rc_channels(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | N
     return mav.rc_channels_encode(v.time_boot_ms, 4, *channels, *([_UINT16_UNKNOWN] * 14), 255)
 
 
+def actuator_output_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """The four rotors' commanded thrust fractions (0..1, airframe rotor order), all zero
+    while disarmed (MAVSDK's ``telemetry.actuator_output_status()``)."""
+    outputs = [float(f) for f in v.core.thrust_fraction] if v.armed else [0.0] * 4
+    return mav.actuator_output_status_encode(int(v.time_s * 1e6), 0b1111, outputs + [0.0] * 28)
+
+
+def flight_information(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+    """As PX4 fills it: arming and takeoff times in us since boot (the fields say UTC;
+    MAVSDK reads them as since boot), 0 before they happen; the flight's number this boot
+    as its id."""
+    us = lambda t: 0 if t is None else int(t * 1e6)  # noqa: E731
+    return mav.flight_information_encode(
+        v.time_boot_ms, us(v.arming_time_s), us(v.takeoff_time_s), v.flight_count
+    )
+
+
 def _clamp_int16(x: float) -> int:
     return int(max(-_INT16_MAX, min(_INT16_MAX, round(float(x)))))
 
@@ -563,6 +580,11 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     ),
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: ("SERVO_OUTPUT_RAW", servo_output_raw),
     mavlink.MAVLINK_MSG_ID_RC_CHANNELS: ("RC_CHANNELS", rc_channels),
+    mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: (
+        "ACTUATOR_OUTPUT_STATUS",
+        actuator_output_status,
+    ),
+    mavlink.MAVLINK_MSG_ID_FLIGHT_INFORMATION: ("FLIGHT_INFORMATION", flight_information),
 }
 
 #: Default rates (Hz, simulated time) of the two PX4 link profiles.
@@ -593,6 +615,7 @@ ONBOARD_RATES = {
     "POSITION_TARGET_LOCAL_NED": 10.0,
     "SERVO_OUTPUT_RAW": 10.0,
     "RC_CHANNELS": 20.0,
+    "ACTUATOR_OUTPUT_STATUS": 5.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,

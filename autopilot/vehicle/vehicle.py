@@ -175,6 +175,11 @@ class Vehicle:
         self._fence_items: object = None
         self._fence = Geofence()
         self._rally_items: object = None
+        #: FLIGHT_INFORMATION: this boot's flights so far (one per arming) and when the
+        #: current one armed and left the ground (s of simulated time; None: not yet).
+        self.flight_count = 0
+        self.arming_time_s: float | None = None
+        self.takeoff_time_s: float | None = None
         self._manual: ManualInput | None = None
         self._sticks_active = False
         self._was_landed = True
@@ -263,6 +268,17 @@ class Vehicle:
             self._fence = Geofence.from_items(items, self.origin)
         return self._fence
 
+    def _note_flight_times(self, landed: bool) -> None:
+        """Arming and takeoff times of the flight under way (FLIGHT_INFORMATION)."""
+        if not self.commander.armed:
+            self.arming_time_s = self.takeoff_time_s = None
+            return
+        if self.arming_time_s is None:
+            self.arming_time_s = self.time_s
+            self.flight_count += 1
+        if self.takeoff_time_s is None and not landed:
+            self.takeoff_time_s = self.time_s
+
     def _sync_rally_points(self) -> None:
         """Hand the rally plan (mission type 2) to the navigator, in local metres."""
         items = self.missions.items(2)
@@ -345,6 +361,7 @@ class Vehicle:
             self._set_home_here()
         nav = self.navigator
         self._sync_rally_points()
+        self._note_flight_times(landed)
         if (
             self.commander.armed
             and not landed
