@@ -179,6 +179,41 @@ def test_waypoints_are_faced_unless_a_yaw_is_given():
     assert abs(abs(sim.nav.setpoint.yaw) - math.pi) < 0.05
 
 
+def _bearing_deg(sim, north: float, east: float) -> float:
+    return math.degrees(math.atan2(east - sim.position[1], north - sim.position[0]))
+
+
+def _yaw_error_deg(sim, want_deg: float) -> float:
+    return abs((math.degrees(sim.nav.setpoint.yaw) - want_deg + 180.0) % 360.0 - 180.0)
+
+
+def test_region_of_interest_turns_the_nose_until_roi_none():
+    """DO_SET_ROI_LOCATION: the nose stays on the point as the vehicle flies past it, over
+    the waypoints' own headings; DO_SET_ROI_NONE: waypoints are faced again."""
+    roi = MissionItem(1, 6, mc.DO_SET_ROI_LOCATION, 0, 1, 0, 0, 0, 0, *_e7(20, 20), 0.0)
+    sim = Sim(
+        [
+            wp(0, 0, 0, 5.0),
+            roi,
+            wp(2, 40, 0, 5.0, yaw=0.0),  # its own heading (north) loses to the ROI
+            cmd(3, mc.DO_SET_ROI_NONE),
+            wp(4, 40, -30, 5.0),
+        ]
+    )
+    sim.executor.start()
+    sim.run(lambda: sim.executor.current == 2)
+    errors = []
+    while sim.executor.current == 2:
+        sim.step()
+        if 10.0 < sim.position[0] < 30.0:  # passing the point: the bearing turns fast
+            errors.append(_yaw_error_deg(sim, _bearing_deg(sim, 20, 20)))
+    assert errors and max(errors) < 15.0
+    assert sim.executor.roi_ne is None
+    sim.run(lambda: sim.executor.current == 4 and sim.position[1] < -10.0)
+    assert _yaw_error_deg(sim, -90.0) < 5.0  # facing the next waypoint, west
+    assert any("ROI location" in t for t in sim.texts)
+
+
 def test_set_home_and_payload_items():
     sim = Sim(
         [

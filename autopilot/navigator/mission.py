@@ -16,7 +16,10 @@ the mission's items in AUTO.MISSION, PX4 style for a multicopter:
 - DO_CHANGE_SPEED: horizontal speed ``param2`` m/s (-1: back to MPC_XY_CRUISE);
   DO_JUMP: to item ``param1``, ``param2`` times (negative: for ever), then on;
   DO_SET_HOME: home here (``param1`` = 1) or at the item's position.
-- Camera and gimbal items are announced in a status text (there is no payload).
+- Camera and gimbal items are announced in a status text (there is no payload). A region
+  of interest (DO_SET_ROI_LOCATION, or DO_SET_ROI in location mode) turns the vehicle's
+  nose to it for the rest of the mission, over any waypoint heading, as PX4 points a
+  multicopter without a gimbal; DO_SET_ROI_NONE ends it.
 
 A mission started on the ground with no takeoff item first climbs to MIS_TAKEOFF_ALT.
 After the last item the vehicle holds where the mission left it (or stays landed) and the
@@ -153,6 +156,8 @@ class MissionExecutor:
         self._hold_until: float | None = None
         self._phase = ""  # sub-step of the current item ("goto", "land", ...)
         self._target = np.zeros(3)
+        #: The region of interest the nose points at (local north/east, m), None if none.
+        self.roi_ne: np.ndarray | None = None
 
     # -- plan bookkeeping -----------------------------------------------------------------
 
@@ -160,6 +165,7 @@ class MissionExecutor:
         if self._version != self.store.version:
             self._version = self.store.version
             self.current = 0
+            self.roi_ne = None
             self._jumps.clear()
             self._item_started = False
             if not self.store.items():
@@ -207,6 +213,7 @@ class MissionExecutor:
         self.engaged = True
         if self.state is MissionState.COMPLETE:
             self.current = 0
+            self.roi_ne = None
             self._jumps.clear()
         if self.total:
             self.state = MissionState.ACTIVE
@@ -249,6 +256,7 @@ class MissionExecutor:
             if self._progress(item, time_s, nav, position):
                 self._next()
                 continue
+            self._face_roi(nav, position)
             return
 
     def _next(self) -> None:
@@ -326,6 +334,21 @@ class MissionExecutor:
             return False
         return True
 
+    def _roi_heading(self, position: np.ndarray) -> float | None:
+        """Bearing (rad) from ``position`` to the region of interest; None without one or
+        too close to it to point by."""
+        if self.roi_ne is None:
+            return None
+        d = self.roi_ne - np.asarray(position[:2], dtype=float)
+        if float(np.hypot(*d)) < FACE_MIN_DISTANCE_M:
+            return None
+        return math.atan2(float(d[1]), float(d[0]))
+
+    def _face_roi(self, nav: Navigator, position: np.ndarray) -> None:
+        heading = self._roi_heading(position)
+        if heading is not None and nav.phase is not Phase.GROUND:
+            nav.yaw_target = heading
+
     def _jump(self, item: MissionItem) -> None:
         done = self._jumps.get(item.seq, 0)
         repeat = int(item.param2)
@@ -351,6 +374,12 @@ class MissionExecutor:
                 lat, lon, alt = self._item_geodetic(item, home)
                 actions.set_home(False, lat, lon, alt)
         elif cmd in mc.PAYLOAD_COMMANDS:
+            if cmd == mc.DO_SET_ROI_LOCATION or (cmd == mc.DO_SET_ROI and item.param1 == 3):
+                if item.has_position:
+                    lat, lon = item.x * 1e-7, item.y * 1e-7
+                    self.roi_ne = geodetic_to_ned(lat, lon, origin.alt_amsl_m, origin)[:2]
+            elif cmd == mc.DO_SET_ROI_NONE or (cmd == mc.DO_SET_ROI and item.param1 == 0):
+                self.roi_ne = None
             params = [p for p in (item.param1, item.param2, item.param3) if math.isfinite(p)]
             shown = ", ".join(f"{p:g}" for p in params)
             self.say(6, f"Mission item {item.seq}: {mc.PAYLOAD_COMMANDS[cmd]} ({shown})")
@@ -364,7 +393,10 @@ class MissionExecutor:
         return item.x * 1e-7, item.y * 1e-7, alt
 
     def _heading(self, item: MissionItem, position: np.ndarray) -> float | None:
-        """The item's yaw (param4, deg) or, without one, towards the target (rad)."""
+        """Towards the region of interest if there is one, else the item's yaw (param4,
+        deg) or, without one, towards the target (rad)."""
+        if self.roi_ne is not None:
+            return self._roi_heading(position)
         if math.isfinite(item.param4):
             return math.radians(item.param4)
         d = self._target[:2] - np.asarray(position[:2], dtype=float)
@@ -412,7 +444,8 @@ class MissionExecutor:
             if self._hold_until is None:
                 if not self._at(self._target, position, radius=radius):
                     return False
-                if math.isfinite(item.param4) and nav.yaw_target is not None:
+                turning = math.isfinite(item.param4) and nav.yaw_target is not None
+                if turning and self.roi_ne is None:
                     return False  # a heading was asked for: reached once turned to it
                 if item.command == NAV_LOITER_UNLIM:
                     self._hold_until = math.inf

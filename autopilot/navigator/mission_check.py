@@ -34,7 +34,12 @@ NAV_FENCE_CIRCLE_INCLUSION = 5003
 NAV_FENCE_CIRCLE_EXCLUSION = 5004
 NAV_RALLY_POINT = 5100
 
-#: Camera and gimbal commands: accepted, announced, not acted on (there is no payload).
+DO_SET_ROI_LOCATION = 195
+DO_SET_ROI_NONE = 197
+DO_SET_ROI = 201
+
+#: Camera and gimbal commands: accepted and announced; of these only the region of interest
+#: acts (the nose points at it), as there is no payload.
 PAYLOAD_COMMANDS = {
     195: "ROI location",
     196: "ROI next waypoint",
