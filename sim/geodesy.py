@@ -34,6 +34,14 @@ class GeoPoint:
 PX4_SITL_HOME = GeoPoint()
 
 
+def valid_position(lat_deg: float, lon_deg: float, alt_amsl_m: float = 0.0) -> bool:
+    """A latitude and longitude on the earth (deg) and an altitude (m AMSL) that MAVLink's
+    fields can carry (|lat| <= 90, |lon| <= 180, |alt| within 1e6 m), all finite."""
+    return (
+        abs(lat_deg) <= 90.0 and abs(lon_deg) <= 180.0 and abs(alt_amsl_m) <= 1e6
+    )  # NaN fails every comparison
+
+
 def ned_to_geodetic(
     ned: np.ndarray, home: GeoPoint = PX4_SITL_HOME
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,6 +13,8 @@ component are ignored; so are undecodable datagrams.
 
 from __future__ import annotations
 
+import struct
+import sys
 import time
 from collections.abc import Callable
 
@@ -66,6 +68,8 @@ class MavlinkEndpoint:
         self.instance = instance
         self.sysid = instance + 1
         self.links: dict[str, UdpLink] = {}
+        #: Message ids that once failed to pack (reported once on stderr).
+        self._unsendable: set[int] = set()
         try:
             for name, (local, remote) in link_ports(instance).items():
                 self.links[name] = UdpLink(
@@ -120,8 +124,15 @@ class MavlinkEndpoint:
 
     def send_message_id(self, msg_id: int, link: UdpLink, to: Address | None = None) -> None:
         msg = self.build(msg_id, link)
-        if msg is not None:
+        if msg is None:
+            return
+        try:
             link.send(msg, to)
+        except (struct.error, OverflowError, ValueError) as exc:
+            # A value its field cannot carry: drop this message, never the vehicle.
+            if msg_id not in self._unsendable:
+                self._unsendable.add(msg_id)
+                print(f"pida-sitl: {msg.get_type()} not sent: {exc}", file=sys.stderr)
 
     def send_heartbeats(self) -> None:
         """One heartbeat on every link (also sent before the first simulation step)."""
@@ -245,7 +256,11 @@ class MavlinkEndpoint:
                 )
             )  # fmt: skip
         elif kind in offboard.DECODERS:
-            self.vehicle.offboard_setpoint(offboard.DECODERS[kind](msg, self.vehicle))
+            try:
+                setpoint = offboard.DECODERS[kind](msg, self.vehicle)
+            except offboard.InvalidSetpointError:
+                return  # corrupt: as if it never came (the offboard timeout still runs)
+            self.vehicle.offboard_setpoint(setpoint)
         elif kind == "FOLLOW_TARGET":
             # est_capabilities bit 1: the velocity is valid.
             vel = tuple(msg.vel[:3]) if msg.est_capabilities & 2 else None

@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.vehicle import OffboardSetpoint, Vehicle
-from sim.geodesy import geodetic_to_ned
+from sim.geodesy import geodetic_to_ned, valid_position
 from sim.rotation import euler_from_quat
 
 IGNORE_POSITION = 0b111
@@ -47,12 +47,34 @@ _RELATIVE_FRAMES = {
 }
 
 
+#: Body-rate setpoints are limited to PX4's defaults (MC_ROLLRATE_MAX / PITCHRATE 220
+#: deg/s, MC_YAWRATE_MAX 200 deg/s); thrust to 0..1.
+MAX_BODY_RATES = np.radians([220.0, 220.0, 200.0])
+
+
+#: Largest magnitude a setpoint field may have (m, m/s, m/s^2, rad, rad/s): beyond it, or
+#: infinite, the whole setpoint is refused as corrupt (NaN stays "not given").
+FIELD_LIMIT = 1e6
+
+
+class InvalidSetpointError(ValueError):
+    """A setpoint with an infinite or absurd field; the vehicle drops it."""
+
+
+def _check(name: str, *values: float) -> None:
+    for v in values:
+        if not (math.isnan(v) or abs(v) <= FIELD_LIMIT):
+            raise InvalidSetpointError(f"{name}: {v!r}")
+
+
 def _rotate_yaw(v: np.ndarray, yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
 
 
 def local_ned(msg, vehicle: Vehicle) -> OffboardSetpoint:
+    _check("SET_POSITION_TARGET_LOCAL_NED", msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+    _check("SET_POSITION_TARGET_LOCAL_NED", msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate)
     mask = int(msg.type_mask)
     frame = int(msg.coordinate_frame)
     est = vehicle.estimate
@@ -83,6 +105,8 @@ def local_ned(msg, vehicle: Vehicle) -> OffboardSetpoint:
 
 
 def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
+    _check("SET_POSITION_TARGET_GLOBAL_INT", msg.alt, msg.vx, msg.vy, msg.vz, msg.yaw)
+    _check("SET_POSITION_TARGET_GLOBAL_INT", msg.afx, msg.afy, msg.afz, msg.yaw_rate)
     mask = int(msg.type_mask)
     origin = vehicle.origin
     position = velocity = None
@@ -92,6 +116,9 @@ def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
         if frame in _RELATIVE_FRAMES:
             home = vehicle.home or origin
             alt += home.alt_amsl_m
+        if not valid_position(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt):
+            where = f"{msg.lat_int}, {msg.lon_int}"
+            raise InvalidSetpointError(f"SET_POSITION_TARGET_GLOBAL_INT: {where}")
         position = geodetic_to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt, origin)
     if mask & IGNORE_VELOCITY != IGNORE_VELOCITY:
         velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
@@ -101,12 +128,15 @@ def global_int(msg, vehicle: Vehicle) -> OffboardSetpoint:
 
 
 def attitude(msg, vehicle: Vehicle) -> OffboardSetpoint:
+    _check("SET_ATTITUDE_TARGET", *msg.q, msg.thrust)
+    _check("SET_ATTITUDE_TARGET", msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
     mask = int(msg.type_mask)
     previous = vehicle.latest_offboard_setpoint
     thrust = float(msg.thrust)
     if mask & IGNORE_THRUST or not math.isfinite(thrust):
         thrust = previous.thrust if previous is not None and previous.is_attitude else None
         thrust = HOVER_THRUST if thrust is None else thrust
+    thrust = min(max(thrust, 0.0), 1.0)
     if not mask & IGNORE_ATTITUDE:
         q = np.array(msg.q, dtype=float)
         norm = float(np.linalg.norm(q))
@@ -116,7 +146,9 @@ def attitude(msg, vehicle: Vehicle) -> OffboardSetpoint:
             )
     rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float)
     rates[[bool(mask & (1 << i)) for i in range(3)]] = 0.0
-    return OffboardSetpoint(vehicle.time_s, body_rates=np.nan_to_num(rates), thrust=thrust)
+    rates[~np.isfinite(rates)] = 0.0
+    rates = np.clip(rates, -MAX_BODY_RATES, MAX_BODY_RATES)
+    return OffboardSetpoint(vehicle.time_s, body_rates=rates, thrust=thrust)
 
 
 DECODERS = {

@@ -51,7 +51,7 @@ from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from autopilot.vehicle.follow_me import FollowMe, TargetFix
 from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
-from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
+from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
 from sim.sensor_failures import Fault
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
@@ -75,6 +75,14 @@ _FAILSAFE_MODES = {
 
 #: Airframe defaults applied over the registry's (see the file's header).
 AIRFRAME_PARAMS = Path(__file__).with_name("airframes") / "pida_quad.params"
+
+
+def _off_the_earth(lat: float, lon: float, alt_amsl: float) -> bool:
+    """A position a command gave that no vehicle can fly to: infinite, or a latitude,
+    longitude or altitude out of range (NaN is not given: it keeps the current value)."""
+    given = [lat if not math.isnan(lat) else 0.0, lon if not math.isnan(lon) else 0.0]
+    alt = alt_amsl if not math.isnan(alt_amsl) else 0.0
+    return not valid_position(given[0], given[1], alt)
 
 
 def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
@@ -134,6 +142,8 @@ STICK_DEADBAND = 0.05
 #: Full stick: horizontal speed (m/s) and yaw rate (rad/s) in Position/Altitude mode.
 MANUAL_SPEED = 5.0
 MANUAL_YAW_RATE = math.radians(45.0)
+#: Largest offboard acceleration setpoint flown, m/s^2 per axis (what the tilt limit allows).
+ACCEL_SETPOINT_MAX = 10.0
 #: Sticks older than this (s of wall clock, scaled like offboard) count as released.
 MANUAL_TIMEOUT_S = 0.5
 
@@ -537,7 +547,7 @@ class Vehicle:
             self._follow_attitude(sp, pos)
             return
         self.core.attitude_target = None
-        velocity = sp.velocity
+        velocity = None if sp.velocity is None else self._limit_velocity(sp.velocity)
         if sp.acceleration is not None and velocity is None:
             velocity = self._integrate_acceleration(sp.acceleration)
         else:
@@ -563,14 +573,24 @@ class Vehicle:
         MPC_* speed limits, starting from the estimated velocity."""
         if self._accel_velocity is None:
             self._accel_velocity = np.array(self.core.estimate.velocity_ned[0], dtype=float)
-        v = self._accel_velocity + np.nan_to_num(accel) * self.core.position_dt
-        v_xy_max = float(self.params["MPC_XY_VEL_MAX"])
-        speed = float(np.hypot(v[0], v[1]))
-        if speed > v_xy_max:
-            v[:2] *= v_xy_max / speed
-        up, down = float(self.params["MPC_Z_VEL_MAX_UP"]), float(self.params["MPC_Z_VEL_MAX_DN"])
-        v[2] = min(max(v[2], -up), down)
+        a = np.clip(np.nan_to_num(accel), -ACCEL_SETPOINT_MAX, ACCEL_SETPOINT_MAX)
+        v = self._limit_velocity(self._accel_velocity + a * self.core.position_dt)
         self._accel_velocity = v
+        return v
+
+    def _limit_velocity(self, velocity: np.ndarray) -> np.ndarray:
+        """An offboard velocity (NED, m/s) within MPC_XY_VEL_MAX horizontally and
+        MPC_Z_VEL_MAX_UP / _DN vertically, as PX4 limits it; NaN components stay NaN."""
+        v = np.array(velocity, dtype=float)
+        v_xy_max = float(self.params["MPC_XY_VEL_MAX"])
+        horizontal = v[:2]
+        finite = np.isfinite(horizontal)
+        speed = float(np.hypot(*np.where(finite, horizontal, 0.0)))
+        if speed > v_xy_max:
+            v[:2] = np.where(finite, horizontal * (v_xy_max / speed), horizontal)
+        up, down = float(self.params["MPC_Z_VEL_MAX_UP"]), float(self.params["MPC_Z_VEL_MAX_DN"])
+        if math.isfinite(v[2]):
+            v[2] = min(max(v[2], -up), down)
         return v
 
     def _follow_attitude(self, sp: OffboardSetpoint, pos: np.ndarray) -> None:
@@ -649,7 +669,7 @@ class Vehicle:
     def follow_target_fix(self, lat: float, lon: float, alt_amsl: float, velocity_ned) -> None:
         """A FOLLOW_TARGET arrived: the target at ``lat``/``lon`` (deg), ``alt_amsl`` (m),
         moving at ``velocity_ned`` (m/s, None if unknown)."""
-        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt_amsl)):
+        if not valid_position(lat, lon, alt_amsl):
             return
         ned = geodetic_to_ned(lat, lon, alt_amsl, self.origin)
         vel = None if velocity_ned is None else np.asarray(velocity_ned, float)
@@ -758,7 +778,7 @@ class Vehicle:
                 return Outcome(Result.DENIED, "Set home denied: no position estimate")
             self._set_home_here()
             return ACCEPTED
-        if not all(math.isfinite(v) for v in (lat, lon, alt_amsl)):
+        if not valid_position(lat, lon, alt_amsl):
             return Outcome(Result.DENIED, "Set home denied: invalid position")
         self.home = GeoPoint(lat, lon, alt_amsl)
         self.home_ned = geodetic_to_ned(lat, lon, alt_amsl, self.origin)
@@ -877,6 +897,8 @@ class Vehicle:
         """
         if not self.commander.armed or self.navigator.phase is Phase.GROUND:
             return self.commander._refuse(Result.DENIED, "Reposition denied: not flying")
+        if _off_the_earth(lat, lon, alt_amsl):
+            return self.commander._refuse(Result.DENIED, "Reposition denied: invalid position")
         outcome = self.commander.check_mode(FlightMode.HOLD, self.health())
         if not outcome.accepted:
             return outcome
@@ -908,6 +930,8 @@ class Vehicle:
         keeps the orbit under way's, else here and the current height."""
         if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
             return self.commander._refuse(Result.DENIED, "Orbit denied: not flying")
+        if _off_the_earth(lat, lon, alt_amsl):
+            return self.commander._refuse(Result.DENIED, "Orbit denied: invalid position")
         if not known_yaw_behaviour(yaw_behaviour):
             return self.commander._refuse(
                 Result.DENIED, f"Orbit denied: yaw behaviour {yaw_behaviour:g} unknown"
