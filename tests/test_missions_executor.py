@@ -262,6 +262,10 @@ def test_loiter_time_and_delay_wait_their_seconds():
         (wp(0, 1, 1, frame=2), 0, MissionResult.UNSUPPORTED_FRAME),
         (wp(0, 1, 1, z=NAN), 0, MissionResult.INVALID_PARAM7),
         (wp(0, 1, 1, hold=-1), 0, MissionResult.INVALID_PARAM1),
+        (wp(0, 1, 1, hold=math.inf), 0, MissionResult.INVALID_PARAM1),  # corrupt, not for ever
+        (wp(0, 1, 1, z=1e30), 0, MissionResult.INVALID_PARAM7),
+        (wp(0, 1, 1, radius=-1e30), 0, MissionResult.INVALID_PARAM2),
+        (cmd(0, mc.DO_CHANGE_SPEED, 1, 1e30), 0, MissionResult.INVALID_PARAM2),
         (cmd(0, 3000, 4), 0, MissionResult.UNSUPPORTED),
         (cmd(0, 183, 1, 1500), 0, MissionResult.UNSUPPORTED),  # DO_SET_SERVO
         (cmd(0, mc.NAV_RALLY_POINT), 0, MissionResult.UNSUPPORTED),

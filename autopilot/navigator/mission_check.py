@@ -173,8 +173,24 @@ def check_item(item, mission_type: int) -> Rejection | None:
     return _check_params(item)
 
 
+#: Largest magnitude of an item's float fields (params 1-4, z): beyond it, or infinite,
+#: the item is corrupt (NaN stays "default" where the command allows it).
+FIELD_LIMIT = 1e6
+_FIELD_RESULTS = (
+    ("param1", MissionResult.INVALID_PARAM1),
+    ("param2", MissionResult.INVALID_PARAM2),
+    ("param3", MissionResult.INVALID_PARAM3),
+    ("param4", MissionResult.INVALID_PARAM4),
+    ("z", MissionResult.INVALID_PARAM7),
+)
+
+
 def _check_params(item) -> Rejection | None:
     seq, cmd = item.seq, item.command
+    for name, result in _FIELD_RESULTS:
+        value = getattr(item, name)
+        if not (math.isnan(value) or abs(value) <= FIELD_LIMIT):
+            return Rejection(result, seq, f"item {seq}: {name} {value:g}")
     p1, p2 = item.param1, item.param2
     if cmd == NAV_WAYPOINT:
         if _finite(p1) and p1 < 0:
