@@ -250,20 +250,18 @@ class CommandService:
 
     def _request_flight_information(self, cmd: Command, link):
         """The legacy request MAVSDK's ``info.get_flight_information()`` sends."""
-        if cmd.params[0] != 1.0:
-            return mavlink.MAV_RESULT_ACCEPTED, None
-        ep = self.endpoint
-        return mavlink.MAV_RESULT_ACCEPTED, lambda: ep.send_message_id(
-            mavlink.MAVLINK_MSG_ID_FLIGHT_INFORMATION, link
-        )
+        return self._legacy_request(cmd, link, mavlink.MAVLINK_MSG_ID_FLIGHT_INFORMATION)
 
     def _request_capabilities(self, cmd: Command, link):
+        return self._legacy_request(cmd, link, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
+    def _legacy_request(self, cmd: Command, link, msg_id: int):
+        """A MAV_CMD_REQUEST_<message> command: param1 = 1 asks for the message, which
+        follows the ACK; anything else is acknowledged with nothing sent."""
         if cmd.params[0] != 1.0:
             return mavlink.MAV_RESULT_ACCEPTED, None
         ep = self.endpoint
-        return mavlink.MAV_RESULT_ACCEPTED, lambda: ep.send_message_id(
-            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link
-        )
+        return mavlink.MAV_RESULT_ACCEPTED, lambda: ep.send_message_id(msg_id, link)
 
 
 __all__ = ["Command", "CommandService", "Result"]
