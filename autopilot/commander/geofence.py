@@ -22,7 +22,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from sim.geodesy import GeoPoint, geodetic_to_ned
+from sim.geodesy import GeoPoint
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002
@@ -138,8 +138,8 @@ class Geofence:
 
 
 def _local(item, origin: GeoPoint) -> tuple[float, float]:
-    ned = geodetic_to_ned(item.x * 1e-7, item.y * 1e-7, origin.alt_amsl_m, origin)
-    return float(ned[0]), float(ned[1])
+    north, east = item.local_ne(origin)
+    return float(north), float(east)
 
 
 def check_breach(

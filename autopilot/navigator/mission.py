@@ -93,6 +93,11 @@ class MissionItem:
     z: float
     mission_type: int = 0
 
+    def local_ne(self, origin: GeoPoint) -> np.ndarray:
+        """The item's latitude/longitude (x/y, degE7) as north/east metres about
+        ``origin``, shape (2,)."""
+        return geodetic_to_ned(self.x * 1e-7, self.y * 1e-7, origin.alt_amsl_m, origin)[:2]
+
     @property
     def has_position(self) -> bool:
         return (
@@ -270,8 +275,7 @@ class MissionExecutor:
         """Where ``item`` is (local NED, m); the current position where it has none."""
         target = np.array(position, dtype=float)
         if item.has_position:
-            lat, lon = item.x * 1e-7, item.y * 1e-7
-            target[:2] = geodetic_to_ned(lat, lon, origin.alt_amsl_m, origin)[:2]
+            target[:2] = item.local_ne(origin)
         if math.isfinite(item.z) and item.frame in mc.GLOBAL_FRAMES:
             if item.frame in mc.AMSL_FRAMES:
                 target[2] = origin.alt_amsl_m - item.z
@@ -334,18 +338,10 @@ class MissionExecutor:
             return False
         return True
 
-    def _roi_heading(self, position: np.ndarray) -> float | None:
-        """Bearing (rad) from ``position`` to the region of interest; None without one or
-        too close to it to point by."""
-        if self.roi_ne is None:
-            return None
-        d = self.roi_ne - np.asarray(position[:2], dtype=float)
-        if float(np.hypot(*d)) < FACE_MIN_DISTANCE_M:
-            return None
-        return math.atan2(float(d[1]), float(d[0]))
-
     def _face_roi(self, nav: Navigator, position: np.ndarray) -> None:
-        heading = self._roi_heading(position)
+        if self.roi_ne is None:
+            return
+        heading = _bearing(self.roi_ne, position)
         if heading is not None and nav.phase is not Phase.GROUND:
             nav.yaw_target = heading
 
@@ -376,8 +372,7 @@ class MissionExecutor:
         elif cmd in mc.PAYLOAD_COMMANDS:
             if cmd == mc.DO_SET_ROI_LOCATION or (cmd == mc.DO_SET_ROI and item.param1 == 3):
                 if item.has_position:
-                    lat, lon = item.x * 1e-7, item.y * 1e-7
-                    self.roi_ne = geodetic_to_ned(lat, lon, origin.alt_amsl_m, origin)[:2]
+                    self.roi_ne = item.local_ne(origin)
             elif cmd == mc.DO_SET_ROI_NONE or (cmd == mc.DO_SET_ROI and item.param1 == 0):
                 self.roi_ne = None
             params = [p for p in (item.param1, item.param2, item.param3) if math.isfinite(p)]
@@ -396,13 +391,10 @@ class MissionExecutor:
         """Towards the region of interest if there is one, else the item's yaw (param4,
         deg) or, without one, towards the target (rad)."""
         if self.roi_ne is not None:
-            return self._roi_heading(position)
+            return _bearing(self.roi_ne, position)
         if math.isfinite(item.param4):
             return math.radians(item.param4)
-        d = self._target[:2] - np.asarray(position[:2], dtype=float)
-        if float(np.hypot(*d)) < FACE_MIN_DISTANCE_M:
-            return None
-        return math.atan2(float(d[1]), float(d[0]))
+        return _bearing(self._target[:2], position)
 
     def _pass_speed(self, item, items, position, home: GeoPoint, origin: GeoPoint) -> float:
         """Fraction of the cruise speed to keep through a waypoint with no hold time: the
@@ -482,3 +474,12 @@ class MissionExecutor:
         if horizontal_only:
             return ok_xy
         return ok_xy and ok_z
+
+
+def _bearing(point_ne: np.ndarray, position: np.ndarray) -> float | None:
+    """Bearing (rad from north) from ``position`` to ``point_ne`` (north/east, m); None
+    closer than FACE_MIN_DISTANCE_M, where it means nothing to point by."""
+    d = np.asarray(point_ne, dtype=float) - np.asarray(position[:2], dtype=float)
+    if float(np.hypot(*d)) < FACE_MIN_DISTANCE_M:
+        return None
+    return math.atan2(float(d[1]), float(d[0]))

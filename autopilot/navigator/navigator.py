@@ -399,9 +399,7 @@ class Navigator:
             # The velocity's change is the acceleration feed-forward; not while leashed.
             self.setpoint.accel_ne = (v[:2] - v_prev) / dt
         self.setpoint.velocity_ne = v[:2].copy()
-        vz_prev = self.setpoint.velocity_down
-        self.setpoint.velocity_down = float(v[2])
-        self.setpoint.accel_down = float(np.clip((v[2] - vz_prev) / dt, -ACCEL_Z, ACCEL_Z))
+        self._feed_vertical(float(v[2]), dt)
 
     def _follow_track(self, dt: float, position: np.ndarray) -> None:
         """Offboard position and velocity: within TRACK_XY_M horizontally (LEASH_Z_M
@@ -417,10 +415,15 @@ class Navigator:
         if abs(self.target[2] - sp[2]) > LEASH_Z_M:
             self._move_vertical(dt, position)
             return
-        vz_prev = self.setpoint.velocity_down
         sp[2] = self.target[2]
-        self.setpoint.velocity_down = float(v[2])
-        self.setpoint.accel_down = float(np.clip((v[2] - vz_prev) / dt, -ACCEL_Z, ACCEL_Z))
+        self._feed_vertical(float(v[2]), dt)
+
+    def _feed_vertical(self, v_down: float, dt: float) -> None:
+        """Carry a commanded vertical velocity (m/s, down) as the setpoint's feed-forward,
+        with its change as the vertical acceleration (within ACCEL_Z)."""
+        vz_prev = self.setpoint.velocity_down
+        self.setpoint.velocity_down = v_down
+        self.setpoint.accel_down = float(np.clip((v_down - vz_prev) / dt, -ACCEL_Z, ACCEL_Z))
 
     def _reached(self, position: np.ndarray) -> bool:
         return (

@@ -295,12 +295,7 @@ class Vehicle:
         if items is self._rally_items:
             return
         self._rally_items = items
-        origin = self.origin
-        self.navigator.rally_points_ne = [
-            geodetic_to_ned(i.x * 1e-7, i.y * 1e-7, origin.alt_amsl_m, origin)[:2]
-            for i in items
-            if i.has_position
-        ]
+        self.navigator.rally_points_ne = [i.local_ne(self.origin) for i in items if i.has_position]
 
     @property
     def fence_enabled(self) -> bool:
