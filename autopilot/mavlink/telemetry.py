@@ -18,6 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commander.modes import FlightMode
+from autopilot.vehicle.core import SensorReadings
 from autopilot.vehicle.vehicle import Vehicle
 from sim.geodesy import ned_to_geodetic
 from sim.rotation import quat_from_euler, rotate_to_body
@@ -279,9 +280,9 @@ _HIGHRES_FIELDS = 0x1BFF
 _G = 9.80665
 
 
-def _temperature_c(v: Vehicle) -> float:
+def _temperature_c(r: SensorReadings) -> float:
     """Air (and sensor) temperature, degC: ISA at the barometer's altitude."""
-    return float(isa_temperature_c(np.array(v.core.sensor_readings.pressure_alt_m)))
+    return float(isa_temperature_c(np.array(r.pressure_alt_m)))
 
 
 def highres_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
@@ -297,7 +298,7 @@ def highres_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
         r.pressure_pa / 100.0,
         0.0,
         r.pressure_alt_m,
-        _temperature_c(v),
+        _temperature_c(r),
         _HIGHRES_FIELDS,
     )
 
@@ -310,7 +311,7 @@ def scaled_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
         *(_clamp_int16(a / _G * 1000.0) for a in r.accel),
         *(_clamp_int16(w * 1000.0) for w in r.gyro),
         *(_clamp_int16(m * 1000.0) for m in r.mag),
-        _clamp_int16(_temperature_c(v) * 100.0),
+        _clamp_int16(_temperature_c(r) * 100.0),
     )
 
 
@@ -318,7 +319,7 @@ def scaled_pressure(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message
     """Barometer: absolute pressure hPa, no differential sensor, temperature cdegC."""
     r = v.core.sensor_readings
     return mav.scaled_pressure_encode(
-        v.time_boot_ms, r.pressure_pa / 100.0, 0.0, _clamp_int16(_temperature_c(v) * 100.0)
+        v.time_boot_ms, r.pressure_pa / 100.0, 0.0, _clamp_int16(_temperature_c(r) * 100.0)
     )
 
 

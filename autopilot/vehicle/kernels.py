@@ -36,11 +36,10 @@ _AIR_SIZE, _SENSOR_SIZE, _EST_SIZE = 16, 15, 30
 _C_SENSOR = _C_AIR + _AIR_SIZE
 _C_EST = _C_SENSOR + _SENSOR_SIZE
 _C_GPS_OK = _C_EST + _EST_SIZE
-#: Layout of ``physics_steps``'s ``out``: kinematic acceleration (m/s^2, NED), then the GPS
-#: fix: latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s).
-#: ``physics_steps``' ``out``: kinematic acceleration, last GPS fix (lat, lon, alt, NED
-#: velocity), last IMU reading (gyro, specific force), magnetometer, barometer (pressure
-#: Pa, pressure altitude m).
+#: Layout of ``physics_steps``'s ``out``: kinematic acceleration (m/s^2, NED); the last
+#: GPS fix: latitude, longitude (deg), altitude (m AMSL), NED velocity (m/s); the last IMU
+#: reading: gyro (rad/s), specific force (m/s^2); magnetometer (gauss); barometer:
+#: pressure (Pa), pressure altitude (m).
 OUT_ACCEL, OUT_GPS, OUT_IMU, OUT_MAG, OUT_BARO, OUT_SIZE = 0, 3, 9, 15, 18, 20
 
 
