@@ -80,9 +80,8 @@ AIRFRAME_PARAMS = Path(__file__).with_name("airframes") / "pida_quad.params"
 def _off_the_earth(lat: float, lon: float, alt_amsl: float) -> bool:
     """A position a command gave that no vehicle can fly to: infinite, or a latitude,
     longitude or altitude out of range (NaN is not given: it keeps the current value)."""
-    given = [lat if not math.isnan(lat) else 0.0, lon if not math.isnan(lon) else 0.0]
-    alt = alt_amsl if not math.isnan(alt_amsl) else 0.0
-    return not valid_position(given[0], given[1], alt)
+    given = [0.0 if math.isnan(x) else x for x in (lat, lon, alt_amsl)]
+    return not valid_position(*given)
 
 
 def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
