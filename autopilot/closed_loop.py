@@ -39,14 +39,14 @@ from autopilot.control.position import HorizontalPositionController, PositionGai
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation import Estimator, VehicleEstimate, estimate_from_truth
 from autopilot.estimation import complementary as est
-from sim.airframe import Airframe, AirframeParams, AirframeState, rk4_step
-from sim.disturbance import DisturbanceParams, Disturbances
-from sim.geodesy import GeoPoint
-from sim.rotation import (
+from common.geodesy import GeoPoint
+from common.rotation import (
     euler_from_quat,
     euler_from_quat_into,
     wrap_pi_scalar,
 )
+from sim.airframe import Airframe, AirframeParams, AirframeState, rk4_step
+from sim.disturbance import DisturbanceParams, Disturbances
 from sim.sensors import (
     SensorParams,
     SensorSuite,

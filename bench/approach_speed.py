@@ -74,8 +74,8 @@ def frame_costs(n: int = 20) -> dict:
 
     from autopilot.vehicle.vision_task import DETECT_EVERY, approach_rig
     from autopilot.vision.perception import PerceptionConfig, TargetPerception
+    from common.rotation import quat_from_euler
     from sim.camera import StereoCamera
-    from sim.rotation import quat_from_euler
     from sim.world import named_world
 
     torch.set_num_threads(1)

@@ -32,8 +32,8 @@ def approach(jitter_rad: float, n_frames: int = 60, seed: int = 0) -> dict:
     perception as its estimate.
     """
     from autopilot.vision.perception import TargetPerception
+    from common.rotation import quat_from_euler
     from sim.camera import StereoCamera
-    from sim.rotation import quat_from_euler
     from sim.world import named_world
 
     world = named_world("paper-room")
@@ -79,8 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     from autopilot.vision.sgbm import sgbm_disparity
     from autopilot.vision.stereo_net import predict_disparity
     from autopilot.vision.tracker import AntColonyTracker
+    from common.rotation import quat_from_euler
     from sim.camera import CameraIntrinsics, StereoCamera, StereoRig
-    from sim.rotation import quat_from_euler
     from sim.world import named_world
 
     torch.set_num_threads(args.threads)

@@ -340,7 +340,7 @@ def _save_params(client: MavlinkClient, path: str, fmt: str) -> None:
 
 def _load_params(client: MavlinkClient, path: str) -> None:
     """Set every parameter of a MAVProxy or QGC file that differs from the vehicle's."""
-    from autopilot.params.registry import ParamError, read_param_file
+    from common.param_file import ParamError, read_param_file
 
     try:
         wanted = read_param_file(path)

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from sim.rotation import quat_from_euler
+from common.rotation import quat_from_euler
 
 STATE_SIZE = 17
 POS = slice(0, 3)
@@ -187,7 +187,7 @@ def initial_state(
     e = np.broadcast_to(np.asarray(euler, dtype=float), (n, 3))
     q = quat_from_euler(e[:, 0], e[:, 1], e[:, 2])
     x[:, QUAT] = q
-    from sim.rotation import rotate_to_ned
+    from common.rotation import rotate_to_ned
 
     x[:, VEL] = rotate_to_ned(q, np.broadcast_to(np.asarray(velocity_body, float), (n, 3)))
     if hovering:

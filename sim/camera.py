@@ -3,7 +3,7 @@
 Frames:
 - camera (OpenCV): x right, y down, z forward along the optical axis; the *left* camera
   is the reference (Eq 43-46 measure in it);
-- body (FRD) and local NED as in :mod:`sim.rotation`.
+- body (FRD) and local NED as in :mod:`common.rotation`.
 
 The two cameras sit ``baseline_m`` apart along body y (0.15 m, the paper's), centred on
 ``mount_body_m``, both looking along body x tilted by ``tilt_rad`` (positive up).
@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from common.rotation import quat_to_rotation
 from sim.render import finish_image, render_views
-from sim.rotation import quat_to_rotation
 from sim.world import World
 
 # Camera axes (x right, y down, z forward) expressed in the body frame (FRD).

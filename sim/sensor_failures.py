@@ -22,7 +22,7 @@ from enum import Enum
 
 import numpy as np
 
-from sim.records import BaroSample, GpsFix, SensorSample
+from common.records import BaroSample, GpsFix, SensorSample
 
 SENSORS = ("gyro", "accel", "mag", "baro", "gps")
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from common.rotation import euler_from_quat, quat_from_euler
 from sim.airframe import (
     Airframe,
     AirframeParams,
@@ -11,7 +12,6 @@ from sim.airframe import (
     allocation_matrix,
     initial_state,
 )
-from sim.rotation import euler_from_quat, quat_from_euler
 
 PARAMS = AirframeParams()
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from autopilot.estimation import Estimator, EstimatorParams, estimate_from_truth
+from common.geodesy import GeoPoint
+from common.rotation import euler_from_quat, quat_from_euler, wrap_pi
 from sim.airframe import (
     STATE_SIZE,
     Airframe,
@@ -16,8 +18,6 @@ from sim.airframe import (
     ExternalLoads,
     initial_state,
 )
-from sim.geodesy import GeoPoint
-from sim.rotation import euler_from_quat, quat_from_euler, wrap_pi
 from sim.sensors import SensorParams, SensorSuite
 
 DT = 0.002

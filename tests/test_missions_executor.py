@@ -14,7 +14,7 @@ from autopilot.navigator.mission import MissionExecutor, MissionItem, MissionSta
 from autopilot.navigator.mission_check import MissionResult, check_item, check_plan
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
-from sim.geodesy import GeoPoint, ned_to_geodetic
+from common.geodesy import GeoPoint, ned_to_geodetic
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 NAN = math.nan

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.mavlink import offboard
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.vehicle import OffboardSetpoint, Vehicle
-from sim.rotation import quat_from_euler
+from common.rotation import quat_from_euler
 
 
 @pytest.fixture(scope="module")

@@ -28,8 +28,8 @@ from autopilot.navigator.mission_check import NAV_RALLY_POINT
 from autopilot.params.definitions import default_registry
 from autopilot.vehicle.core import PHYSICS_HZ
 from autopilot.vehicle.vehicle import Vehicle
+from common.geodesy import PX4_SITL_HOME, ned_to_geodetic
 from sim.airframe import AirframeParams, initial_state
-from sim.geodesy import PX4_SITL_HOME, ned_to_geodetic
 from sim.sensor_failures import Fault
 from sim.sensors import SensorSuite
 
@@ -602,7 +602,7 @@ def test_land_detector_takes_no_settling_estimate_for_a_takeoff():
 
 
 def _true_tilt_std_deg(f: Flight, seconds: float) -> float:
-    from sim.rotation import euler_from_quat
+    from common.rotation import euler_from_quat
 
     quats = []
     f.run(seconds, each=lambda v: quats.append(v.core.state.quaternion[0].copy()))

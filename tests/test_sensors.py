@@ -5,17 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.atmosphere import isa_altitude_m, isa_pressure_pa, isa_temperature_c
+from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
+from common.rotation import quat_from_euler, rotate_to_body
 from sim.airframe import STATE_SIZE, AirframeParams, AirframeState
 from sim.disturbance import DisturbanceParams, Disturbances
-from sim.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
-from sim.rotation import quat_from_euler, rotate_to_body
-from sim.sensors import (
-    SensorParams,
-    SensorSuite,
-    isa_altitude_m,
-    isa_pressure_pa,
-    isa_temperature_c,
-)
+from sim.sensors import SensorParams, SensorSuite
 
 DT = 0.002
 G = 9.81

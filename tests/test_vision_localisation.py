@@ -14,8 +14,8 @@ from autopilot.vision.localisation import (
     to_ned,
 )
 from autopilot.vision.sgbm import sgbm_disparity
+from common.rotation import quat_from_euler, quat_to_rotation
 from sim.camera import StereoCamera, StereoRig
-from sim.rotation import quat_from_euler, quat_to_rotation
 from sim.world import named_world, random_world
 
 

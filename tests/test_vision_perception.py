@@ -11,8 +11,8 @@ from autopilot.vision.detector import predict, to_tensor  # noqa: E402
 from autopilot.vision.metrics import box_iou_np  # noqa: E402
 from autopilot.vision.models import load_detector  # noqa: E402
 from autopilot.vision.perception import TargetPerception  # noqa: E402
+from common.rotation import quat_from_euler  # noqa: E402
 from sim.camera import StereoCamera  # noqa: E402
-from sim.rotation import quat_from_euler  # noqa: E402
 from sim.world import named_world  # noqa: E402
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.rotation import quat_from_euler, quat_to_rotation
 from sim.camera import CameraIntrinsics, StereoCamera, StereoRig
 from sim.render import render_views
-from sim.rotation import quat_from_euler, quat_to_rotation
 from sim.world import FACE_HEIGHT_M, named_world, random_world
 
 

@@ -7,8 +7,8 @@ import pytest
 
 from autopilot.vision.metrics import box_iou_np
 from autopilot.vision.tracker import AntColonyTracker
+from common.rotation import quat_from_euler
 from sim.camera import StereoCamera
-from sim.rotation import quat_from_euler
 from sim.world import named_world
 
 HIDDEN = range(12, 16)

@@ -22,7 +22,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from sim.geodesy import GeoPoint
+from common.geodesy import GeoPoint
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002

@@ -18,7 +18,7 @@ from autopilot.control.pida import PIDA, PIDAGains
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
 from autopilot.params.registry import ParamRegistry
-from sim.rotation import wrap_pi_scalar
+from common.rotation import wrap_pi_scalar
 
 
 @dataclass

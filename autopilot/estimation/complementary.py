@@ -36,16 +36,16 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sim.airframe import AirframeState
-from sim.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint, geodetic_to_ned
-from sim.records import GpsFix, SensorSample
-from sim.rotation import (
+from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint, geodetic_to_ned
+from common.records import GpsFix, SensorSample
+from common.rotation import (
     euler_from_quat,
     quat_from_euler,
     rotation_from_quat_into,
     wrap_pi,
     wrap_pi_scalar,
 )
+from sim.airframe import AirframeState
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.vehicle import OffboardSetpoint, Vehicle
-from sim.geodesy import geodetic_to_ned, valid_position
-from sim.rotation import euler_from_quat
+from common.geodesy import geodetic_to_ned, valid_position
+from common.rotation import euler_from_quat
 
 IGNORE_POSITION = 0b111
 IGNORE_VELOCITY = 0b111 << 3

@@ -20,9 +20,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.commander.modes import FlightMode
 from autopilot.vehicle.core import SensorReadings
 from autopilot.vehicle.vehicle import Vehicle
-from sim.geodesy import ned_to_geodetic
-from sim.rotation import quat_from_euler, rotate_to_body
-from sim.sensors import isa_temperature_c
+from common.atmosphere import isa_temperature_c
+from common.geodesy import ned_to_geodetic
+from common.rotation import quat_from_euler, rotate_to_body
 
 #: Most messages of one stream per wall-clock second on one link.
 WALL_RATE_CAP_HZ = 50.0

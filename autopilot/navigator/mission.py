@@ -53,7 +53,7 @@ from autopilot.navigator.mission_check import (
 )
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.registry import ParamRegistry
-from sim.geodesy import GeoPoint, geodetic_to_ned
+from common.geodesy import GeoPoint, geodetic_to_ned
 
 #: Frame 2 (MAV_FRAME_MISSION) keeps x/y as plain integers rather than degE7.
 FRAME_MISSION = mc.FRAME_MISSION

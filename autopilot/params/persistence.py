@@ -16,7 +16,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from autopilot.params.registry import ParamRegistry, format_value, write_text_atomic
+from autopilot.params.registry import ParamRegistry
+from common.param_file import format_value, write_text_atomic
 
 #: Set from the instance number at every start, never stored.
 DERIVED = frozenset({"MAV_SYS_ID"})

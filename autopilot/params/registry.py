@@ -13,12 +13,14 @@ MAVProxy's ``param load`` reads); the reader also accepts QGroundControl's tab-s
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+
+from common.param_file import ParamError, format_value, read_param_file, write_text_atomic
+
+__all__ = ["ParamDef", "ParamError", "ParamRegistry", "ParamType", "read_param_file"]
 
 
 class ParamType(Enum):
@@ -26,10 +28,6 @@ class ParamType(Enum):
 
     INT32 = 6
     REAL32 = 9
-
-
-class ParamError(ValueError):
-    """A parameter name, value or file that the registry refuses."""
 
 
 @dataclass(frozen=True)
@@ -141,48 +139,3 @@ class ParamRegistry:
         lines = [f"# {line}" for line in header.splitlines()]
         lines += [f"{n} {format_value(self._values[n])}" for n in selected]
         write_text_atomic(Path(path), "\n".join(lines) + "\n")
-
-
-def format_value(value: float | int) -> str:
-    """Shortest text that reads back to the same float32-representable value."""
-    return str(value) if isinstance(value, int) else repr(float(value))
-
-
-def read_param_file(path: str | Path) -> dict[str, float]:
-    """Name -> value from a MAVProxy (``NAME VALUE``) or QGC (5 columns) parameter file."""
-    values: dict[str, float] = {}
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ParamError(f"cannot read parameter file {path}: {exc.strerror}") from None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields = line.replace(",", " ").split()
-        if len(fields) == 2:
-            name, value = fields
-        elif len(fields) == 5:
-            name, value = fields[2], fields[3]
-        else:
-            raise ParamError(f"{path}:{lineno}: expected 'NAME VALUE', got {raw!r}")
-        try:
-            values[name] = float(value)
-        except ValueError:
-            raise ParamError(f"{path}:{lineno}: {name}: not a number: {value!r}") from None
-    return values
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a crash leaves either the old or the new file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

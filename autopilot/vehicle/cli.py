@@ -27,7 +27,7 @@ import math
 import signal
 import sys
 
-from sim.geodesy import PX4_SITL_HOME, GeoPoint
+from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 PROG = "pida-sitl"
 

@@ -42,11 +42,11 @@ from autopilot.estimation import Estimator, VehicleEstimate
 from autopilot.navigator.setpoint import FlightSetpoint
 from autopilot.params.registry import ParamRegistry
 from autopilot.vehicle import kernels
+from common.geodesy import GeoPoint
+from common.records import GpsFix
+from common.rotation import wrap_pi_scalar
 from sim.airframe import Airframe, AirframeParams, AirframeState, ExternalLoads, initial_state
 from sim.disturbance import DisturbanceParams, Disturbances
-from sim.geodesy import GeoPoint
-from sim.records import GpsFix
-from sim.rotation import wrap_pi_scalar
 from sim.sensors import SensorParams, SensorSuite
 
 PHYSICS_HZ = 500.0

@@ -21,8 +21,8 @@ import numpy as np
 from autopilot.control.mixer import mix_into
 from autopilot.control.pida import pida_update
 from autopilot.estimation import complementary as est
+from common.rotation import wrap_pi_scalar
 from sim.airframe import rk4_step
-from sim.rotation import wrap_pi_scalar
 from sim.sensors import noise_offsets, sample_vehicle_into, schedule_due
 
 #: Bits of each step in ``physics_steps``'s result: ground contact after it, then which of the

@@ -26,7 +26,7 @@ from autopilot.params.persistence import ParamFile
 from autopilot.vehicle.core import CONTROL_HZ, PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.scheduler import LockstepScheduler
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
-from sim.geodesy import PX4_SITL_HOME, GeoPoint
+from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 #: Rate of the MAVLink task (streams are due in multiples of its period), Hz.
 MAVLINK_HZ = 50.0

@@ -23,7 +23,7 @@ import sys
 import time
 
 from autopilot.vehicle.cli import _home, _instance, _speed
-from sim.geodesy import PX4_SITL_HOME, GeoPoint
+from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 PROG = "pida-swarm"
 READY_TIMEOUT_S = 60.0

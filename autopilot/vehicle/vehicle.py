@@ -51,7 +51,7 @@ from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from autopilot.vehicle.follow_me import FollowMe, TargetFix
 from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
-from sim.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
+from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
 from sim.sensor_failures import Fault
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)

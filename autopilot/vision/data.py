@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.rotation import quat_from_euler
 from sim.camera import StereoCamera, StereoRig
-from sim.rotation import quat_from_euler
 from sim.world import World, named_world, random_world
 
 MIN_VISIBLE = 0.4

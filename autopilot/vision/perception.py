@@ -78,7 +78,7 @@ class TargetMeasurement:
 
 
 def _rotation(quaternion: np.ndarray) -> np.ndarray:
-    from sim.rotation import quat_to_rotation
+    from common.rotation import quat_to_rotation
 
     return quat_to_rotation(np.asarray(quaternion, float))
 
