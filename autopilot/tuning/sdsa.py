@@ -112,6 +112,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -440,7 +441,34 @@ def minimize_sdsa(
         in the original coordinates and their values.
     """
     low, high = _parse_bounds(bounds, x0)
-    d = low.size
+    _check_options(
+        maxfev, maxiter, n_simplexes, a_max, alpha_max, gamma_max, beta_max, flat_tol, redraw
+    )
+    settings = _Settings(
+        maxiter, alpha_max, gamma_max, beta_max, redraw, flat_tol, xatol, fatol, callback
+    )
+    rng = np.random.default_rng(seed)
+    bar, own_bar = _make_progress(progress, maxfev)
+    obj = _Objective(fun, tuple(args), vectorized, low, high, int(maxfev), bar)
+    state = _Simplexes(_initial_vertices(rng, int(n_simplexes), x0, low, high, a_max))
+    status = _run(state, obj, rng, settings)
+    if own_bar:
+        bar.close()
+    return state.result(obj, status)
+
+
+def _check_options(
+    maxfev: int,
+    maxiter: int,
+    n_simplexes: int,
+    a_max: float,
+    alpha_max: float,
+    gamma_max: float,
+    beta_max: float,
+    flat_tol: float,
+    redraw: str,
+) -> None:
+    """Raise ValueError for options outside their ranges (see :func:`minimize_sdsa`)."""
     if maxfev < 1:
         raise ValueError("maxfev must be at least 1")
     if maxiter < 0:
@@ -454,12 +482,108 @@ def minimize_sdsa(
     if redraw not in ("if_better", "always"):
         raise ValueError("redraw must be 'if_better' or 'always'")
 
-    rng = np.random.default_rng(seed)
-    bar, own_bar = _make_progress(progress, maxfev)
-    obj = _Objective(fun, tuple(args), vectorized, low, high, int(maxfev), bar)
-    n_s = int(n_simplexes)
-    rows = np.arange(n_s)
 
+@dataclass(frozen=True)
+class _Settings:
+    """The options of :func:`minimize_sdsa` that steer the iterations."""
+
+    maxiter: int
+    alpha_max: float
+    gamma_max: float
+    beta_max: float
+    redraw: Literal["if_better", "always"]
+    flat_tol: float
+    xatol: float | None
+    fatol: float | None
+    callback: Callable[[OptimizeResult], Any] | None
+
+
+@dataclass
+class _Simplexes:
+    """The simplexes of a run in normalised coordinates, and the run's bookkeeping."""
+
+    vertices: FloatArray
+    """``(S, d + 1, d)`` vertices of the ``S`` simplexes."""
+    values: FloatArray = field(init=False)
+    """``(S, d + 1)`` their values, +inf until evaluated."""
+    nit: int = 0
+    history: list[float] = field(default_factory=list)
+    """Best value after the initial simplexes and after every iteration."""
+    history_nfev: list[int] = field(default_factory=list)
+    """Evaluation counts at the moments of ``history``."""
+
+    def __post_init__(self) -> None:
+        self.values = np.full(self.vertices.shape[:2], math.inf)
+
+    @property
+    def n_simplexes(self) -> int:
+        return self.vertices.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.vertices.shape[2]
+
+    @property
+    def rows(self) -> NDArray:
+        """``(S,)`` simplex indices, to pick one vertex per simplex."""
+        return np.arange(self.n_simplexes)
+
+    def record(self, obj: _Objective) -> None:
+        self.history.append(obj.best_f)
+        self.history_nfev.append(obj.nfev)
+
+    def evaluate_initial(self, obj: _Objective) -> bool:
+        """Evaluate all vertices as one batch; False when the budget cut the batch."""
+        points = self.vertices.reshape(-1, self.dim)
+        got = obj(points)
+        self.values.reshape(-1)[: got.size] = got
+        self.record(obj)
+        return got.size == points.shape[0]
+
+    def replace_all_but(
+        self, simplexes: NDArray, keep: NDArray, points: list[FloatArray], values: FloatArray
+    ) -> None:
+        """Replace every vertex but ``keep[j]`` of simplex ``simplexes[j]`` by ``points[j]``.
+
+        ``points[j]`` is ``(d, d)`` in vertex order; ``values`` holds their ``d`` values per
+        simplex, one after the other.
+        """
+        d = self.dim
+        for j, (s, b) in enumerate(zip(simplexes, keep, strict=True)):
+            mask = np.arange(d + 1) != b
+            self.vertices[s, mask] = points[j]
+            self.values[s, mask] = values[j * d : (j + 1) * d]
+
+    def result(self, obj: _Objective, status: int) -> OptimizeResult:
+        return OptimizeResult(
+            x=obj.best_x.copy(),
+            fun=obj.best_f,
+            nfev=obj.nfev,
+            nit=self.nit,
+            status=status,
+            success=bool(np.isfinite(obj.best_f)),
+            message=_MESSAGES[status],
+            history=np.array(self.history),
+            history_nfev=np.array(self.history_nfev, dtype=int),
+            simplexes=obj.to_x(self.vertices),
+            simplex_values=self.values.copy(),
+        )
+
+
+def _initial_vertices(
+    rng: np.random.Generator,
+    n_s: int,
+    x0: ArrayLike | None,
+    low: FloatArray,
+    high: FloatArray,
+    a_max: float,
+) -> FloatArray:
+    """The ``(n_s, d + 1, d)`` normalised vertices of the initial regular simplexes.
+
+    Start points uniform in the box (``x0``, if given, for the first simplex), edges
+    uniform in ``(0, a_max]`` percent of the box, axes mirrored at random.
+    """
+    d = low.size
     starts = rng.random((n_s, d))
     if x0 is not None:
         x0_arr = np.asarray(x0, dtype=float).reshape(-1)
@@ -471,171 +595,222 @@ def minimize_sdsa(
     edges = a_max / 100.0 * (1.0 - rng.random(n_s))
     mirrors = np.where(rng.random((n_s, d)) < 0.5, -1.0, 1.0)
     shape = regular_simplex(d)
-    vertices = fold_unit(
-        starts[:, None, :] + edges[:, None, None] * mirrors[:, None, :] * shape[None]
-    )
-    values = np.full((n_s, d + 1), math.inf)
+    return fold_unit(starts[:, None, :] + edges[:, None, None] * mirrors[:, None, :] * shape[None])
 
-    history: list[float] = []
-    history_nfev: list[int] = []
-    nit = 0
-    status = STATUS_MAXITER
 
-    def finish(st: int) -> OptimizeResult:
-        if own_bar:
-            bar.close()
-        return OptimizeResult(
-            x=obj.best_x.copy(),
-            fun=obj.best_f,
-            nfev=obj.nfev,
-            nit=nit,
-            status=st,
-            success=bool(np.isfinite(obj.best_f)),
-            message=_MESSAGES[st],
-            history=np.array(history),
-            history_nfev=np.array(history_nfev, dtype=int),
-            simplexes=obj.to_x(vertices),
-            simplex_values=values.copy(),
-        )
-
-    def record() -> None:
-        history.append(obj.best_f)
-        history_nfev.append(obj.nfev)
-
-    flat = vertices.reshape(-1, d)
-    got = obj(flat)
-    values.reshape(-1)[: got.size] = got
-    record()
-    if got.size < flat.shape[0]:
-        return finish(STATUS_MAXFEV)
-
-    for _ in range(maxiter):
+def _run(state: _Simplexes, obj: _Objective, rng: np.random.Generator, settings: _Settings) -> int:
+    """Evaluate the initial simplexes, then iterate until a stop; returns the status."""
+    if not state.evaluate_initial(obj):
+        return STATUS_MAXFEV
+    for _ in range(settings.maxiter):
         if obj.remaining <= 0:
-            status = STATUS_MAXFEV
-            break
-        nit += 1
-        cut = False
-
-        alpha, gamma, beta = draw_coefficients(rng, n_s, alpha_max, gamma_max, beta_max)
-
-        # Reflection of every simplex, one batch.
-        worst, cen = worst_and_centroids(vertices, values)
-        f_worst = values[rows, worst]
-        f_best = values.min(axis=1)
-        others = values.copy()
-        others[rows, worst] = -math.inf
-        f_second = others.max(axis=1)
-        x_worst = vertices[rows, worst].copy()
-        x_ref_raw = (1.0 + alpha[:, None]) * cen - alpha[:, None] * x_worst
-        x_ref = fold_unit(x_ref_raw)
-        f_ref = obj(x_ref)
-        if f_ref.size < n_s:
-            cut = True
-        else:
-            expand = f_ref < f_best
-            contract = ~expand & (f_ref >= f_second)
-            accept = ~expand & ~contract
-            vertices[accept, worst[accept]] = x_ref[accept]
-            values[accept, worst[accept]] = f_ref[accept]
-            # Contraction heads for the worse of the reflected and the worst vertex.
-            to_ref = f_ref >= f_worst
-            target = np.where(to_ref[:, None], x_ref, x_worst)
-            f_target = np.where(to_ref, f_ref, f_worst)
-
-            # Expansions and contractions, one batch in simplex order.
-            x_exp = fold_unit(gamma[:, None] * x_ref_raw + (1.0 - gamma[:, None]) * cen)
-            x_con = beta[:, None] * target + (1.0 - beta[:, None]) * cen
-            second = expand | contract
-            idx2 = np.flatnonzero(second)
-            cand = np.where(expand[:, None], x_exp, x_con)[idx2]
-            f2 = obj(cand)
-            if f2.size < idx2.size:
-                cut = True
-            else:
-                shrink = np.zeros(n_s, dtype=bool)
-                for j, s in enumerate(idx2):
-                    h = worst[s]
-                    if expand[s]:
-                        if f2[j] < f_ref[s]:
-                            vertices[s, h], values[s, h] = cand[j], f2[j]
-                        else:
-                            vertices[s, h], values[s, h] = x_ref[s], f_ref[s]
-                    elif f2[j] <= f_target[s]:
-                        vertices[s, h], values[s, h] = cand[j], f2[j]
-                    else:
-                        shrink[s] = True
-
-                # Shrinks after failed contractions, one batch.
-                idx3 = np.flatnonzero(shrink)
-                if idx3.size:
-                    keep = np.argmin(values[idx3], axis=1)
-                    moved = []
-                    for s, b in zip(idx3, keep, strict=True):
-                        mask = np.arange(d + 1) != b
-                        pts = vertices[s, b] + SHRINK * (vertices[s, mask] - vertices[s, b])
-                        moved.append((s, mask, pts))
-                    f3 = obj(np.concatenate([m[2] for m in moved]))
-                    if f3.size < idx3.size * d:
-                        cut = True
-                    else:
-                        for j, (s, mask, pts) in enumerate(moved):
-                            vertices[s, mask] = pts
-                            values[s, mask] = f3[j * d : (j + 1) * d]
-
-        if not cut:
-            # Eq 33-35: re-draw the worst vertex of every simplex, one batch.
-            x_new = fold_unit(draw_redraws(rng, vertices, values))
-            worst, _ = worst_and_centroids(vertices, values)
-            f_new = obj(x_new)
-            if f_new.size < n_s:
-                cut = True
-            else:
-                take = np.ones(n_s, dtype=bool)
-                if redraw == "if_better":
-                    take = f_new < values[rows, worst]
-                vertices[take, worst[take]] = x_new[take]
-                values[take, worst[take]] = f_new[take]
-
-        if not cut and flat_tol:
-            # "Update simplexes": rebuild the flat ones, one batch.
-            flat = flat_simplexes(vertices, values, flat_tol)
-            if flat.size:
-                keep = np.argmin(values[flat], axis=1)
-                rebuilt = [
-                    rebuild_simplex(rng, vertices[s], int(b))
-                    for s, b in zip(flat, keep, strict=True)
-                ]
-                f5 = obj(np.concatenate(rebuilt))
-                if f5.size < flat.size * d:
-                    cut = True
-                else:
-                    for j, (s, b) in enumerate(zip(flat, keep, strict=True)):
-                        mask = np.arange(d + 1) != b
-                        vertices[s, mask] = rebuilt[j]
-                        values[s, mask] = f5[j * d : (j + 1) * d]
-
-        record()
-        if bar is not None and hasattr(bar, "set_postfix"):
-            bar.set_postfix(best=obj.best_f, refresh=False)
-        if callback is not None:
-            inter = OptimizeResult(x=obj.best_x.copy(), fun=obj.best_f, nit=nit, nfev=obj.nfev)
-            try:
-                stop = callback(inter)
-            except StopIteration:
-                stop = True
-            if stop:
-                status = STATUS_CALLBACK
-                break
+            return STATUS_MAXFEV
+        state.nit += 1
+        cut = _iteration(state, obj, rng, settings)
+        state.record(obj)
+        if _report_iteration(state, obj, settings.callback):
+            return STATUS_CALLBACK
         if cut:
-            status = STATUS_MAXFEV
-            break
-        if _converged(vertices, values, xatol, fatol):
-            status = STATUS_TOL
-            break
-    else:
-        status = STATUS_MAXITER
+            return STATUS_MAXFEV
+        if _converged(state.vertices, state.values, settings.xatol, settings.fatol):
+            return STATUS_TOL
+    return STATUS_MAXITER
 
-    return finish(status)
+
+def _iteration(
+    state: _Simplexes, obj: _Objective, rng: np.random.Generator, settings: _Settings
+) -> bool:
+    """One iteration of Algorithm 1; True when the budget cut it short."""
+    alpha, gamma, beta = draw_coefficients(
+        rng, state.n_simplexes, settings.alpha_max, settings.gamma_max, settings.beta_max
+    )
+    if _nelder_mead_step(state, obj, alpha, gamma, beta):
+        return True
+    if _redraw_worst(state, obj, rng, settings.redraw):
+        return True
+    return bool(settings.flat_tol) and _rebuild_flat(state, obj, rng, settings.flat_tol)
+
+
+def _report_iteration(
+    state: _Simplexes, obj: _Objective, callback: Callable[[OptimizeResult], Any] | None
+) -> bool:
+    """Show the best value on the progress bar and call ``callback``; True to stop."""
+    bar = obj.progress
+    if bar is not None and hasattr(bar, "set_postfix"):
+        bar.set_postfix(best=obj.best_f, refresh=False)
+    if callback is None:
+        return False
+    inter = OptimizeResult(x=obj.best_x.copy(), fun=obj.best_f, nit=state.nit, nfev=obj.nfev)
+    try:
+        stop = callback(inter)
+    except StopIteration:
+        stop = True
+    return bool(stop)
+
+
+@dataclass(frozen=True)
+class _Reflection:
+    """Eq 30 for every simplex: the reflected points and what the later operators need."""
+
+    worst: NDArray
+    """``(S,)`` index of the worst vertex ``x_h`` of every simplex."""
+    centroids: FloatArray
+    """``(S, d)`` centroid ``x0`` of the other vertices."""
+    x_worst: FloatArray
+    """``(S, d)`` the worst vertices."""
+    f_worst: FloatArray
+    """``(S,)`` values of the worst vertices."""
+    f_best: FloatArray
+    """``(S,)`` values of the best vertices."""
+    f_second: FloatArray
+    """``(S,)`` the largest value among the vertices other than ``x_h``."""
+    x_raw: FloatArray
+    """``(S, d)`` reflected points before folding, the base of the expansion."""
+    x: FloatArray
+    """``(S, d)`` reflected points folded into the box."""
+    f: FloatArray
+    """``(S,)`` values of ``x``."""
+
+
+def _nelder_mead_step(
+    state: _Simplexes, obj: _Objective, alpha: FloatArray, gamma: FloatArray, beta: FloatArray
+) -> bool:
+    """Eq 30-32 and the shrink on every simplex; True when the budget cut it short."""
+    ref = _reflect(state, obj, alpha)
+    if ref is None:
+        return True
+    expand = ref.f < ref.f_best
+    contract = ~expand & (ref.f >= ref.f_second)
+    accept = ~expand & ~contract
+    state.vertices[accept, ref.worst[accept]] = ref.x[accept]
+    state.values[accept, ref.worst[accept]] = ref.f[accept]
+    shrink = _expand_or_contract(state, obj, ref, expand, contract, gamma, beta)
+    if shrink is None:
+        return True
+    return _shrink(state, obj, np.flatnonzero(shrink))
+
+
+def _reflect(state: _Simplexes, obj: _Objective, alpha: FloatArray) -> _Reflection | None:
+    """Reflect the worst vertex of every simplex, one batch; None when the budget cut it."""
+    vertices, values, rows = state.vertices, state.values, state.rows
+    worst, cen = worst_and_centroids(vertices, values)
+    f_worst = values[rows, worst]
+    f_best = values.min(axis=1)
+    others = values.copy()
+    others[rows, worst] = -math.inf
+    f_second = others.max(axis=1)
+    x_worst = vertices[rows, worst].copy()
+    x_raw = (1.0 + alpha[:, None]) * cen - alpha[:, None] * x_worst
+    x = fold_unit(x_raw)
+    f = obj(x)
+    if f.size < state.n_simplexes:
+        return None
+    return _Reflection(
+        worst=worst,
+        centroids=cen,
+        x_worst=x_worst,
+        f_worst=f_worst,
+        f_best=f_best,
+        f_second=f_second,
+        x_raw=x_raw,
+        x=x,
+        f=f,
+    )
+
+
+def _expand_or_contract(
+    state: _Simplexes,
+    obj: _Objective,
+    ref: _Reflection,
+    expand: NDArray,
+    contract: NDArray,
+    gamma: FloatArray,
+    beta: FloatArray,
+) -> NDArray | None:
+    """Eq 31 and Eq 32 where called for, one batch in simplex order.
+
+    Returns the ``(S,)`` mask of the simplexes whose contraction failed and must shrink,
+    or None when the budget cut the batch.
+    """
+    # Contraction heads for the worse of the reflected and the worst vertex.
+    to_ref = ref.f >= ref.f_worst
+    target = np.where(to_ref[:, None], ref.x, ref.x_worst)
+    f_target = np.where(to_ref, ref.f, ref.f_worst)
+    x_exp = fold_unit(gamma[:, None] * ref.x_raw + (1.0 - gamma[:, None]) * ref.centroids)
+    x_con = beta[:, None] * target + (1.0 - beta[:, None]) * ref.centroids
+    idx = np.flatnonzero(expand | contract)
+    cand = np.where(expand[:, None], x_exp, x_con)[idx]
+    f = obj(cand)
+    if f.size < idx.size:
+        return None
+    vertices, values = state.vertices, state.values
+    shrink = np.zeros(state.n_simplexes, dtype=bool)
+    for j, s in enumerate(idx):
+        h = ref.worst[s]
+        if expand[s]:
+            if f[j] < ref.f[s]:
+                vertices[s, h], values[s, h] = cand[j], f[j]
+            else:
+                vertices[s, h], values[s, h] = ref.x[s], ref.f[s]
+        elif f[j] <= f_target[s]:
+            vertices[s, h], values[s, h] = cand[j], f[j]
+        else:
+            shrink[s] = True
+    return shrink
+
+
+def _shrink(state: _Simplexes, obj: _Objective, simplexes: NDArray) -> bool:
+    """Shrink the given simplexes towards their best vertex, one batch; True if cut."""
+    if not simplexes.size:
+        return False
+    d = state.dim
+    keep = np.argmin(state.values[simplexes], axis=1)
+    moved = []
+    for s, b in zip(simplexes, keep, strict=True):
+        mask = np.arange(d + 1) != b
+        best = state.vertices[s, b]
+        moved.append(best + SHRINK * (state.vertices[s, mask] - best))
+    f = obj(np.concatenate(moved))
+    if f.size < simplexes.size * d:
+        return True
+    state.replace_all_but(simplexes, keep, moved, f)
+    return False
+
+
+def _redraw_worst(
+    state: _Simplexes, obj: _Objective, rng: np.random.Generator, redraw: str
+) -> bool:
+    """Eq 33-35: re-draw the worst vertex of every simplex, one batch; True if cut."""
+    vertices, values, rows = state.vertices, state.values, state.rows
+    x_new = fold_unit(draw_redraws(rng, vertices, values))
+    worst, _ = worst_and_centroids(vertices, values)
+    f_new = obj(x_new)
+    if f_new.size < state.n_simplexes:
+        return True
+    take = np.ones(state.n_simplexes, dtype=bool)
+    if redraw == "if_better":
+        take = f_new < values[rows, worst]
+    vertices[take, worst[take]] = x_new[take]
+    values[take, worst[take]] = f_new[take]
+    return False
+
+
+def _rebuild_flat(
+    state: _Simplexes, obj: _Objective, rng: np.random.Generator, flat_tol: float
+) -> bool:
+    """Algorithm 1's "update simplexes": rebuild the flat ones; True if cut."""
+    flat = flat_simplexes(state.vertices, state.values, flat_tol)
+    if not flat.size:
+        return False
+    keep = np.argmin(state.values[flat], axis=1)
+    rebuilt = [
+        rebuild_simplex(rng, state.vertices[s], int(b)) for s, b in zip(flat, keep, strict=True)
+    ]
+    f = obj(np.concatenate(rebuilt))
+    if f.size < flat.size * state.dim:
+        return True
+    state.replace_all_but(flat, keep, rebuilt, f)
+    return False
 
 
 def _converged(
