@@ -77,128 +77,159 @@ def _slab(o, d, h, axis, t_near, t_far, near_face, far_face):
     return t_near <= t_far and t_far > 1e-4, t_near, t_far, near_face, far_face
 
 
+@numba.njit(cache=True, inline="always")
+def _ray_direction(rot, fu, fv, cu, cv, u, v):
+    """World-frame direction of the ray of pixel ``(u, v)``, of unit length along the axis."""
+    dc0 = (u - cu) / fu
+    dc1 = (v - cv) / fv
+    return (
+        rot[0, 0] * dc0 + rot[0, 1] * dc1 + rot[0, 2],
+        rot[1, 0] * dc0 + rot[1, 1] * dc1 + rot[1, 2],
+        rot[2, 0] * dc0 + rot[2, 1] * dc1 + rot[2, 2],
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _box_hit(origin, d, geom, b):
+    """Distance along the ray and face of box ``b`` where the ray meets it (inf, -1: none).
+
+    The slab test runs in the box's yawed frame; a box seen from inside (the room) is hit
+    on its far face.
+    """
+    cy = geom[b, 6]
+    sy = geom[b, 7]
+    ox = origin[0] - geom[b, 0]
+    oy = origin[1] - geom[b, 1]
+    t_near = -np.inf
+    t_far = np.inf
+    near_face = -1
+    far_face = -1
+    ok, t_near, t_far, near_face, far_face = _slab(
+        cy * ox + sy * oy, cy * d[0] + sy * d[1], geom[b, 3], 0, t_near, t_far, near_face, far_face
+    )
+    if not ok:
+        return np.inf, -1
+    ok, t_near, t_far, near_face, far_face = _slab(
+        -sy * ox + cy * oy,
+        -sy * d[0] + cy * d[1],
+        geom[b, 4],
+        1,
+        t_near,
+        t_far,
+        near_face,
+        far_face,
+    )
+    if not ok:
+        return np.inf, -1
+    ok, t_near, t_far, near_face, far_face = _slab(
+        origin[2] - geom[b, 2], d[2], geom[b, 5], 2, t_near, t_far, near_face, far_face
+    )
+    if not ok:
+        return np.inf, -1
+    if geom[b, 9] > 0.5:
+        return t_far, far_face
+    return t_near, near_face
+
+
+@numba.njit(cache=True, inline="always")
+def _nearest_hit(origin, d, geom):
+    """Distance, box and face of the nearest surface along the ray (inf, -1, -1: none)."""
+    best_t = np.inf
+    best_box = -1
+    best_face = -1
+    for b in range(geom.shape[0]):
+        t, face = _box_hit(origin, d, geom, b)
+        if 1e-4 < t < best_t:
+            best_t = t
+            best_box = b
+            best_face = face
+    return best_t, best_box, best_face
+
+
+@numba.njit(cache=True, inline="always")
+def _box_point(origin, d, t, geom, b):
+    """The point at distance ``t`` along the ray in the frame of box ``b``, metres."""
+    cy = geom[b, 6]
+    sy = geom[b, 7]
+    px = origin[0] + t * d[0] - geom[b, 0]
+    py = origin[1] + t * d[1] - geom[b, 1]
+    lx = cy * px + sy * py
+    ly = -sy * px + cy * py
+    lz = origin[2] + t * d[2] - geom[b, 2]
+    return lx, ly, lz
+
+
+@numba.njit(cache=True, inline="always")
+def _texture_coords(geom, b, face, lx, ly, lz):
+    """Texture coordinates ``(s, t)`` of a point on a face and whether the texture tiles.
+
+    ``(lx, ly, lz)`` is the point in the box frame. Tiled textures repeat every ``tile_m``
+    metres; the others stretch once over the face, ``(s, t)`` in [0, 1].
+    """
+    hx, hy, hz = geom[b, 3], geom[b, 4], geom[b, 5]
+    tile = geom[b, 8]
+    tiled = tile > 0.0
+    axis = face // 2
+    positive = face % 2 == 1
+    # Texture axes: horizontal as a viewer outside the face sees it, vertical down.
+    if axis == 0:
+        s_m = (hy - ly) if positive else (ly + hy)
+        t_m = lz + hz
+        span_s, span_t = 2 * hy, 2 * hz
+    elif axis == 1:
+        s_m = (lx + hx) if positive else (hx - lx)
+        t_m = lz + hz
+        span_s, span_t = 2 * hx, 2 * hz
+    else:
+        s_m = lx + hx
+        t_m = ly + hy
+        span_s, span_t = 2 * hx, 2 * hy
+    if tiled:
+        return s_m / tile, t_m / tile, tiled
+    return s_m / span_s, t_m / span_t, tiled
+
+
+@numba.njit(cache=True, inline="always")
+def _face_shade(geom, b, face, light):
+    """Brightness factor of a face of box ``b``: ambient plus Lambert, times the gain."""
+    cy = geom[b, 6]
+    sy = geom[b, 7]
+    axis = face // 2
+    # World-frame normal facing the viewer.
+    sign = 1.0 if face % 2 == 1 else -1.0
+    if geom[b, 9] > 0.5:
+        sign = -sign
+    if axis == 0:
+        n = (sign * cy, sign * sy, 0.0)
+    elif axis == 1:
+        n = (-sign * sy, sign * cy, 0.0)
+    else:
+        n = (0.0, 0.0, sign)
+    lambert = -(n[0] * light[0] + n[1] * light[1] + n[2] * light[2])
+    return light[4] * (light[3] + (1.0 - light[3]) * max(lambert, 0.0))
+
+
 @numba.njit(cache=True)
 def _render_one(origin, rot, fu, fv, cu, cv, geom, tex, tint, atlas, light, rgb, depth, ids):
     height, width = depth.shape
-    n_boxes = geom.shape[0]
     for v in range(height):
         for u in range(width):
-            dc0 = (u - cu) / fu
-            dc1 = (v - cv) / fv
-            d = (
-                rot[0, 0] * dc0 + rot[0, 1] * dc1 + rot[0, 2],
-                rot[1, 0] * dc0 + rot[1, 1] * dc1 + rot[1, 2],
-                rot[2, 0] * dc0 + rot[2, 1] * dc1 + rot[2, 2],
-            )
-            best_t = np.inf
-            best_box = -1
-            best_face = -1
-            for b in range(n_boxes):
-                cy = geom[b, 6]
-                sy = geom[b, 7]
-                ox = origin[0] - geom[b, 0]
-                oy = origin[1] - geom[b, 1]
-                t_near = -np.inf
-                t_far = np.inf
-                near_face = -1
-                far_face = -1
-                ok, t_near, t_far, near_face, far_face = _slab(
-                    cy * ox + sy * oy,
-                    cy * d[0] + sy * d[1],
-                    geom[b, 3],
-                    0,
-                    t_near,
-                    t_far,
-                    near_face,
-                    far_face,
-                )
-                if not ok:
-                    continue
-                ok, t_near, t_far, near_face, far_face = _slab(
-                    -sy * ox + cy * oy,
-                    -sy * d[0] + cy * d[1],
-                    geom[b, 4],
-                    1,
-                    t_near,
-                    t_far,
-                    near_face,
-                    far_face,
-                )
-                if not ok:
-                    continue
-                ok, t_near, t_far, near_face, far_face = _slab(
-                    origin[2] - geom[b, 2],
-                    d[2],
-                    geom[b, 5],
-                    2,
-                    t_near,
-                    t_far,
-                    near_face,
-                    far_face,
-                )
-                if not ok:
-                    continue
-                if geom[b, 9] > 0.5:
-                    t, face = t_far, far_face
-                else:
-                    t, face = t_near, near_face
-                if 1e-4 < t < best_t:
-                    best_t = t
-                    best_box = b
-                    best_face = face
-            if best_box < 0:
+            d = _ray_direction(rot, fu, fv, cu, cv, u, v)
+            t, b, face = _nearest_hit(origin, d, geom)
+            if b < 0:
                 rgb[v, u, :] = 0.0
                 depth[v, u] = np.inf
                 ids[v, u] = -1
                 continue
-            b = best_box
-            cy = geom[b, 6]
-            sy = geom[b, 7]
-            px = origin[0] + best_t * d[0] - geom[b, 0]
-            py = origin[1] + best_t * d[1] - geom[b, 1]
-            lx = cy * px + sy * py
-            ly = -sy * px + cy * py
-            lz = origin[2] + best_t * d[2] - geom[b, 2]
-            hx, hy, hz = geom[b, 3], geom[b, 4], geom[b, 5]
-            tile = geom[b, 8]
-            tiled = tile > 0.0
-            axis = best_face // 2
-            positive = best_face % 2 == 1
-            # Texture axes: horizontal as a viewer outside the face sees it, vertical down.
-            if axis == 0:
-                s_m = (hy - ly) if positive else (ly + hy)
-                t_m = lz + hz
-                span_s, span_t = 2 * hy, 2 * hz
-            elif axis == 1:
-                s_m = (lx + hx) if positive else (hx - lx)
-                t_m = lz + hz
-                span_s, span_t = 2 * hx, 2 * hz
-            else:
-                s_m = lx + hx
-                t_m = ly + hy
-                span_s, span_t = 2 * hx, 2 * hy
-            if tiled:
-                s, t = s_m / tile, t_m / tile
-            else:
-                s, t = s_m / span_s, t_m / span_t
-            colour = _sample(atlas, tex[b, best_face], s, t, tiled)
-            # World-frame normal facing the viewer.
-            sign = 1.0 if positive else -1.0
-            if geom[b, 9] > 0.5:
-                sign = -sign
-            if axis == 0:
-                n = (sign * cy, sign * sy, 0.0)
-            elif axis == 1:
-                n = (-sign * sy, sign * cy, 0.0)
-            else:
-                n = (0.0, 0.0, sign)
-            lambert = -(n[0] * light[0] + n[1] * light[1] + n[2] * light[2])
-            shade = light[4] * (light[3] + (1.0 - light[3]) * max(lambert, 0.0))
+            lx, ly, lz = _box_point(origin, d, t, geom, b)
+            s, t_tex, tiled = _texture_coords(geom, b, face, lx, ly, lz)
+            colour = _sample(atlas, tex[b, face], s, t_tex, tiled)
+            shade = _face_shade(geom, b, face, light)
             rgb[v, u, 0] = colour[0] * tint[b, 0] * shade
             rgb[v, u, 1] = colour[1] * tint[b, 1] * shade
             rgb[v, u, 2] = colour[2] * tint[b, 2] * shade
-            depth[v, u] = best_t
-            ids[v, u] = 6 * b + best_face
+            depth[v, u] = t
+            ids[v, u] = 6 * b + face
 
 
 @numba.njit(cache=True)
