@@ -7,6 +7,7 @@ measurements) and the timed status texts. Times are simulated seconds since boot
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,47 @@ def _columns(vision: dict, *names: str) -> np.ndarray:
     return vision["rows"][:, [cols.index(n) for n in names]]
 
 
+@dataclass(frozen=True)
+class _Approach:
+    """The approach as the plots show it: vision log columns and the approach's events."""
+
+    target: np.ndarray
+    """``(3,)`` target face centre, local NED metres."""
+    t: np.ndarray
+    """``(n,)`` times of the vision log rows, s since boot."""
+    truth: np.ndarray
+    """``(n, 3)`` true vehicle position, local NED metres."""
+    fix: np.ndarray
+    """``(n, 3)`` target position measured by vision, local NED metres."""
+    est: np.ndarray
+    """``(n, 3)`` estimated vehicle position, local NED metres."""
+    visible: np.ndarray
+    """``(n,)`` whether the frame of each row showed the target."""
+    start: float
+    """Time of the approach command (of the first vision row if no text says), s since boot."""
+    held: float | None
+    """Time the vehicle started holding at the safe distance, s since boot, if it did."""
+
+    @property
+    def horizontal(self) -> np.ndarray:
+        """``(n,)`` true horizontal distance from the vehicle to the target, metres."""
+        return np.hypot(*(self.target[:2] - self.truth[:, :2]).T)
+
+
+def _approach(vision: dict, texts: list[tuple[float, str]]) -> _Approach:
+    t = _columns(vision, "time_s")[:, 0]
+    return _Approach(
+        target=vision["target_ned"],
+        t=t,
+        truth=_columns(vision, "true_n", "true_e", "true_d"),
+        fix=_columns(vision, "fix_n", "fix_e", "fix_d"),
+        est=_columns(vision, "est_n", "est_e", "est_d"),
+        visible=_columns(vision, "visible")[:, 0] > 0.5,
+        start=next((s for s, x in texts if x.startswith("Approach: started")), t[0]),
+        held=next((s for s, x in texts if x.startswith("Approach: holding")), None),
+    )
+
+
 def plot_approach(
     record: FlightRecord,
     vision: dict,
@@ -30,73 +72,109 @@ def plot_approach(
     """trajectory.png, distance.png, attitude.png and frames.png; returns the files."""
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
-    target = vision["target_ned"]
-    t = _columns(vision, "time_s")[:, 0]
-    truth = _columns(vision, "true_n", "true_e", "true_d")
-    fix = _columns(vision, "fix_n", "fix_e", "fix_d")
-    visible = _columns(vision, "visible")[:, 0] > 0.5
-    start = next((s for s, x in texts if x.startswith("Approach: started")), t[0])
-    held = next((s for s, x in texts if x.startswith("Approach: holding")), None)
-    written = []
+    approach = _approach(vision, texts)
+    return [
+        _plot_trajectory(plt, record, approach, safe_distance, out_dir / "trajectory.png"),
+        _plot_distance(plt, approach, safe_distance, out_dir / "distance.png"),
+        _plot_attitude(plt, record, approach, out_dir / "attitude.png"),
+        _plot_frames(plt, vision, approach.start, out_dir / "frames.png"),
+    ]
 
-    # Trajectory: top view and side view (height over distance from the target).
+
+def _plot_trajectory(
+    plt, record: FlightRecord, approach: _Approach, safe_distance: float, path: Path
+) -> Path:
+    """Top view and side view (height over distance from the target)."""
     fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.8))
+    _top_view(top, record, approach, safe_distance)
+    _side_view(side, approach, safe_distance)
+    return save_figure(plt, fig, path, dpi=110)
+
+
+def _top_view(ax, record: FlightRecord, approach: _Approach, safe_distance: float) -> None:
+    """North over east: the whole flight, the approach, the vision fixes and the target."""
+    target, truth, fix, visible = approach.target, approach.truth, approach.fix, approach.visible
     p = record.position_ned
-    top.plot(p[:, 1], p[:, 0], color="0.7", lw=1, label="whole flight (estimate)")
-    top.plot(truth[:, 1], truth[:, 0], lw=1.6, label="approach (true)")
-    top.plot(fix[visible, 1], fix[visible, 0], ".", ms=2, color="tab:green", label="vision fixes")
-    top.plot(target[1], target[0], "r*", ms=12, label="target face")
+    ax.plot(p[:, 1], p[:, 0], color="0.7", lw=1, label="whole flight (estimate)")
+    ax.plot(truth[:, 1], truth[:, 0], lw=1.6, label="approach (true)")
+    ax.plot(fix[visible, 1], fix[visible, 0], ".", ms=2, color="tab:green", label="vision fixes")
+    ax.plot(target[1], target[0], "r*", ms=12, label="target face")
     ring = np.linspace(0, 2 * np.pi, 100)
-    top.plot(
+    ax.plot(
         target[1] + safe_distance * np.sin(ring),
         target[0] + safe_distance * np.cos(ring),
         "r--",
         lw=0.8,
         label=f"{safe_distance:g} m",
     )
-    top.set_xlabel("east [m]")
-    top.set_ylabel("north [m]")
-    top.set_aspect("equal")
-    top.legend(fontsize=8)
-    top.set_title("Top view")
-    horizontal = np.hypot(*(target[:2] - truth[:, :2]).T)
-    side.plot(horizontal, -truth[:, 2], lw=1.6, label="vehicle (true)")
-    side.plot(0, -target[2], "r*", ms=12, label="target face")
-    side.axvline(safe_distance, color="r", ls="--", lw=0.8)
-    side.axhline(-target[2], color="r", ls=":", lw=0.8)
-    side.set_xlabel("horizontal distance to the target [m]")
-    side.set_ylabel("height above the floor [m]")
-    side.invert_xaxis()
-    side.legend(fontsize=8)
-    side.set_title("Side view")
-    written.append(save_figure(plt, fig, out_dir / "trajectory.png", dpi=110))
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    ax.set_title("Top view")
 
-    # Distance and height error over time.
+
+def _side_view(ax, approach: _Approach, safe_distance: float) -> None:
+    """Height above the floor over the horizontal distance to the target."""
+    target = approach.target
+    ax.plot(approach.horizontal, -approach.truth[:, 2], lw=1.6, label="vehicle (true)")
+    ax.plot(0, -target[2], "r*", ms=12, label="target face")
+    ax.axvline(safe_distance, color="r", ls="--", lw=0.8)
+    ax.axhline(-target[2], color="r", ls=":", lw=0.8)
+    ax.set_xlabel("horizontal distance to the target [m]")
+    ax.set_ylabel("height above the floor [m]")
+    ax.invert_xaxis()
+    ax.legend(fontsize=8)
+    ax.set_title("Side view")
+
+
+def _plot_distance(plt, approach: _Approach, safe_distance: float, path: Path) -> Path:
+    """Horizontal distance and height error over the time since the approach command."""
     fig, (ax, az) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    ts = t - start
-    ax.plot(ts, horizontal, label="horizontal distance (true)")
-    est = _columns(vision, "est_n", "est_e", "est_d")
-    measured = np.hypot(*(fix[:, :2] - est[:, :2]).T)
+    ts = approach.t - approach.start
+    _distance_panel(ax, ts, approach, safe_distance)
+    _height_error_panel(az, ts, approach)
+    for panel in (ax, az):
+        _mark_events(panel, ts, approach)
+    ax.set_title("Distance to the target (red: frames without the target; dotted: holding)")
+    return save_figure(plt, fig, path, dpi=110)
+
+
+def _distance_panel(ax, ts: np.ndarray, approach: _Approach, safe_distance: float) -> None:
+    """True and vision-measured horizontal distance, metres, over ``ts`` seconds."""
+    visible = approach.visible
+    ax.plot(ts, approach.horizontal, label="horizontal distance (true)")
+    measured = np.hypot(*(approach.fix[:, :2] - approach.est[:, :2]).T)
     ax.plot(ts[visible], measured[visible], ".", ms=2, label="horizontal distance by vision")
     ax.axhspan(safe_distance - 0.2, safe_distance + 0.2, color="g", alpha=0.15, label="2 m +- 0.2")
     ax.set_ylabel("m")
-    az.plot(ts, target[2] - truth[:, 2], label="vehicle height - target height (true)")
+
+
+def _height_error_panel(az, ts: np.ndarray, approach: _Approach) -> None:
+    """Vehicle height minus target height, metres, over ``ts`` seconds."""
+    az.plot(
+        ts, approach.target[2] - approach.truth[:, 2], label="vehicle height - target height (true)"
+    )
     az.axhspan(-0.2, 0.2, color="g", alpha=0.15)
     az.set_ylabel("m")
     az.set_xlabel("s since the approach command")
-    for a in (ax, az):
-        for k in np.flatnonzero(~visible):
-            a.axvspan(ts[k] - 0.05, ts[k] + 0.05, color="r", alpha=0.15, lw=0)
-        if held is not None:
-            a.axvline(held - start, color="k", ls=":", lw=0.8)
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
-    ax.set_title("Distance to the target (red: frames without the target; dotted: holding)")
-    written.append(save_figure(plt, fig, out_dir / "distance.png", dpi=110))
 
-    # Angles and rates during the approach.
+
+def _mark_events(ax, ts: np.ndarray, approach: _Approach) -> None:
+    """Shade the frames without the target, mark the start of the hold; legend and grid."""
+    for k in np.flatnonzero(~approach.visible):
+        ax.axvspan(ts[k] - 0.05, ts[k] + 0.05, color="r", alpha=0.15, lw=0)
+    if approach.held is not None:
+        ax.axvline(approach.held - approach.start, color="k", ls=":", lw=0.8)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _plot_attitude(plt, record: FlightRecord, approach: _Approach, path: Path) -> Path:
+    """Angles and rates (estimate) from a second before the approach to its last vision row."""
     ta = record.attitude_time_s
-    window = (ta >= start - 1.0) & (ta <= t[-1])
+    start = approach.start
+    window = (ta >= start - 1.0) & (ta <= approach.t[-1])
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for i, name in enumerate(("roll", "pitch", "yaw")):
         axes[0].plot(ta[window] - start, np.degrees(record.euler[window, i]), label=name)
@@ -104,14 +182,11 @@ def plot_approach(
     axes[0].set_ylabel("deg")
     axes[1].set_ylabel("deg/s")
     axes[1].set_xlabel("s since the approach command")
-    for a in axes:
-        a.legend(fontsize=8)
-        a.grid(alpha=0.3)
+    for ax in axes:
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
     axes[0].set_title("Attitude (estimate, from ATTITUDE)")
-    written.append(save_figure(plt, fig, out_dir / "attitude.png", dpi=110))
-
-    written.append(_plot_frames(plt, vision, start, out_dir / "frames.png"))
-    return written
+    return save_figure(plt, fig, path, dpi=110)
 
 
 def _plot_frames(plt, vision: dict, start: float, path: Path, count: int = 6) -> Path:
