@@ -8,7 +8,8 @@ Frames: body FRD, local NED; units SI except where a field name says otherwise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from enum import IntEnum
 
 import numpy as np
 
@@ -78,3 +79,78 @@ class MotorCommand:
     """
 
     thrust_fraction: np.ndarray
+
+
+class FailureType(IntEnum):
+    """What an injected failure does, numbered as MAVLink's FAILURE_TYPE."""
+
+    OK = 0
+    OFF = 1
+    STUCK = 2
+    GARBAGE = 3
+    WRONG = 4
+
+
+@dataclass(frozen=True)
+class FailureInjection:
+    """``failure_injection``: what the world must break (or, with ``OK``, restore).
+
+    Either a ``sensor`` ("gyro", "accel", "mag", "baro" or "gps") or ``rotors`` (0-based,
+    Eq 7 order: 0 rear, 1 left, 2 front, 3 right). ``vehicles`` picks rows of a batch
+    (None: every vehicle).
+    """
+
+    kind: FailureType
+    sensor: str | None = None
+    rotors: tuple[int, ...] | None = None
+    vehicles: tuple[int, ...] | None = None
+
+
+@dataclass
+class TrajectorySetpoint:
+    """``trajectory_setpoint`` of one vehicle: where to be and how it moves there.
+
+    ``position_ned`` (m, local NED about the origin) and ``yaw`` (rad); for a setpoint
+    that moves, its horizontal velocity ``velocity_ne`` (m/s, north/east), its horizontal
+    acceleration where it turns ``accel_ne`` (m/s^2, north/east; None: none) and its
+    vertical velocity and acceleration (m/s, m/s^2, down), all feed-forwards for the
+    position cascade. ``horizontal`` False: hold the attitude level instead of the
+    horizontal position (no position estimate, as PX4's descend).
+    """
+
+    position_ned: np.ndarray
+    yaw: float
+    velocity_ne: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    accel_ne: np.ndarray | None = None
+    velocity_down: float = 0.0
+    accel_down: float = 0.0
+    horizontal: bool = True
+
+
+@dataclass(frozen=True)
+class TrajectorySetpoints:
+    """``TrajectorySetpoint`` of N vehicles, each field with a leading vehicle axis:
+    ``position_ned`` (N, 3), ``yaw`` (N,), ``velocity_ne`` (N, 2), ``accel_ne`` (N, 2) or
+    None, ``velocity_down`` and ``accel_down`` (N,), ``horizontal`` bool (N,)."""
+
+    position_ned: np.ndarray
+    yaw: np.ndarray
+    velocity_ne: np.ndarray
+    accel_ne: np.ndarray | None
+    velocity_down: np.ndarray
+    accel_down: np.ndarray
+    horizontal: np.ndarray
+
+    @classmethod
+    def of(cls, sp: TrajectorySetpoint, n: int = 1) -> TrajectorySetpoints:
+        """``sp`` for each of ``n`` vehicles."""
+        accel = None if sp.accel_ne is None else np.tile(sp.accel_ne, (n, 1))
+        return cls(
+            position_ned=np.tile(sp.position_ned, (n, 1)),
+            yaw=np.full(n, float(sp.yaw)),
+            velocity_ne=np.tile(sp.velocity_ne, (n, 1)),
+            accel_ne=accel,
+            velocity_down=np.full(n, float(sp.velocity_down)),
+            accel_down=np.full(n, float(sp.accel_down)),
+            horizontal=np.full(n, bool(sp.horizontal)),
+        )

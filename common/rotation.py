@@ -125,3 +125,15 @@ def rotation_from_quat_into(q, r):  # pragma: no cover - compiled
     r[6] = -2 * (w * y) + 2 * (x * z)
     r[7] = 2 * (w * x) + 2 * (y * z)
     r[8] = w * w - x * x - y * y + z * z
+
+
+@numba.njit(cache=True)
+def quat_from_euler_into(roll, pitch, yaw, out):  # pragma: no cover - compiled
+    """``quat_from_euler`` of one set of Z-Y-X angles (rad) into ``out`` (4,)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    out[0] = cr * cp * cy + sr * sp * sy
+    out[1] = sr * cp * cy - cr * sp * sy
+    out[2] = cr * sp * cy + sr * cp * sy
+    out[3] = cr * cp * sy - sr * sp * cy

@@ -344,6 +344,16 @@ def _speeds_from_fractions(u, max_speed, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def rotor_commands_into(fractions, failed, P, out):  # pragma: no cover - compiled
+    """One vehicle's rotor speed commands (rad/s, (4,)) for thrust ``fractions`` (4,) in
+    [0, 1] (``Airframe.motor_command_to_speed``): a ``failed`` rotor gets none."""
+    _speeds_from_fractions(fractions, P[15], out)
+    for i in range(4):
+        if failed[i]:
+            out[i] = 0.0
+
+
+@numba.njit(cache=True)
 def _derivatives(x, wcmd, wind, fext, text, P, out):  # pragma: no cover - compiled
     for b in range(x.shape[0]):
         _derivative(x[b], wcmd[b], wind[b], fext[b], text[b], P, out[b])
@@ -363,6 +373,11 @@ class Airframe:
 
     def __post_init__(self) -> None:
         self._p = self.params.as_array()
+
+    @property
+    def packed_params(self) -> np.ndarray:
+        """``AirframeParams.as_array()``, the parameter vector compiled loops read."""
+        return self._p
 
     def motor_command_to_speed(self, thrust_fraction: np.ndarray) -> np.ndarray:
         """Rotor speed command (rad/s) for thrust fractions ``(N, 4)`` in [0, 1]."""

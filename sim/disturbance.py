@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 
 from sim.airframe import AirframeParams, ExternalLoads
@@ -102,6 +103,39 @@ class Disturbances:
             self._gust_dt, self._gust_decay = dt, a
             self._gust_drive = np.sqrt(1.0 - a * a) * self._gust_std
 
+    @property
+    def calm(self) -> bool:
+        """No disturbance torque, no wind and no gusts: the loads are zero every step."""
+        return not self.params.torque_enabled and not self._wind_mean.any() and not self._gusty
+
+    def packed_params(self, dt: float) -> np.ndarray:
+        """The disturbances of steps of ``dt`` (s) for ``loads_into`` (``DIST_*`` layout)."""
+        self.prepare_gusts(dt)
+        p = self.params
+        axis = _AXIS.get(p.channel, 0) if p.channel is not None else 0
+        out = np.zeros(DIST_SIZE)
+        out[DIST_TORQUE_ON] = p.torque_enabled
+        out[DIST_TORQUE_START] = p.start_time_s if p.torque_enabled else 0.0
+        out[DIST_AXIS] = axis
+        out[DIST_INERTIA] = self._inertia[axis]
+        out[DIST_MEAN] = p.mean
+        out[DIST_SIGMA] = p.sigma
+        out[DIST_GUSTY] = self._gusty
+        out[DIST_DECAY] = self._gust_decay
+        out[DIST_DRIVE : DIST_DRIVE + 3] = self._gust_drive
+        out[DIST_WIND : DIST_WIND + 3] = self._wind_mean
+        out[DIST_ROWS] = self._draw_rows
+        return out
+
+    def draws(self, k0: int, n_steps: int, dt: float) -> int:
+        """Normal draws the loads of physics steps ``k0 .. k0 + n_steps - 1`` take."""
+        p = self.params
+        torque_steps = 0
+        if p.torque_enabled:
+            torque_steps = int(np.count_nonzero(np.arange(k0, k0 + n_steps) * dt >= p.start_time_s))
+        gust_steps = n_steps if self._gusty else 0
+        return self._draw_rows * (torque_steps + 3 * gust_steps)
+
     def loads(self, time_s: float, dt: float) -> ExternalLoads:
         """Loads to hold over the physics step ``[time_s, time_s + dt]`` (s)."""
         p = self.params
@@ -118,3 +152,48 @@ class Disturbances:
             self.gust_ned = self._gust_decay * self.gust_ned + self._gust_drive * noise
         wind = self._wind_mean + self.gust_ned
         return ExternalLoads(wind_ned=wind, force_ned=np.zeros((n, 3)), torque_body=torque)
+
+
+# --- compiled: the loads of one step, for the closed-loop step ------------------------------
+#: ``Disturbances.packed_params`` layout: torque on, its start (s), body axis, the axis'
+#: inertia (kg m^2), mean and sigma (rad/s^2); gusts on, their decay per step and drive
+#: (m/s, NED); the mean wind (m/s, NED); the rows of noise drawn per draw (1: shared).
+DIST_TORQUE_ON, DIST_TORQUE_START, DIST_AXIS, DIST_INERTIA, DIST_MEAN, DIST_SIGMA = range(6)
+DIST_GUSTY, DIST_DECAY, DIST_DRIVE, DIST_WIND, DIST_ROWS, DIST_SIZE = 6, 7, 8, 11, 14, 15
+
+
+@numba.njit(cache=True)
+def step_draws(t, dist_p, cursor):  # pragma: no cover - compiled
+    """Where the torque and the gust draws of the step starting at ``t`` (s) begin in the
+    noise, and the cursor after them (``Disturbances.loads``'s order: torque, then gusts)."""
+    rows = int(dist_p[DIST_ROWS])
+    c_torque = cursor
+    if dist_p[DIST_TORQUE_ON] != 0.0 and t >= dist_p[DIST_TORQUE_START]:
+        cursor += rows
+    else:
+        c_torque = -1
+    c_gust = cursor
+    if dist_p[DIST_GUSTY] != 0.0:
+        cursor += 3 * rows
+    return c_torque, c_gust, cursor
+
+
+@numba.njit(cache=True)
+def loads_into(b, dist_p, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
+    """Vehicle ``b``'s wind (m/s, NED) and disturbance torque (N m, FRD) of one step into
+    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; ``c_torque``/``c_gust``
+    from ``step_draws`` (-1: no torque this step)."""
+    rows = int(dist_p[DIST_ROWS])
+    row = b if rows > 1 else 0
+    axis = int(dist_p[DIST_AXIS])
+    for j in range(3):
+        torque[j] = 0.0
+    if c_torque >= 0:
+        sigma_z = dist_p[DIST_SIGMA] * noise[c_torque + row]
+        torque[axis] = dist_p[DIST_INERTIA] * (dist_p[DIST_MEAN] + sigma_z)
+    gusty = dist_p[DIST_GUSTY] != 0.0
+    for j in range(3):
+        if gusty:
+            drive = dist_p[DIST_DRIVE + j] * noise[c_gust + 3 * row + j]
+            gust[b, j] = dist_p[DIST_DECAY] * gust[b, j] + drive
+        wind[j] = dist_p[DIST_WIND + j] + gust[b, j]

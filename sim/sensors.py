@@ -27,7 +27,7 @@ from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint
 from common.records import BaroSample, GpsFix, SensorSample
 from common.rotation import rotation_from_quat_into
 from sim.airframe import AirframeState
-from sim.sensor_failures import SensorFailures
+from sim.sensor_failures import GARBAGE_DRAWS, SENSOR_READING, SensorFailures, apply_faults_into
 
 
 @dataclass(frozen=True)
@@ -153,9 +153,10 @@ class SensorSuite:
         self.accel_bias = self._normal(p.accel_bias_std, (n, 3))
         self._earth_field = p.earth_field_ned
         self._gravity_ned = np.array([0.0, 0.0, p.gravity])
-        # IMU, magnetometer, barometer and GPS schedules, one row each.
+        #: IMU, magnetometer, barometer and GPS schedules, one row each (``schedule_due``);
+        #: compiled loops advance them in place.
         rates = (p.imu_rate_hz, p.mag_rate_hz, p.baro_rate_hz, p.gps_rate_hz)
-        self._schedules = np.stack([_schedule(rate) for rate in rates])
+        self.schedules = np.stack([_schedule(rate) for rate in rates])
         self._params = self.packed_params()
         self._draws = self.draws_per_sample()
         self._draw_flags = self.draw_flags()
@@ -171,7 +172,7 @@ class SensorSuite:
         vehicle resting on the ground). Call once per physics step with increasing time.
         """
         due = np.empty(4, dtype=bool)
-        if not _due(self._schedules, float(round(time_s * 1e6)), due):
+        if not _due(self.schedules, float(round(time_s * 1e6)), due):
             return SensorSample(time_s=time_s)
         n = self.n
         x = state.x
@@ -227,16 +228,9 @@ class SensorSuite:
 
     # --- compiled loops --------------------------------------------------------------------
     # A compiled loop (``autopilot.closed_loop``) samples the suite itself. It takes the
-    # schedules, biases and parameters below, counts the draws its run will make, draws
+    # schedules, biases and parameters below, counts the draws its run will make and draws
     # exactly those from ``rng`` in one call (the same stream as drawing them one sample at
-    # a time) and gives the schedules back when it is done.
-
-    def packed_schedules(self) -> np.ndarray:
-        """IMU, magnetometer, barometer and GPS schedules ``(4, 4)`` for ``schedule_due``."""
-        return self._schedules.copy()
-
-    def load_packed_schedules(self, packed: np.ndarray) -> None:
-        self._schedules[:] = packed
+    # a time).
 
     def packed_biases(self) -> np.ndarray:
         """Gyro and accelerometer turn-on biases ``(N, 6)``."""
@@ -463,3 +457,72 @@ def _sample_rows(x, accel_ned, biases, params, noise, due, flags, gyro, accel, m
     sample_rows_into(
         x, accel_ned, biases, params, noise, 0, due, flags, gyro, accel, mag, baro, geo, vel
     )  # pragma: no cover - compiled
+
+
+# --- one vehicle's sensing step, for the closed-loop step -----------------------------------
+#: Rows of one vehicle's latest readings ``(6, 3)``: gyro (rad/s, FRD), specific force
+#: (m/s^2, FRD), magnetic field (gauss, FRD), barometer [pressure (Pa), pressure altitude
+#: (m AMSL), unused], GPS [lat, lon (deg), alt (m AMSL)], GPS velocity (m/s, NED).
+READING_GYRO, READING_ACCEL, READING_MAG, READING_BARO, READING_GEO, READING_GPS_VEL = range(6)
+READING_ROWS = 6
+#: The first of each reading's rows (IMU, magnetometer, barometer, GPS), and the end.
+_FIRST_ROW = np.array([READING_GYRO, READING_MAG, READING_BARO, READING_GEO, READING_ROWS])
+
+
+@numba.njit(cache=True)
+def fault_noise_bases(due, garbage, n, cursor, bases):  # pragma: no cover - compiled
+    """Where each sensor's garbage draws for this sample start (``bases`` (5,)), for the
+    sensors of ``sim.sensor_failures.SENSORS`` with a GARBAGE fault in any of ``n``
+    vehicles (``garbage`` (5,)) whose reading is ``due``; returns the cursor after them."""
+    for sensor in range(5):
+        bases[sensor] = -1
+        if garbage[sensor] and due[SENSOR_READING[sensor]]:
+            bases[sensor] = cursor
+            cursor += n * GARBAGE_DRAWS[sensor]
+    return cursor
+
+
+@numba.njit(cache=True)
+def sense_vehicle(
+    x,
+    accel_ned,
+    bias,
+    params,
+    noise,
+    due,
+    offsets,
+    row,
+    faults,
+    held,
+    fault_noise,
+    fault_bases,
+    n,
+    reading,
+    delivered,
+    scratch,
+    r,
+):  # pragma: no cover - compiled
+    """The readings one vehicle's sensors deliver this step, faults applied.
+
+    Samples every ``due`` sensor (``sample_vehicle_into``), rewrites the samples as the
+    vehicle's ``faults`` make them (``sim.sensor_failures.apply_faults_into``) and copies
+    what is delivered into ``reading`` (``READING_*`` rows, the latest of each sensor).
+    ``delivered`` (4,) gets which of IMU, magnetometer, barometer and GPS delivered (an OFF
+    sensor does not). ``scratch`` (6, 3) and ``r`` (9,) are work space.
+    """
+    sample_vehicle_into(
+        x, accel_ned, bias, params, noise, due, offsets, row, scratch[0], scratch[1],
+        scratch[2], scratch[3], scratch[4], scratch[5], r,
+    )  # fmt: skip
+    for i in range(4):
+        delivered[i] = due[i]
+    faulty = False
+    for sensor in range(5):
+        faulty = faulty or faults[sensor] != 0
+    if faulty:
+        apply_faults_into(faults, delivered, scratch, held, fault_noise, fault_bases, row, n)
+    for i in range(4):
+        if delivered[i]:
+            for k in range(_FIRST_ROW[i], _FIRST_ROW[i + 1]):
+                for j in range(3):
+                    reading[k, j] = scratch[k, j]

@@ -8,7 +8,7 @@ from autopilot.control.attitude_altitude import AttitudeAltitudeSetpoint, gains_
 from autopilot.control.pida import PIDAGains
 from autopilot.params.definitions import CHANNELS, INITIAL_GAINS, default_registry
 from autopilot.scenarios import paper_steps
-from sim.airframe import AirframeParams, initial_state
+from sim.airframe import AirframeParams, AirframeState, initial_state
 
 GAINS = gains_from_params(default_registry())
 
@@ -97,7 +97,7 @@ HAND_GAINS = PIDAGains.from_matrix(
 )
 
 
-def _sims(n=2, position_mode=False, **cfg):
+def _sims(n=2, position_mode=False, reference=False, **cfg):
     from sim.disturbance import DisturbanceParams
 
     p = AirframeParams()
@@ -108,9 +108,11 @@ def _sims(n=2, position_mode=False, **cfg):
         ),
         **cfg,
     )
+    kinds = (False, reference)
+    start = initial_state(n, p, position=(0, 0, -10))
     return [
-        ClosedLoopSim(initial_state(n, p, position=(0, 0, -10)), HAND_GAINS, p, config, seed=4)
-        for _ in range(2)
+        ClosedLoopSim(AirframeState(start.x.copy()), HAND_GAINS, p, config, seed=4, reference=r)
+        for r in kinds
     ]
 
 
@@ -126,10 +128,10 @@ def _setpoint(n, position_mode):
 @pytest.mark.parametrize("position_mode", [False, True])
 @pytest.mark.parametrize("cfg", [{}, {"common_random_numbers": True}, {"ideal_sensors": True}])
 def test_compiled_run_reproduces_the_stepwise_loop(position_mode, cfg):
-    compiled, stepwise = _sims(position_mode=position_mode, **cfg)
+    compiled, stepwise = _sims(position_mode=position_mode, reference=True, **cfg)
     sp = _setpoint(2, position_mode)
     a = compiled.run(2.0, sp)
-    b = stepwise._run_stepwise(1000, sp)
+    b = stepwise.run(2.0, sp)
     np.testing.assert_array_equal(a.time_s, b.time_s)
     for f in ("setpoint", "euler", "euler_est", "rates", "position", "velocity", "rotor_speed"):
         x, y = getattr(a, f), getattr(b, f)
@@ -138,7 +140,7 @@ def test_compiled_run_reproduces_the_stepwise_loop(position_mode, cfg):
     for rng in ("sensors", "disturbances"):
         state = getattr(compiled, rng).rng.bit_generator.state
         assert state == getattr(stepwise, rng).rng.bit_generator.state
-    assert compiled.time_s == stepwise.time_s and compiled._k == stepwise._k
+    assert compiled.time_s == stepwise.time_s and compiled.steps == stepwise.steps
     np.testing.assert_allclose(compiled.state.x, stepwise.state.x, rtol=1e-7, atol=1e-9)
     ea, eb = compiled.estimate, stepwise.estimate
     assert ea.time_s == eb.time_s
@@ -146,13 +148,11 @@ def test_compiled_run_reproduces_the_stepwise_loop(position_mode, cfg):
         np.testing.assert_allclose(getattr(ea, f), getattr(eb, f), rtol=1e-7, atol=1e-9)
     for f in ("attitude_valid", "heading_valid", "altitude_valid", "position_valid"):
         np.testing.assert_array_equal(getattr(ea, f), getattr(eb, f))
-    np.testing.assert_allclose(
-        compiled.attitude.pida.integral, stepwise.attitude.pida.integral, rtol=1e-7, atol=1e-9
-    )
-    # ...so that stepping on after a compiled run continues the same flight.
+    integral = [sim.controllers.pida_state[..., 0] for sim in (compiled, stepwise)]
+    np.testing.assert_allclose(*integral, rtol=1e-7, atol=1e-9)
+    # ...so that flying on continues the same flight.
     for sim in (compiled, stepwise):
-        for _ in range(7):
-            sim.step(sp(sim.time_s))
+        sim.run(0.014, sp)
     np.testing.assert_allclose(compiled.state.x, stepwise.state.x, rtol=1e-7, atol=1e-9)
 
 
@@ -167,12 +167,12 @@ def test_compiled_runs_split_anywhere_give_the_same_flight_bit_for_bit():
 
 
 def test_noise_drawn_in_small_chunks_gives_the_same_flight_bit_for_bit(monkeypatch):
-    import autopilot.closed_loop
+    import autopilot.closed_loop.loop
 
     whole, chunked = _sims(position_mode=True)
     sp = _setpoint(2, True)
     a = whole.run(1.0, sp)
-    monkeypatch.setattr(autopilot.closed_loop, "_CHUNK_VEHICLE_STEPS", 2 * 37)
+    monkeypatch.setattr(autopilot.closed_loop.loop, "CHUNK_VEHICLE_STEPS", 2 * 37)
     b = chunked.run(1.0, sp)
     for f in ("euler", "euler_est", "rates", "position", "velocity", "setpoint", "rotor_speed"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))

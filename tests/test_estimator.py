@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from autopilot.estimation import Estimator, EstimatorParams, estimate_from_truth
+from autopilot.estimation.reference import ReferenceEstimator
 from common.geodesy import GeoPoint
 from common.rotation import euler_from_quat, quat_from_euler, wrap_pi
 from sim.airframe import (
@@ -256,8 +257,8 @@ def test_tilt_tracks_a_vehicle_swinging_side_to_side():
     assert worst < floor + 1.0
 
 
-def test_compiled_update_matches_the_array_update_and_hands_state_back():
-    """Once initialised the estimator runs compiled; the array code is its reference."""
+def test_compiled_rows_match_the_numpy_reference_from_the_first_reading():
+    """The compiled row updates, initialisation included, against the numpy reference."""
     airframe_params = AirframeParams()
     airframe = Airframe(airframe_params, dt=DT)
     n = 3
@@ -267,8 +268,7 @@ def test_compiled_update_matches_the_array_update_and_hands_state_back():
     rotor_cmd = hover * np.array([[1.0, 1.01, 1.0, 0.99]] * n)
     loads = ExternalLoads.zeros(n)
     suite = SensorSuite(n, SensorParams(), rng=np.random.default_rng(4))
-    compiled, reference = Estimator(n), Estimator(n)
-    reference.compiled_ready = lambda: False
+    compiled, reference = Estimator(n), ReferenceEstimator(n)
     held = None
     for k in range(1500):
         accel = airframe.derivative(state, rotor_cmd, loads)[:, 3:6]
@@ -284,11 +284,5 @@ def test_compiled_update_matches_the_array_update_and_hands_state_back():
             else:
                 np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9, err_msg=f.name)
         airframe.step(state, rotor_cmd, loads)
-    assert compiled._packed is not None
     for name, value in held.items():
         assert np.array_equal(getattr(held_estimate, name), value), name
-    # Reading a state array hands the state back to the attributes; updating packs it again.
-    np.testing.assert_allclose(compiled.position, reference.position, rtol=1e-9, atol=1e-9)
-    assert compiled._packed is None
-    compiled.update(suite.sample(1500 * DT, state, np.zeros((n, 3))))
-    assert compiled._packed is not None

@@ -256,7 +256,8 @@ def test_imu_cannot_be_switched_off_alone():
 
 
 class Flight:
-    """A vehicle stepped in-process: navigation 50 Hz, control 250 Hz, physics 500 Hz."""
+    """A vehicle stepped in-process: navigation 50 Hz, then the closed loop (control
+    250 Hz, physics 500 Hz)."""
 
     def __init__(self, **params) -> None:
         self.v = Vehicle()
@@ -275,8 +276,6 @@ class Flight:
                 while v.messages:
                     self.texts.append(v.messages.popleft()[1])
                 self.statuses.add(v.system_status)
-            if k % 2 == 0:
-                v.control_tick()
             v.physics_tick()
 
     def run_until(self, done, max_seconds: float, each=None) -> bool:
@@ -309,7 +308,7 @@ def test_failure_injection_refused_while_sys_failure_en_is_0():
     outcome = f.v.inject_failure(FAILURE_MOTOR, OFF, 1)
     assert outcome.result.name == "DENIED"
     f.run(2.0)
-    assert not f.v.core.failed_motors and abs(f.height - 5.0) < 0.5
+    assert not f.v.core.world.failed_rotors.any() and abs(f.height - 5.0) < 0.5
 
 
 def test_motor_off_makes_the_vehicle_fall_and_report_emergency():
@@ -329,7 +328,7 @@ def test_motor_restored_before_a_fall_keeps_it_flying():
     f.run(0.05)
     assert f.v.inject_failure(FAILURE_MOTOR, OK, 3).accepted
     f.run(5.0)
-    assert not f.v.core.failed_motors and f.height > 7.0
+    assert not f.v.core.world.failed_rotors.any() and f.height > 7.0
 
 
 def test_gps_off_lands_the_vehicle():

@@ -4,6 +4,12 @@ Given torques and collective thrust, the rotor forces are ``F = M^-1 [tau; T]``.
 do not fit in ``[0, F_max]``, priorities follow PX4's multicopter mixer: roll and pitch are
 kept whole if they fit at all (otherwise scaled down together), then as much yaw as still
 fits, and the collective thrust is shifted last, so attitude is held at the cost of climb.
+
+Yaw has the lowest priority of all (``limit_yaw``): the yaw torque is first cut to what
+the rotors can add on top of the thrust and the roll/pitch torques. A quadcopter's yaw
+authority is small (drag torque only); left unlimited, a heading change takes all the
+rotors' headroom and the mixer then cuts the collective thrust, so the vehicle sinks while
+it turns. PX4's control allocation gives yaw the same place.
 """
 
 from __future__ import annotations
@@ -33,9 +39,26 @@ class Mixer:
         _forces_rows(torque, thrust, self._inv, self._f_max, out)
         return out
 
+    @property
+    def inverse_allocation(self) -> np.ndarray:
+        """``M^-1`` of Eq 7 (4, 4), for compiled loops (``mix_into``)."""
+        return self._inv
+
     def mix(self, torque: np.ndarray, thrust: np.ndarray) -> np.ndarray:
         """Rotor thrust fractions ``(N, 4)`` in [0, 1] (the motor command)."""
         return self.forces(torque, thrust) / self._f_max
+
+    def limit_yaw(self, torque: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        """``torque`` ``(N, 3)`` with its yaw cut as ``limit_yaw`` cuts it (a copy)."""
+        m = self.model
+        out = np.array(torque, dtype=float)
+        thrust = np.broadcast_to(np.asarray(thrust, dtype=float), (out.shape[0],))
+        for b in range(out.shape[0]):
+            out[b, 2] = limit_yaw(
+                out[b, 0], out[b, 1], out[b, 2], thrust[b], m.arm_length,
+                m.yaw_moment_coefficient, m.max_rotor_thrust,
+            )  # fmt: skip
+        return out
 
 
 _FLOAT_MAX = np.finfo(np.float64).max
@@ -106,3 +129,21 @@ def mix_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     forces_into(torque, thrust, inv, f_max, out)
     for i in range(4):
         out[i] = out[i] / f_max
+
+
+@numba.njit(cache=True)
+def limit_yaw(roll, pitch, yaw, thrust, arm, yaw_coefficient, f_max):  # pragma: no cover
+    """The yaw torque (N m) cut to what the rotors can add on top of collective ``thrust``
+    (N) and the ``roll``/``pitch`` torques (N m): ``4 c`` times the smaller headroom of the
+    most loaded rotor pair (``arm`` m, ``yaw_coefficient`` c in m, ``f_max`` N)."""
+    per_rotor = thrust / 4.0
+    a_roll, a_pitch = abs(roll), abs(pitch)
+    rp = (a_pitch if a_pitch > a_roll else a_roll) / (2.0 * arm)
+    hi = f_max - per_rotor - rp
+    lo = per_rotor - rp
+    m = lo if lo < hi else hi
+    swing = m if m > 0.0 else 0.0
+    limit = 4.0 * yaw_coefficient * swing
+    if not abs(yaw) <= limit:
+        return limit if yaw > 0 else -limit
+    return yaw

@@ -83,6 +83,20 @@ class PIDA:
         self.d2 = np.zeros(shape)  # (s L(s))^2 e: filtered second derivative
         self._fresh = np.ones(shape, dtype=bool)
 
+    @classmethod
+    def from_packed(cls, state: np.ndarray, gains: np.ndarray, dt: float) -> PIDA:
+        """A controller with the packed ``state`` (N, C, 5) and ``gains`` (N, C, 8) of
+        ``packed_state``/``packed_gains`` (the filter time constant read back from its
+        coefficients)."""
+        b = gains[..., 5]
+        tf = (2.0 / b - dt) / 2.0
+        g = PIDAGains(gains[..., 0], gains[..., 1], gains[..., 2], gains[..., 3], tf)
+        pida = cls(g, dt, state.shape[:2], gains[..., 6], gains[..., 7])
+        pida._a, pida._b = gains[..., 4].copy(), b.copy()
+        pida._gains = np.ascontiguousarray(gains, dtype=float).copy()
+        pida.load_packed_state(state)
+        return pida
+
     def set_gains(self, gains: PIDAGains) -> None:
         """Change gains without resetting the controller state."""
         b = [

@@ -64,11 +64,15 @@ class HorizontalPositionController:
         self.gains = gains
         self.gravity = gravity
         self.vel_integral = np.zeros((n, 2))
-        self.vel_error_prev: np.ndarray | None = None
+        self.vel_error_prev = np.zeros((n, 2))
+        #: Vehicles whose next step has no previous velocity error (no derivative kick).
+        self.fresh = np.ones(n, dtype=bool)
 
-    def reset(self) -> None:
-        self.vel_integral[:] = 0.0
-        self.vel_error_prev = None
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Clear the loops of the vehicles in ``mask`` (bool (N,); all if None)."""
+        rows = slice(None) if mask is None else mask
+        self.vel_integral[rows] = 0.0
+        self.fresh[rows] = True
 
     def step(
         self,
@@ -95,10 +99,9 @@ class HorizontalPositionController:
             vel_sp = vel_sp + g.pos_p * (position_sp - position_ne)
         vel_sp, _ = _limit_norm(vel_sp, g.vel_max)
         err = vel_sp - velocity_ne
-        derr = (
-            np.zeros_like(err) if self.vel_error_prev is None else (err - self.vel_error_prev) / dt
-        )
+        derr = np.where(self.fresh[:, None], 0.0, (err - self.vel_error_prev) / dt)
         self.vel_error_prev = err
+        self.fresh[:] = False
         acc = g.vel_p * err + g.vel_i * self.vel_integral + g.vel_d * derr
         if accel_ff is not None:
             acc = acc + accel_ff
@@ -128,12 +131,13 @@ class HorizontalPositionController:
         sp_n, sp_e, _ = _limit_norm_one(sp_n, sp_e, g.vel_max)
         err_n, err_e = sp_n - v_n, sp_e - v_e
         prev = self.vel_error_prev
-        if prev is None:
+        if self.fresh[0]:
             d_n = d_e = 0.0
         else:
             d_n = (err_n - float(prev[0, 0])) / dt
             d_e = (err_e - float(prev[0, 1])) / dt
-        self.vel_error_prev = np.array([[err_n, err_e]])
+        prev[0, 0], prev[0, 1] = err_n, err_e
+        self.fresh[0] = False
         integral = self.vel_integral
         i_n, i_e = float(integral[0, 0]), float(integral[0, 1])
         a_n = g.vel_p * err_n + g.vel_i * i_n + g.vel_d * d_n

@@ -21,8 +21,8 @@ from enum import Enum, IntEnum
 
 import numpy as np
 
-from autopilot.navigator.setpoint import FlightSetpoint
 from autopilot.params.registry import ParamRegistry
+from common.records import TrajectorySetpoint
 
 #: How far the moving setpoint may lead the estimate, m (horizontal, vertical).
 LEASH_XY_M = 4.0
@@ -92,7 +92,7 @@ class Navigator:
         self.params = params
         self.phase = Phase.GROUND
         self.target = np.zeros(3)
-        self.setpoint = FlightSetpoint(np.zeros(3), 0.0)
+        self.setpoint = TrajectorySetpoint(np.zeros(3), 0.0)
         self.home_ned = np.zeros(3)
         #: Horizontal speed of DO_CHANGE_SPEED, m/s; None = MPC_XY_CRUISE.
         self.speed_override: float | None = None
@@ -134,7 +134,7 @@ class Navigator:
     def on_ground(self, position: np.ndarray, yaw: float) -> None:
         self.phase = Phase.GROUND
         self.yaw_target = None
-        self.setpoint = FlightSetpoint(np.array(position, dtype=float), yaw)
+        self.setpoint = TrajectorySetpoint(np.array(position, dtype=float), yaw)
         self.target = self.setpoint.position_ned.copy()
 
     def takeoff(self, position: np.ndarray, down_target: float) -> None:
@@ -240,7 +240,7 @@ class Navigator:
             return self.speed_override
         return float(self.params["MPC_XY_CRUISE"])
 
-    def update(self, dt: float, position: np.ndarray) -> FlightSetpoint:
+    def update(self, dt: float, position: np.ndarray) -> TrajectorySetpoint:
         """Advance the phase and the moving setpoint; ``position`` is the estimate (NED, m)."""
         if self.phase is Phase.GROUND:
             return self.setpoint

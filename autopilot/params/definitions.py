@@ -106,8 +106,29 @@ def _pida_definitions() -> list[ParamDef]:
     return defs
 
 
+#: Bits of ``PIDA_D_ON_EST``, one per channel of ``CHANNELS``.
+D_ON_EST_BITS = {"roll": 1, "pitch": 2, "yaw": 4, "altitude": 8}
+
+
+def derivative_on_estimate(params: ParamRegistry) -> tuple[bool, bool, bool, bool]:
+    """Per channel (roll, pitch, yaw, altitude): whether ``PIDA_D_ON_EST`` puts its
+    derivative and acceleration terms on the estimate alone (setpoint weight 0)."""
+    bits = int(params["PIDA_D_ON_EST"])
+    return tuple(bool(bits & D_ON_EST_BITS[ch]) for ch in CHANNELS)
+
+
 def _position_definitions() -> list[ParamDef]:
     return [
+        ParamDef(
+            "PIDA_D_ON_EST",
+            0,
+            0,
+            15,
+            "PIDA channels whose derivative terms act on the estimate alone (setpoint "
+            "weight 0), bits: 1 roll, 2 pitch, 4 yaw, 8 altitude; 0 is Eq 25 on the error",
+            "",
+            ParamType.INT32,
+        ),
         ParamDef("MPC_XY_P", 0.95, 0.0, 2.0, "Horizontal position gain", "1/s"),
         ParamDef("MPC_XY_VEL_P_ACC", 1.8, 1.2, 5.0, "Horizontal velocity P gain", "1/s"),
         ParamDef("MPC_XY_VEL_I_ACC", 0.4, 0.0, 60.0, "Horizontal velocity I gain", "1/s^2"),

@@ -126,7 +126,10 @@ def _tune_into(
     for c, ch in enumerate(CHANNELS):
         for t, term in enumerate(GAIN_TERMS):
             params.set(gain_param_name(ch, term), float(np.float32(gains[c, t])))
-    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
+    # The tuner flies Eq 25 (derivative of the error): the file says so, so that a vehicle
+    # loading it flies the controller the gains were tuned for.
+    params.set("PIDA_D_ON_EST", 0)
+    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS] + ["PIDA_D_ON_EST"]
     params.save(
         args.out,
         names,

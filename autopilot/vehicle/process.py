@@ -23,13 +23,16 @@ from autopilot.commander.commander import Severity
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
-from autopilot.vehicle.core import CONTROL_HZ, PHYSICS_HZ, POSITION_HZ
+from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.scheduler import LockstepScheduler
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 #: Rate of the MAVLink task (streams are due in multiples of its period), Hz.
 MAVLINK_HZ = 50.0
+#: Physics steps between two waits for the wall clock (and the sockets): one navigation
+#: period, so that the closed loop runs as one compiled call between navigation ticks.
+PACE_EVERY = round(PHYSICS_HZ / POSITION_HZ)
 
 
 class SitlProcess:
@@ -81,11 +84,12 @@ class SitlProcess:
         self._fds = self.endpoint.fileno_list()
         self._stop = threading.Event()
         v = self.vehicle
-        self.scheduler = LockstepScheduler(PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=4)
-        # Within a step: decide, then control, then move the world, then report.
+        self.scheduler = LockstepScheduler(
+            PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=PACE_EVERY
+        )
+        # Within a step: decide, then control and move the world, then report.
         self.scheduler.every("navigation", POSITION_HZ, v.navigation_tick)
-        self.scheduler.every("control", CONTROL_HZ, v.control_tick)
-        self.scheduler.every("physics", PHYSICS_HZ, v.physics_tick, batch=v.physics_ticks)
+        self.scheduler.every("closed loop", PHYSICS_HZ, v.physics_tick, batch=v.physics_ticks)
         if self.vision is not None:
             self.scheduler.every("camera", self.vision.rate_hz, self.vision.tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)

@@ -7,9 +7,9 @@ simply runs slower than asked, and ``achieved_speed_factor`` says by how much. W
 ahead, it waits for the wall clock inside ``wait``, which the vehicle uses to block on its
 sockets, so commands are answered while the simulation is idle.
 
-A task may also say how to run itself for several steps at once (``batch``): where two
-steps' runs of it follow each other with no other task and no pacing between, ``run``
-calls that once for both, which is the same as the two calls.
+A task may also say how to run itself for several steps at once (``batch``): where its
+runs in consecutive steps follow each other with no other task and no pacing between,
+``run`` calls that once for all of them, which is the same as the separate calls.
 
 This is the only place that reads the wall clock for the simulation's sake.
 """
@@ -57,9 +57,9 @@ class LockstepScheduler:
         self.tasks: list[_Task] = []
         #: Per step of the task cycle, the tasks due in it (None: check every task).
         self._due_table: list[tuple[_Task, ...]] | None = [()]
-        #: Per step of the task cycle, the task whose runs in it and the next step follow
-        #: each other and can be batched, if any.
-        self._pairs: list[_Task | None] = [None]
+        #: Per step of the task cycle: the task whose runs from it on follow each other and
+        #: can be batched, and over how many steps (None: none).
+        self._runs: list[tuple[_Task, int] | None] = [None]
         self.step_count = 0
         self._anchor_wall: float | None = None
         self._anchor_sim = 0.0
@@ -86,17 +86,29 @@ class LockstepScheduler:
         cycle = math.lcm(self.pace_every, *(task.every for task in self.tasks))
         if cycle > MAX_CYCLE_STEPS:
             self._due_table = None
-            self._pairs = [None]
+            self._runs = [None]
             return
         table = [tuple(t for t in self.tasks if k % t.every == 0) for k in range(cycle)]
         self._due_table = table
-        self._pairs = []
-        for k, due in enumerate(table):
-            after = table[(k + 1) % cycle]
-            last = due[-1] if due else None
-            paced = (k + 1) % self.pace_every == 0
-            joined = last is not None and last.batch is not None and after and after[0] is last
-            self._pairs.append(last if joined and not paced else None)
+        self._runs = [self._run_from(table, k) for k in range(cycle)]
+
+    def _run_from(self, table: list[tuple[_Task, ...]], k: int) -> tuple[_Task, int] | None:
+        """The batchable run that starts with the last task of step ``k`` of the cycle: it
+        goes on through steps whose first task it is, until another task runs after it
+        in a step or a pacing point comes."""
+        due = table[k]
+        last = due[-1] if due else None
+        if last is None or last.batch is None:
+            return None
+        steps = 1
+        while (k + steps) % self.pace_every != 0:
+            after = table[(k + steps) % len(table)]
+            if not after or after[0] is not last:
+                break
+            steps += 1
+            if len(after) > 1:
+                break
+        return (last, steps) if steps > 1 else None
 
     @property
     def sim_time_s(self) -> float:
@@ -149,26 +161,27 @@ class LockstepScheduler:
 
     def run(self, keep_going: Callable[[], bool], until_s: float = math.inf) -> None:
         while keep_going() and self.sim_time_s < until_s:
-            pairs = self._pairs
-            task = pairs[self.step_count % len(pairs)]
-            if (
-                task is not None
-                and self._start_wall is not None
-                and ((self.step_count + 1) * self.dt < until_s)
-            ):
-                self._step_pair(task)
-            else:
-                self.step()
+            runs = self._runs
+            run = runs[self.step_count % len(runs)]
+            if run is not None and self._start_wall is not None:
+                steps = run[1]
+                if until_s != math.inf:
+                    # Not beyond until_s: the steps left before it.
+                    steps = min(steps, math.ceil(until_s / self.dt - 1e-9) - self.step_count)
+                if steps > 1:
+                    self._step_run(run[0], steps)
+                    continue
+            self.step()
 
-    def _step_pair(self, joined: _Task) -> None:
-        """Two steps whose runs of ``joined`` follow each other: that task batched."""
+    def _step_run(self, joined: _Task, steps: int) -> None:
+        """``steps`` steps whose runs of ``joined`` follow each other: that task batched."""
         table = self._due_table
         k = self.step_count
         for task in table[k % len(table)][:-1]:
             task.fn()
-        joined.batch(2)
-        for task in table[(k + 1) % len(table)][1:]:
+        joined.batch(steps)
+        for task in table[(k + steps - 1) % len(table)][1:]:
             task.fn()
-        self.step_count = k + 2
+        self.step_count = k + steps
         if self.step_count % self.pace_every == 0:
             self._pace()

@@ -52,7 +52,7 @@ from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Mot
 from autopilot.vehicle.follow_me import FollowMe, TargetFix
 from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
 from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
-from sim.sensor_failures import Fault
+from common.records import FailureInjection, FailureType
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
 #: What a mode already does, as a failsafe action: a milder action does not replace it.
@@ -61,7 +61,7 @@ _MODE_ACTIONS = {FlightMode.RTL: Action.RTL, FlightMode.LAND: Action.LAND}
 FAILURE_SENSOR_UNITS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}
 FAILURE_UNIT_BATTERY = 100
 FAILURE_UNIT_MOTOR = 101
-#: MAVLink FAILURE_TYPE_OK and FAILURE_TYPE_OFF (the others are ``sim.sensor_failures.Fault``).
+#: MAVLink FAILURE_TYPE_OK and FAILURE_TYPE_OFF (the others are ``common.records.FailureType``).
 FAILURE_OK, FAILURE_OFF = 0, 1
 #: Tilt (rad) beyond which the attitude counts as lost (PX4's FD_FAIL_R / FD_FAIL_P).
 ATTITUDE_FAILURE_TILT = math.radians(60.0)
@@ -327,14 +327,12 @@ class Vehicle:
     # -- the loops ------------------------------------------------------------------------
 
     def physics_tick(self) -> None:
-        self.core.step_physics()
+        """One physics step (500 Hz), with the PIDA loops and mixer on their ticks."""
+        self.core.advance(1)
 
     def physics_ticks(self, n: int) -> None:
-        """``n`` physics ticks in a row (the compiled physics takes them at once)."""
-        self.core.step_physics(n)
-
-    def control_tick(self) -> None:
-        self.core.step_control()
+        """``n`` physics ticks in a row (the compiled step takes them at once)."""
+        self.core.advance(n)
 
     def navigation_tick(self) -> None:
         """Land detector, home, commander timers, navigator and position loop (50 Hz)."""
@@ -982,27 +980,22 @@ class Vehicle:
         if unit in FAILURE_SENSOR_UNITS:
             sensor = FAILURE_SENSOR_UNITS[unit]
             try:
-                fault = None if kind == FAILURE_OK else Fault(kind)
+                failure = FailureInjection(FailureType(kind), sensor=sensor)
             except ValueError:
                 return unsupported
-            if not self.core.sensors.failures.inject(sensor, fault):
+            if not self.core.inject(failure):
                 return unsupported
-            if sensor == "gps" and fault is Fault.OFF:
-                self.core.last_gps = None
-            what = f"{sensor} {fault.name.lower()}" if fault else f"{sensor} ok"
+            what = f"{sensor} {failure.kind.name.lower()}"
         elif unit == FAILURE_UNIT_MOTOR and kind in (FAILURE_OK, FAILURE_OFF):
             if not 0 <= instance <= 4:
                 return unsupported
-            rotors = set(range(4)) if instance == 0 else {instance - 1}
-            if kind == FAILURE_OFF:
-                self.core.failed_motors |= rotors
-            else:
-                self.core.failed_motors -= rotors
+            rotors = tuple(range(4)) if instance == 0 else (instance - 1,)
+            self.core.inject(FailureInjection(FailureType(kind), rotors=rotors))
             which = "all motors" if instance == 0 else f"motor {instance}"
             what = f"{which} {'off' if kind == FAILURE_OFF else 'ok'}"
-        elif unit == FAILURE_UNIT_BATTERY and kind in (FAILURE_OK, FAILURE_OFF, Fault.WRONG.value):
+        elif unit == FAILURE_UNIT_BATTERY and kind in (FAILURE_OK, FAILURE_OFF, FailureType.WRONG):
             levels = {FAILURE_OK: None, FAILURE_OFF: 0.0}
-            levels[Fault.WRONG.value] = float(self.params["BAT_CRIT_THR"])
+            levels[FailureType.WRONG] = float(self.params["BAT_CRIT_THR"])
             self.battery.injected_remaining = levels[kind]
             what = {FAILURE_OK: "battery ok", FAILURE_OFF: "battery empty"}.get(
                 kind, "battery at critical level"

@@ -1,0 +1,134 @@
+"""The join of the world and the flight stack's inner loops, for one vehicle or thousands.
+
+``ClosedLoop`` holds N simulated vehicles (``sim.vehicles.SimulatedVehicles``), their
+estimators (``autopilot.estimation.Estimator``, or none: the controllers read the truth)
+and their controllers (``autopilot.control.controllers.VehicleControllers``), and
+``advance`` flies them through the compiled closed-loop step (``step.fly_steps``). What
+sets the controllers' setpoints between two calls is the caller's: the ``pida-sitl``
+flight stack at 50 Hz, a scenario's setpoint schedule, the tuner.
+
+Simulated time is ``k * physics_dt``; the control loops run on every ``control_every``-th
+step. A run cut into calls anywhere is the same flight, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.closed_loop.step import (
+    CURSOR_LOG,
+    LOG_WIDTH,
+    OPT_CONTROL_EVERY,
+    OPT_DT,
+    OPT_GPS_OK,
+    OPT_IDEAL,
+    OPT_SIZE,
+    fly_steps,
+    write_log_row,
+)
+from autopilot.control.controllers import VehicleControllers
+from autopilot.estimation.complementary import (
+    PACKED_SIZE,
+    Estimator,
+    VehicleEstimate,
+    estimate_from_truth,
+)
+from sim.vehicles import SimulatedVehicles
+
+#: Vehicle-steps whose noise is drawn at once (a few MB of random numbers).
+CHUNK_VEHICLE_STEPS = 1 << 18
+
+_NO_LOG = np.zeros((1, 0, LOG_WIDTH))
+_NO_ESTIMATOR = (np.zeros((1, PACKED_SIZE)), np.zeros(30))
+
+
+class ClosedLoop:
+    """N vehicles, their estimators and controllers, flown by one compiled step."""
+
+    def __init__(
+        self,
+        world: SimulatedVehicles,
+        controllers: VehicleControllers,
+        estimator: Estimator | None,
+        control_every: int,
+    ) -> None:
+        if controllers.n != world.n or (estimator is not None and estimator.n != world.n):
+            raise ValueError("world, estimator and controllers must hold the same vehicles")
+        self.world = world
+        self.controllers = controllers
+        self.estimator = estimator
+        self.n = world.n
+        self.physics_dt = world.dt
+        self.control_every = control_every
+        #: Physics steps taken.
+        self.k = 0
+        self._options = np.zeros(OPT_SIZE)
+        self._options[OPT_CONTROL_EVERY] = control_every
+        self._options[OPT_DT] = world.dt
+        self._options[OPT_IDEAL] = estimator is None
+        self._options[OPT_GPS_OK] = world.gps_has_fix
+        self._cursors = np.zeros(4, dtype=np.int64)
+        c = controllers
+        self._control = (c.rows, c.pida_state, c.pida_gains, c.constants,
+                         np.ascontiguousarray(c.mixer.inverse_allocation))  # fmt: skip
+        self._estimation = (
+            _NO_ESTIMATOR if estimator is None else (estimator.rows, estimator.params_vector)
+        )
+        self._truth: VehicleEstimate | None = None
+
+    @property
+    def time_s(self) -> float:
+        return self.k * self.physics_dt
+
+    @property
+    def estimate(self) -> VehicleEstimate:
+        """What the controllers fly on: the estimator's estimate, or the truth without one."""
+        if self.estimator is not None:
+            return self.estimator.estimate
+        if self._truth is None or self._truth.time_s != self.time_s:
+            w = self.world
+            self._truth = estimate_from_truth(w.state, self.time_s, w.accel)
+        return self._truth
+
+    def advance(self, n_steps: int, log: FlightRecorder | None = None) -> None:
+        """Fly ``n_steps`` physics steps (log rows into ``log`` on its ticks)."""
+        chunk = max(1, CHUNK_VEHICLE_STEPS // self.n)
+        end = self.k + n_steps
+        while self.k < end:
+            steps = min(chunk, end - self.k)
+            self._fly(steps, log)
+
+    def _fly(self, n_steps: int, log: FlightRecorder | None) -> None:
+        world, sensing = self.world.packed()
+        sensor, dist, fault = self.world.draw_noise(self.k, n_steps, self.estimator is not None)
+        cursors = self._cursors
+        cursors[:3] = 0
+        if log is None:
+            log_rows, log_every = _NO_LOG, 0
+        else:
+            log_rows, log_every = log.rows, log.every
+            cursors[CURSOR_LOG] = log.count
+        noise = (sensor, dist, fault, cursors)
+        fly_steps(self.k, n_steps, self._options, world, sensing, self._estimation,
+                  self._control, noise, (log_rows, log_every))  # fmt: skip
+        self.k += n_steps
+        if log is not None:
+            log.count = int(cursors[CURSOR_LOG])
+        if self.estimator is not None:
+            self.estimator.rows_updated()
+
+    def log_now(self, log: FlightRecorder) -> None:
+        """One log row at the current step, whatever the log's ticks (the end of a run)."""
+        world, _ = self.world.packed()
+        write_log_row(world, self._estimation, self._control, self.estimator is None,
+                      log.rows, log.count)  # fmt: skip
+        log.count += 1
+
+
+class FlightRecorder:
+    """Room for ``capacity`` log rows per vehicle, taken every ``every`` physics steps."""
+
+    def __init__(self, n: int, capacity: int, every: int) -> None:
+        self.rows = np.zeros((n, capacity, LOG_WIDTH))
+        self.every = every
+        self.count = 0

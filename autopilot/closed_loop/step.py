@@ -1,0 +1,198 @@
+"""The closed-loop step: world, sensors, estimator, PIDA loops and mixer of N vehicles, compiled.
+
+Every run flies this one function: the ``pida-sitl`` vehicle (N = 1, called between the
+ticks where its Python has work), the paper's scenarios, the tuner and the benchmarks
+(hundreds or thousands of vehicles at once). Per physics step ``k`` (``dt``, 500 Hz):
+
+1. on the control ticks (every ``control_every`` steps, 250 Hz), each vehicle's control step
+   (``autopilot.control.attitude_altitude.control_vehicle``: PIDA, yaw limit, mixer) turns
+   its estimate and control row into thrust fractions, which the world turns into rotor
+   speed commands (a failed rotor stops);
+2. the world: each vehicle's disturbance loads (``sim.disturbance.loads_into``) and one RK4
+   airframe step (``sim.airframe.rk4_step``) with ground contact;
+3. at the step's end time, the sensors that are due (``sim.sensors.sense_vehicle``, faults
+   applied), and each vehicle's estimator row fuses what they delivered
+   (``autopilot.estimation.complementary.update_vehicle``).
+
+With ideal sensors (``IDEAL``) the controllers read the true state and steps 3 is skipped.
+Random numbers come in from the caller (``sim.vehicles.SimulatedVehicles.draw_noise``), as
+many as the steps take, consumed in order through ``cursors``.
+
+A log (``log_every`` > 0) takes one row per vehicle every ``log_every`` steps, before
+that step's control (``LOG_*`` columns).
+
+numba's on-disk cache does not notice edits to compiled functions imported from another
+module: after changing one of them, delete the ``__pycache__`` folders (``make clean``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from autopilot.control.attitude_altitude import (
+    CTL_FRACTIONS,
+    CTL_SETPOINT,
+    control_vehicle,
+)
+from autopilot.estimation.complementary import (
+    PACKED_EULER,
+    PACKED_POSITION,
+    update_vehicle,
+)
+from common.rotation import euler_from_quat_into
+from sim.airframe import rk4_step, rotor_commands_into
+from sim.disturbance import loads_into, step_draws
+from sim.sensors import (
+    READING_ACCEL,
+    READING_BARO,
+    READING_GEO,
+    READING_GPS_VEL,
+    READING_GYRO,
+    READING_MAG,
+    READING_ROWS,
+    fault_noise_bases,
+    noise_offsets,
+    schedule_due,
+    sense_vehicle,
+)
+
+#: Columns of a log row: true Euler angles, estimated Euler angles, body rates, position,
+#: velocity, rotor speeds, the attitude/altitude setpoint the PIDA loops flew.
+LOG_EULER, LOG_EULER_EST, LOG_RATES, LOG_POS, LOG_VEL, LOG_ROTORS = 0, 3, 6, 9, 12, 15
+LOG_SETPOINT, LOG_WIDTH = 19, 23
+#: Cursors into the noise arrays (sensor, disturbance, fault) and the next log row.
+CURSOR_SENSOR, CURSOR_DIST, CURSOR_FAULT, CURSOR_LOG = range(4)
+#: Options of the step: the control ticks' spacing (steps), the physics step (s), whether
+#: the controllers read the true state, whether the receivers report a 3-D fix.
+OPT_CONTROL_EVERY, OPT_DT, OPT_IDEAL, OPT_GPS_OK, OPT_SIZE = range(5)
+
+
+@numba.njit(cache=True)
+def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, log):
+    """Advance N vehicles by ``n_steps`` physics steps from step ``k0``, in place.
+
+    ``world`` = (x (N, 17), accel (N, 3), rotor_cmd (N, 4), failed_rotors (N, 4),
+    contact (N,), air_params, dist_params, gust (N, 3)); ``sensing`` = (schedules (4, 4),
+    biases (N, 6), sensor_params, draw_flags, readings (N, 6, 3), faults (N, 5),
+    held (N, 22), gps_time_s (N,), garbage (5,)); ``estimation`` = (rows (N, 66), params);
+    ``control`` = (rows (N, 20), pida_state (N, 4, 5), pida_gains (N, 4, 8), constants,
+    inverse allocation (4, 4)); ``noise`` = (sensor, disturbance, fault noise, cursors (4,));
+    ``log`` = (rows (N, L, LOG_WIDTH), log_every); ``options`` (``OPT_*``).
+    """  # pragma: no cover - compiled
+    control_every = int(options[OPT_CONTROL_EVERY])
+    dt = options[OPT_DT]
+    ideal = options[OPT_IDEAL] != 0.0
+    log_rows, log_every = log
+    cursors = noise[3]
+    for step in range(n_steps):
+        k = k0 + step
+        if log_every > 0 and k % log_every == 0:
+            write_log_row(world, estimation, control, ideal, log_rows, cursors[CURSOR_LOG])
+            cursors[CURSOR_LOG] += 1
+        if k % control_every == 0:
+            _control(world, estimation, control, ideal)
+        _physics(k * dt, dt, world, noise)
+        if not ideal:
+            _sense_and_estimate((k + 1) * dt, options, world, sensing, estimation, noise)
+
+
+@numba.njit(cache=True)
+def _control(world, estimation, control, ideal):  # pragma: no cover - compiled
+    """Every vehicle's control step, and the rotor speed commands of its thrust fractions."""
+    x, rotor_cmd, failed, air_params = world[0], world[2], world[3], world[5]
+    z = estimation[0]
+    ctl, pida_state, pida_gains, constants, inv = control
+    euler = np.empty(3)
+    for b in range(x.shape[0]):
+        if ideal:
+            euler_from_quat_into(x[b, 6:10], euler)
+            altitude = -x[b, 2]
+        else:
+            for j in range(3):
+                euler[j] = z[b, PACKED_EULER + j]
+            altitude = -z[b, PACKED_POSITION + 2]
+        control_vehicle(ctl[b], euler, altitude, pida_state[b], pida_gains[b], constants, inv)
+        fractions = ctl[b, CTL_FRACTIONS : CTL_FRACTIONS + 4]
+        rotor_commands_into(fractions, failed[b], air_params, rotor_cmd[b])
+
+
+@numba.njit(cache=True)
+def _physics(t, dt, world, noise):  # pragma: no cover - compiled
+    """One airframe step from ``t`` (s) of every vehicle under its disturbance loads; the
+    kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels)."""
+    x, accel, rotor_cmd, _, contact, air_params, dist_params, gust = world
+    dist_noise, cursors = noise[1], noise[3]
+    c_torque, c_gust, cursors[CURSOR_DIST] = step_draws(t, dist_params, cursors[CURSOR_DIST])
+    k1, k2, k3, k4, tmp = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
+    wind, torque, force = np.empty(3), np.empty(3), np.zeros(3)
+    for b in range(x.shape[0]):
+        loads_into(b, dist_params, gust, dist_noise, c_torque, c_gust, wind, torque)
+        s = x[b]
+        v0, v1, v2 = s[3], s[4], s[5]
+        contact[b] = rk4_step(
+            s, rotor_cmd[b], wind, force, torque, air_params, dt, k1, k2, k3, k4, tmp
+        )
+        accel[b, 0] = (s[3] - v0) / dt
+        accel[b, 1] = (s[4] - v1) / dt
+        accel[b, 2] = (s[5] - v2) / dt
+
+
+@numba.njit(cache=True)
+def _sense_and_estimate(t, options, world, sensing, estimation, noise):  # pragma: no cover
+    """The sensors due at ``t`` (s), then each vehicle's estimator on what they delivered."""
+    x, accel = world[0], world[1]
+    sched, biases, sensor_params, draw_flags, readings, faults, held, gps_time, garbage = sensing
+    z, est_params = estimation
+    sensor_noise, fault_noise, cursors = noise[0], noise[2], noise[3]
+    t_us = np.rint(t * 1e6)
+    due = np.zeros(4, dtype=np.bool_)
+    for i in range(4):
+        due[i] = schedule_due(sched[i], t_us)
+    if not (due[0] or due[1] or due[2] or due[3]):
+        return
+    n = x.shape[0]
+    offsets = np.empty(7, dtype=np.int64)
+    bases = np.empty(5, dtype=np.int64)
+    cursors[CURSOR_SENSOR] = noise_offsets(due, draw_flags, cursors[CURSOR_SENSOR], offsets)
+    cursors[CURSOR_FAULT] = fault_noise_bases(due, garbage, n, cursors[CURSOR_FAULT], bases)
+    shared_noise = draw_flags[7] == 1
+    gps_ok = options[OPT_GPS_OK] != 0.0
+    delivered = np.zeros(4, dtype=np.bool_)
+    scratch = np.zeros((READING_ROWS, 3))
+    r = np.empty(9)
+    for b in range(n):
+        row = 0 if shared_noise else b
+        reading = readings[b]
+        sense_vehicle(
+            x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
+            faults[b], held[b], fault_noise, bases, n, reading, delivered, scratch, r,
+        )  # fmt: skip
+        if delivered[3]:
+            gps_time[b] = t
+        update_vehicle(
+            z[b], t, delivered, reading[READING_GYRO], reading[READING_ACCEL],
+            reading[READING_MAG], reading[READING_BARO, 1], reading[READING_GEO],
+            reading[READING_GPS_VEL], gps_ok, est_params,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def write_log_row(world, estimation, control, ideal, log_rows, index):  # pragma: no cover
+    """One log row per vehicle at ``log_rows[:, index]`` (``LOG_*`` columns)."""
+    x = world[0]
+    z = estimation[0]
+    ctl = control[0]
+    euler = np.empty(3)
+    for b in range(x.shape[0]):
+        row = log_rows[b, index]
+        euler_from_quat_into(x[b, 6:10], euler)
+        for j in range(3):
+            row[LOG_EULER + j] = euler[j]
+            row[LOG_EULER_EST + j] = euler[j] if ideal else z[b, PACKED_EULER + j]
+            row[LOG_RATES + j] = x[b, 10 + j]
+            row[LOG_POS + j] = x[b, j]
+            row[LOG_VEL + j] = x[b, 3 + j]
+        for j in range(4):
+            row[LOG_ROTORS + j] = x[b, 13 + j]
+            row[LOG_SETPOINT + j] = ctl[b, CTL_SETPOINT + j]
