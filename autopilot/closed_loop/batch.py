@@ -12,8 +12,8 @@ top) or a ``ScheduledSetpoint`` (rotor modes and trajectory setpoints, as the ve
 flight stack hands them to its controllers); it is read on the navigation ticks
 (``position_hz``, 50 Hz), as the vehicle's navigator publishes its setpoints. The flight
 is logged at ``log_hz``. With ``ideal_sensors`` the controllers read the true state, the
-only path by which ground truth reaches control. Every run is seeded: the same seed gives the same flight bit for bit,
-however ``run`` is cut into calls.
+only path by which ground truth reaches control. Every run is seeded: the same seed gives
+the same flight bit for bit, however ``run`` is cut into calls.
 
 ``reference=True`` flies the same loop through the component objects one physics step at a
 time (``autopilot.closed_loop.reference``), which the tests hold the compiled step to.

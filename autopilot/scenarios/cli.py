@@ -12,7 +12,12 @@ import numpy as np
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
 from autopilot.control.stability import analyse, discrete_spectral_radius
-from autopilot.params.definitions import CHANNELS, PAPER_TABLE3, default_registry
+from autopilot.params.definitions import (
+    CHANNELS,
+    PAPER_TABLE3,
+    default_registry,
+    derivative_on_estimate,
+)
 from autopilot.params.registry import ParamError
 
 #: Period of the PIDA loops as flown (250 Hz).
@@ -50,7 +55,8 @@ def run_paper_steps(args: argparse.Namespace) -> int:
     scenario = paper_steps.StepScenario(
         noise_sigma=args.noise_sigma, ideal_sensors=args.ideal_sensors
     )
-    log = paper_steps.fly(gains, 1, scenario, seed=args.seed)
+    form = derivative_on_estimate(params)
+    log = paper_steps.fly(gains, 1, scenario, seed=args.seed, derivative_on_estimate=form)
     metrics = paper_steps.metrics(log, scenario)[0]
     stability = analyse(gains)
     result = {
@@ -62,6 +68,7 @@ def run_paper_steps(args: argparse.Namespace) -> int:
             "settling_time_s_max": paper_steps.CLAIM_SETTLING_S,
         },
         "stability": {k: v for k, v in stability.as_dict().items() if k != "eigenvalues"},
+        "derivative_on_estimate": dict(zip(CHANNELS, form, strict=True)),
         "gains": {
             ch: dict(zip(("kp", "ki", "kd", "ka", "tf"), map(float, row), strict=True))
             for ch, row in zip(CHANNELS, gains.as_matrix()[0], strict=True)

@@ -58,8 +58,13 @@ class StepScenario:
         return np.where(self.stepped, STEP_COMMAND, HOLD_COMMAND)
 
 
-def loop_config(scenario: StepScenario) -> LoopConfig:
+def loop_config(
+    scenario: StepScenario, derivative_on_estimate: tuple[bool, bool, bool, bool] = (False,) * 4
+) -> LoopConfig:
+    """The loop of ``scenario`` for a controller whose channels take their derivative terms
+    on the estimate where ``derivative_on_estimate`` says (``PIDA_D_ON_EST``)."""
     cfg = LoopConfig(
+        derivative_on_estimate=derivative_on_estimate,
         ideal_sensors=scenario.ideal_sensors,
         warm_start_estimator=True,
         common_random_numbers=scenario.common_random_numbers,
@@ -81,13 +86,16 @@ def fly(
     scenario: StepScenario,
     seed: int = 1,
     airframe: AirframeParams | None = None,
+    derivative_on_estimate: tuple[bool, bool, bool, bool] = (False,) * 4,
 ) -> FlightLog:
-    """Fly the scenario for ``n`` vehicles (gains broadcast to ``(n, 4)``)."""
+    """Fly the scenario for ``n`` vehicles (gains broadcast to ``(n, 4)``); the derivative
+    form per channel as ``PIDA_D_ON_EST`` says (default Eq 25 on the error)."""
     params = airframe or AirframeParams()
     state = initial_state(
         n, params, position=(0.0, 0.0, -START_ALTITUDE_M), velocity_body=START_VELOCITY_BODY
     )
-    sim = ClosedLoopSim(state, gains, params, loop_config(scenario), seed=seed)
+    config = loop_config(scenario, derivative_on_estimate)
+    sim = ClosedLoopSim(state, gains, params, config, seed=seed)
 
     # The command takes two values only: build each setpoint once.
     hold, step = (
