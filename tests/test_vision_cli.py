@@ -10,8 +10,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from autopilot.vision import cli, train_cli  # noqa: E402
+from autopilot.vision import cli  # noqa: E402
 from autopilot.vision.metrics import box_iou_np  # noqa: E402
+from autopilot.vision_training import train_cli  # noqa: E402
 from common.rotation import quat_from_euler  # noqa: E402
 from sim.camera import StereoCamera  # noqa: E402
 from sim.world import named_world  # noqa: E402

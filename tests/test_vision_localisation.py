@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autopilot.vision.data import sample_pose
 from autopilot.vision.localisation import (
     StereoGeometry,
     localise_box,
@@ -14,6 +13,7 @@ from autopilot.vision.localisation import (
     to_ned,
 )
 from autopilot.vision.sgbm import sgbm_disparity
+from autopilot.vision_training.data import sample_pose
 from common.rotation import quat_from_euler, quat_to_rotation
 from sim.camera import StereoCamera, StereoRig
 from sim.world import named_world, random_world

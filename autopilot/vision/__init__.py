@@ -14,9 +14,11 @@ Modules, each with one job:
 - :mod:`~autopilot.vision.localisation`: Eq 43-46 with uncertainty;
 - :mod:`~autopilot.vision.models` and :mod:`~autopilot.vision.weights`: loading and
   checking the shipped weight files;
-- :mod:`~autopilot.vision.data`, :mod:`~autopilot.vision.train_detector`,
-  :mod:`~autopilot.vision.train_stereo`, :mod:`~autopilot.vision.metrics`: rendered data,
-  training and evaluation (``pida-train``); :mod:`~autopilot.vision.cli`: ``pida-vision``.
+- :mod:`~autopilot.vision.metrics`: detection and disparity metrics;
+  :mod:`~autopilot.vision.cli`: ``pida-vision``.
+
+The package knows nothing of the simulated world: rendering training data and training
+the networks on it (``pida-train``) is :mod:`autopilot.vision_training`.
 
 Importing this package does not import torch: only the network modules do, so the
 flight stack (vehicle, control, airframe) stays free of it.

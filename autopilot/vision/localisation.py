@@ -19,8 +19,33 @@ the box size, floored at 0.5 px) through Eq 43-46, giving a camera-frame covaria
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
+
+
+class PinholeIntrinsics(Protocol):
+    """A camera's focal lengths and principal point, px."""
+
+    @property
+    def fu(self) -> float: ...
+    @property
+    def fv(self) -> float: ...
+    @property
+    def cu(self) -> float: ...
+    @property
+    def cv(self) -> float: ...
+
+
+class StereoRigGeometry(Protocol):
+    """What localisation reads of a stereo rig (the simulator's ``StereoRig`` is one)."""
+
+    @property
+    def intrinsics(self) -> PinholeIntrinsics: ...
+    @property
+    def baseline_m(self) -> float: ...
+    def cam_to_body(self) -> np.ndarray: ...
+    def left_in_body(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -36,8 +61,8 @@ class StereoGeometry:
     left_in_body: np.ndarray  # (3,) left camera centre in the body frame, m
 
     @classmethod
-    def from_rig(cls, rig) -> StereoGeometry:
-        """From a :class:`sim.camera.StereoRig` (or anything with the same fields)."""
+    def from_rig(cls, rig: StereoRigGeometry) -> StereoGeometry:
+        """From a stereo rig's intrinsics, baseline and mounting."""
         k = rig.intrinsics
         return cls(k.fu, k.fv, k.cu, k.cv, rig.baseline_m, rig.cam_to_body(), rig.left_in_body())
 

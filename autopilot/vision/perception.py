@@ -30,7 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.vision.localisation import StereoGeometry, localise_box, to_body, to_ned
+from autopilot.vision.localisation import (
+    StereoGeometry,
+    StereoRigGeometry,
+    localise_box,
+    to_body,
+    to_ned,
+)
 from autopilot.vision.sgbm import sgbm_disparity
 from autopilot.vision.tracker import AntColonyTracker, TrackerConfig
 
@@ -111,7 +117,10 @@ class TargetPerception:
         self._detector_misses = 0
 
     @classmethod
-    def from_rig(cls, rig, config: PerceptionConfig | None = None, **kwargs) -> TargetPerception:
+    def from_rig(
+        cls, rig: StereoRigGeometry, config: PerceptionConfig | None = None, **kwargs
+    ) -> TargetPerception:
+        """A pipeline for the geometry of ``rig``; ``kwargs`` as for the constructor."""
         return cls(StereoGeometry.from_rig(rig), config, **kwargs)
 
     def detect(self, image: np.ndarray) -> tuple[np.ndarray, float] | None:

@@ -18,12 +18,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 
-from autopilot.vision.data import RenderedSet, render_set, sample_pose
 from autopilot.vision.localisation import StereoGeometry, localise_box
 from autopilot.vision.metrics import disparity_errors
 from autopilot.vision.sgbm import sgbm_disparity
 from autopilot.vision.stereo_net import StereoConfig, StereoNet, predict_disparity
 from autopilot.vision.weights import STEREO_FILE, save_weights
+from autopilot.vision_training.data import RenderedSet, render_set, sample_pose
 from sim.camera import StereoCamera, StereoRig
 from sim.world import random_world
 

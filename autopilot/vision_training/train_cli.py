@@ -53,10 +53,14 @@ def _with_options(cfg, args, fields: tuple[str, ...]):
 def _detector(args) -> dict:
     import torch
 
-    from autopilot.vision.data import paper_room_set, render_set
     from autopilot.vision.models import load_detector
-    from autopilot.vision.train_detector import DetectorTraining, evaluate_detector, train_detector
     from autopilot.vision.weights import DETECTOR_FILE
+    from autopilot.vision_training.data import paper_room_set, render_set
+    from autopilot.vision_training.train_detector import (
+        DetectorTraining,
+        evaluate_detector,
+        train_detector,
+    )
 
     cfg = _with_options(
         DetectorTraining(threads=args.threads, two_step=not args.one_step),
@@ -77,15 +81,15 @@ def _detector(args) -> dict:
 def _stereo(args) -> dict:
     import torch
 
-    from autopilot.vision.data import render_set
     from autopilot.vision.models import load_stereo
-    from autopilot.vision.train_stereo import (
+    from autopilot.vision.weights import STEREO_FILE
+    from autopilot.vision_training.data import render_set
+    from autopilot.vision_training.train_stereo import (
         StereoTraining,
         evaluate_stereo,
         target_depth_errors,
         train_stereo,
     )
-    from autopilot.vision.weights import STEREO_FILE
 
     cfg = _with_options(
         StereoTraining(threads=args.threads), args, ("seed", "n_train", "n_eval", "steps")

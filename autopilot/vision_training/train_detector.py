@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from autopilot.vision.data import RenderedSet, paper_room_set, render_set
 from autopilot.vision.detector import (
     DetectorConfig,
     FaceDetector,
@@ -26,6 +25,7 @@ from autopilot.vision.detector import (
 )
 from autopilot.vision.metrics import average_precision
 from autopilot.vision.weights import DETECTOR_FILE, save_weights
+from autopilot.vision_training.data import RenderedSet, paper_room_set, render_set
 
 CROP = (160, 128)  # width, height
 
