@@ -5,8 +5,8 @@ import pytest
 
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
-from autopilot.control.stability import HoverClosedLoop, analyse, discrete_spectral_radius
 from autopilot.params.definitions import default_registry
+from autopilot.scenarios.stability import HoverClosedLoop, analyse, discrete_spectral_radius
 from sim.airframe import AirframeParams
 
 

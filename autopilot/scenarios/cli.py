@@ -11,7 +11,6 @@ import numpy as np
 
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
-from autopilot.control.stability import analyse, discrete_spectral_radius
 from autopilot.params.definitions import (
     CHANNELS,
     PAPER_TABLE3,
@@ -19,6 +18,7 @@ from autopilot.params.definitions import (
     derivative_on_estimate,
 )
 from autopilot.params.registry import ParamError
+from autopilot.scenarios.stability import analyse, discrete_spectral_radius
 
 #: Period of the PIDA loops as flown (250 Hz).
 CONTROL_DT_S = 0.004

@@ -15,7 +15,6 @@ import numpy as np
 
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
-from autopilot.control.stability import StabilityReport, analyse
 from autopilot.params.definitions import (
     CHANNELS,
     GAIN_TERMS,
@@ -26,6 +25,7 @@ from autopilot.params.definitions import (
 from autopilot.params.registry import ParamError, ParamRegistry
 from autopilot.scenarios import paper_steps
 from autopilot.scenarios.cli import format_table
+from autopilot.scenarios.stability import StabilityReport, analyse
 from autopilot.tuning.pida_tuning import ChannelResult, tune
 
 

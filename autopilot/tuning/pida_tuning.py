@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot.control.pida import PIDAGains
-from autopilot.control.stability import HoverClosedLoop
 from autopilot.params.definitions import CHANNELS, GAIN_RANGES
 from autopilot.scenarios import paper_steps
+from autopilot.scenarios.stability import HoverClosedLoop
 from autopilot.tuning.sdsa import minimize_sdsa
 from sim.airframe import AirframeParams
 
