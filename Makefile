@@ -26,6 +26,7 @@ scenario1: $(STAMP)
 	$(BIN)/pida-scenario paper-steps
 
 test: $(STAMP)
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
