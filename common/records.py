@@ -1,17 +1,35 @@
-"""The records that cross the boundary between the simulated world and the autopilot.
+"""The records that pass between the parts, named after PX4's uORB topics where one exists.
 
-The simulator hands the autopilot one ``SensorSample`` per physics step and takes back a
-``MotorCommand``; nothing else of the simulator's state is visible to the flight stack.
-Every array has a leading batch dimension N (one row per vehicle stepped together).
-Frames: body FRD, local NED; units SI except where a field name says otherwise.
+- World -> flight stack: the sensor samples (``SensorSample`` with its ``BaroSample`` and
+  ``GpsFix``, batched with a leading vehicle axis N), which the estimator turns into the
+  estimate (``autopilot.estimation.VehicleEstimate``, ``vehicle_local_position`` with
+  ``vehicle_attitude`` for N vehicles).
+- Flight stack -> world: ``MotorCommand`` (``actuator_motors``, batched) and
+  ``FailureInjection`` (``failure_injection``: what the world must break).
+- Inside the flight stack: ``TrajectorySetpoint`` (``trajectory_setpoint``; batched
+  ``TrajectorySetpoints``) from the flight tasks to the position loop.
+- Flight stack -> wire: ``VehicleStatus``, ``VehicleLocalPosition``,
+  ``VehicleGlobalPosition``, ``VehicleAttitude``, ``HomePosition``, ``BatteryStatus``,
+  ``SensorReadings``, ``VehicleAttitudeSetpoint``, ``ActuatorMotors``, ``MissionResult``,
+  ``OrbitStatus``, ``LandingTarget``, ``VehicleGroundTruth``, ``VehicleCommandAck`` and
+  ``LogMessage``, one vehicle each.
+- Wire -> flight stack: ``VehicleCommand``, ``OffboardSetpoint``,
+  ``ManualControlSetpoint``, ``FollowTarget``.
+
+The compiled closed-loop step passes the batched records as packed arrays (their layouts
+live beside the code that steps them). Frames: body FRD, local NED about the origin;
+units SI except where a field name says otherwise.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
+
+from common.flight_mode import FlightMode
 
 
 @dataclass(frozen=True)
@@ -154,3 +172,345 @@ class TrajectorySetpoints:
             accel_down=np.full(n, float(sp.accel_down)),
             horizontal=np.full(n, bool(sp.horizontal)),
         )
+
+
+# --- the vehicle's state as the wire reports it ---------------------------------------------
+# Single-vehicle records, named after PX4's uORB topics, that the flight stack publishes
+# and the MAVLink side reads (``autopilot.services.vehicle_link.VehicleTopics``). Units SI,
+# local NED about the origin, body FRD, radians; degrees only for latitude and longitude.
+
+
+class Result(IntEnum):
+    """Outcome of a request, numbered as MAVLink's MAV_RESULT."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class Severity(IntEnum):
+    """Status text severity, numbered as MAVLink's MAV_SEVERITY."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class LandedState(IntEnum):
+    """As MAVLink's MAV_LANDED_STATE."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class SystemStatus(IntEnum):
+    """HEARTBEAT.system_status, numbered as MAVLink's MAV_STATE."""
+
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    FLIGHT_TERMINATION = 8
+
+
+class BreachType(IntEnum):
+    """As MAVLink's FENCE_BREACH."""
+
+    NONE = 0
+    MINALT = 1
+    MAXALT = 2
+    BOUNDARY = 3
+
+
+@dataclass(frozen=True)
+class Health:
+    """What the pre-arm checks and SYS_STATUS read: each sensor/estimate is usable."""
+
+    gyro: bool
+    accel: bool
+    mag: bool
+    baro: bool
+    gps: bool
+    attitude: bool
+    position: bool
+    home: bool
+    battery: bool
+
+    def failures(self) -> list[str]:
+        """Reasons arming is not possible now, most basic first."""
+        checks = (
+            (self.gyro and self.accel, "gyro/accelerometer not ready"),
+            (self.mag, "magnetometer not ready"),
+            (self.baro, "barometer not ready"),
+            (self.attitude, "attitude estimate not ready"),
+            (self.gps, "no GPS fix"),
+            (self.position, "no position estimate"),
+            (self.home, "home position not set"),
+            (self.battery, "battery low"),
+        )
+        return [why for ok, why in checks if not ok]
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """``vehicle_status``: arming, the mode (``nav_state``), what the failsafes and the
+    pre-arm checks say, the RC receiver (MANUAL_CONTROL arriving), the geofence, and this
+    boot's flights (FLIGHT_INFORMATION: arming and takeoff times of the current flight,
+    s of simulated time, None before they happen)."""
+
+    armed: bool
+    nav_state: FlightMode
+    system_status: SystemStatus
+    landed_state: LandedState
+    health: Health
+    rc_available: bool
+    fence_enabled: bool
+    fence_breach: BreachType
+    fence_breach_count: int
+    fence_breach_time_s: float
+    flight_count: int
+    arming_time_s: float | None
+    takeoff_time_s: float | None
+
+
+@dataclass(frozen=True)
+class VehicleLocalPosition:
+    """``vehicle_local_position``: the estimate's position (m) and velocity (m/s), NED
+    about the origin; whether the position is valid; the ground's NED down coordinate
+    under the vehicle as the land detector knows it (m)."""
+
+    position_ned: np.ndarray
+    velocity_ned: np.ndarray
+    position_valid: bool
+    ground_down_m: float
+
+
+@dataclass(frozen=True)
+class VehicleGlobalPosition:
+    """``vehicle_global_position``: the estimate as latitude, longitude (deg) and altitude
+    (m AMSL)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True)
+class VehicleAttitude:
+    """``vehicle_attitude`` with ``vehicle_angular_velocity``: quaternion [w, x, y, z]
+    (body FRD -> NED), Z-Y-X Euler [roll, pitch, yaw] (rad), body rates (rad/s, FRD)."""
+
+    quaternion: np.ndarray
+    euler: np.ndarray
+    rates: np.ndarray
+
+
+@dataclass(frozen=True)
+class HomePosition:
+    """``home_position``: where RTL returns to, geodetic and local NED (m); ``version``
+    changes whenever home does."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    position_ned: np.ndarray
+    version: int
+
+
+@dataclass(frozen=True)
+class BatteryStatus:
+    """``battery_status``: voltage (V), current (A), state of charge (0..1), charge drawn
+    (mAh) and cell voltages (V)."""
+
+    voltage_v: float
+    current_a: float
+    remaining: float
+    consumed_mah: float
+    cell_voltages_v: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SensorReadings:
+    """``sensor_combined`` with the magnetometer and barometer: the latest reading of each
+    simulated sensor, as the autopilot saw it: ``gyro`` (rad/s, FRD), ``accel`` (specific
+    force, m/s^2, FRD), ``mag`` (gauss, FRD), ``pressure_pa`` (Pa) and the barometer's
+    ``pressure_alt_m`` (m AMSL). Zero before the first reading."""
+
+    gyro: np.ndarray
+    accel: np.ndarray
+    mag: np.ndarray
+    pressure_pa: float
+    pressure_alt_m: float
+
+
+@dataclass(frozen=True)
+class VehicleAttitudeSetpoint:
+    """``vehicle_attitude_setpoint``: what the attitude loops fly, Z-Y-X [roll, pitch, yaw]
+    (rad), and the collective thrust as a fraction 0..1 of full thrust."""
+
+    euler: np.ndarray
+    thrust: float
+
+
+@dataclass(frozen=True)
+class ActuatorMotors:
+    """``actuator_motors``: the four rotors' commanded thrust fractions 0..1 (Eq 7 order)."""
+
+    control: np.ndarray
+
+
+@dataclass(frozen=True)
+class ManualControlSetpoint:
+    """``manual_control_setpoint`` (MANUAL_CONTROL, RC as PX4 takes it): pitch ``x`` and
+    roll ``y`` in -1..1 (forward, right), throttle ``z`` in 0..1 (0.5 centre), yaw ``r``
+    in -1..1, and when they arrived (s)."""
+
+    time_s: float
+    x: float
+    y: float
+    z: float
+    r: float
+
+
+@dataclass(frozen=True)
+class MissionResult:
+    """``mission_result``: the current item, the items in the mission, its state (MAVLink's
+    MISSION_STATE) and whether a mode flying it is engaged."""
+
+    current: int
+    total: int
+    state: int
+    in_mission_mode: bool
+
+
+@dataclass(frozen=True)
+class OrbitStatus:
+    """``orbit_status``: the circle being flown: signed radius (m, positive clockwise seen
+    from above), centre latitude, longitude (deg) and altitude (m AMSL)."""
+
+    radius_m: float
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True)
+class LandingTarget:
+    """``landing_target_pose`` of the vision approach's latest fix: when it was taken (s),
+    the target in local NED (m), its range (m), its direction off the optical axis and the
+    box size (rad)."""
+
+    time_s: float
+    position_ned: np.ndarray
+    range_m: float
+    angle_x: float
+    angle_y: float
+    size_x: float
+    size_y: float
+
+
+@dataclass(frozen=True)
+class VehicleGroundTruth:
+    """The true state (never for control; PX4 SITL sends it as HIL_STATE_QUATERNION):
+    quaternion, body rates (rad/s), position (m, NED), velocity (m/s, NED), and the
+    position as latitude, longitude (deg) and altitude (m AMSL)."""
+
+    quaternion: np.ndarray
+    rates: np.ndarray
+    position_ned: np.ndarray
+    velocity_ned: np.ndarray
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+# --- what the wire asks of the flight stack --------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OffboardSetpoint:
+    """``offboard_control_mode`` with its setpoint: the latest offboard setpoint and the
+    simulated time it arrived (s).
+
+    Position stack: position, velocity and/or acceleration (local NED, m, m/s, m/s^2; None
+    if not given; NaN position components keep the current value), yaw (rad) or yaw rate
+    (rad/s), each None if not given. A position with a velocity is tracked with the
+    velocity as its feed-forward.
+
+    Attitude stack (SET_ATTITUDE_TARGET): ``thrust`` 0..1 (not None marks these), with
+    ``attitude`` = Z-Y-X [roll, pitch, yaw] (rad) or ``body_rates`` (rad/s, FRD).
+    """
+
+    time_s: float
+    position: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+    yaw: float | None = None
+    acceleration: np.ndarray | None = None
+    yaw_rate: float | None = None
+    attitude: np.ndarray | None = None
+    body_rates: np.ndarray | None = None
+    thrust: float | None = None
+
+    @property
+    def is_attitude(self) -> bool:
+        return self.thrust is not None
+
+
+@dataclass(frozen=True)
+class FollowTarget:
+    """``follow_target`` (FOLLOW_TARGET) received at ``time_s`` (s): the target at
+    ``lat_deg``/``lon_deg`` (deg) and ``alt_amsl_m`` (m), moving at ``velocity_ned`` (m/s;
+    None if unknown)."""
+
+    time_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    velocity_ned: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class VehicleCommand:
+    """``vehicle_command``: a COMMAND_LONG or COMMAND_INT (or SET_MODE) for the flight stack.
+
+    ``params`` are params 1-4; ``lat``/``lon`` degrees and ``alt`` metres (NaN if absent),
+    in ``frame`` (MAV_FRAME; None for COMMAND_LONG, whose params 5-7 they are as given).
+    ``reply_to`` is the wire's own token of where the answer goes; ``ack_as`` the command
+    number the answer carries (None: the sender expects no COMMAND_ACK).
+    """
+
+    command: int
+    params: tuple[float, float, float, float]
+    lat: float = float("nan")
+    lon: float = float("nan")
+    alt: float = float("nan")
+    frame: int | None = None
+    reply_to: object = None
+    ack_as: int | None = None
+
+
+@dataclass(frozen=True)
+class VehicleCommandAck:
+    """``vehicle_command_ack``: the result of a ``VehicleCommand``, for its ``reply_to``;
+    ``then`` names a message the answer is followed by (e.g. "MISSION_CURRENT")."""
+
+    command: VehicleCommand
+    result: Result
+    then: str | None = None
+
+
+class LogMessage(NamedTuple):
+    """``mavlink_log``: a status text for the ground stations."""
+
+    severity: Severity
+    text: str

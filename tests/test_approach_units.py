@@ -7,11 +7,11 @@ import math
 import subprocess
 import sys
 
-from autopilot.commander.commander import Result
-from autopilot.commander.modes import FlightMode
 from autopilot.guidance.approach import config_from_params
-from autopilot.mavlink.commands import PIDA_CMD_APPROACH
+from autopilot.vehicle.command_handler import PIDA_CMD_APPROACH
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
+from common.flight_mode import FlightMode
+from common.records import Result
 from groundstation import approach_cli
 
 

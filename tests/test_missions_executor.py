@@ -9,11 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.navigator import mission_check as mc
-from autopilot.navigator.mission import MissionExecutor, MissionItem, MissionState, MissionStore
-from autopilot.navigator.mission_check import MissionResult, check_item, check_plan
+from autopilot.navigator.mission import MissionExecutor
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
+from autopilot.services import mission_check as mc
+from autopilot.services.mission_check import MissionResult, check_item, check_plan
+from autopilot.services.mission_store import MissionItem, MissionState, MissionStore
 from common.geodesy import GeoPoint, ned_to_geodetic
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)

@@ -9,26 +9,25 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.commander.commander import Severity
-from autopilot.commander.failsafe import Action, BatteryLevel, Failsafes, SystemStatus
+from autopilot.commander.failsafe import Action, BatteryLevel, Failsafes
 from autopilot.commander.geofence import (
     FENCE_CIRCLE_EXCLUSION,
     FENCE_CIRCLE_INCLUSION,
     FENCE_POLYGON_EXCLUSION,
     FENCE_POLYGON_INCLUSION,
-    BreachType,
     Circle,
     Geofence,
     Polygon,
     check_breach,
 )
-from autopilot.commander.modes import FlightMode
-from autopilot.navigator.mission import MissionItem
-from autopilot.navigator.mission_check import NAV_RALLY_POINT
 from autopilot.params.definitions import default_registry
+from autopilot.services.mission_check import NAV_RALLY_POINT
+from autopilot.services.mission_store import MissionItem
 from autopilot.vehicle.core import PHYSICS_HZ
 from autopilot.vehicle.vehicle import Vehicle
+from common.flight_mode import FlightMode
 from common.geodesy import PX4_SITL_HOME, ned_to_geodetic
+from common.records import BreachType, Severity, SystemStatus
 from sim.airframe import AirframeParams, initial_state
 from sim.sensor_failures import Fault
 from sim.sensors import SensorSuite

@@ -14,20 +14,10 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from enum import Enum, IntEnum
 
-from autopilot.commander.modes import FlightMode
 from autopilot.params.registry import ParamRegistry
-
-
-class Result(IntEnum):
-    """Outcome of a request, numbered as MAVLink's MAV_RESULT."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
+from common.flight_mode import FlightMode
+from common.records import Health, LogMessage, Result, Severity
 
 
 @dataclass(frozen=True)
@@ -43,58 +33,6 @@ class Outcome:
 ACCEPTED = Outcome(Result.ACCEPTED)
 
 
-class Severity(IntEnum):
-    """Status text severity, numbered as MAVLink's MAV_SEVERITY."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-@dataclass(frozen=True)
-class Health:
-    """What the pre-arm checks and SYS_STATUS read: each sensor/estimate is usable."""
-
-    gyro: bool
-    accel: bool
-    mag: bool
-    baro: bool
-    gps: bool
-    attitude: bool
-    position: bool
-    home: bool
-    battery: bool
-
-    def failures(self) -> list[str]:
-        """Reasons arming is not possible now, most basic first."""
-        checks = (
-            (self.gyro and self.accel, "gyro/accelerometer not ready"),
-            (self.mag, "magnetometer not ready"),
-            (self.baro, "barometer not ready"),
-            (self.attitude, "attitude estimate not ready"),
-            (self.gps, "no GPS fix"),
-            (self.position, "no position estimate"),
-            (self.home, "home position not set"),
-            (self.battery, "battery low"),
-        )
-        return [why for ok, why in checks if not ok]
-
-
-class LandedState(Enum):
-    """As MAVLink's MAV_LANDED_STATE."""
-
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
 #: Modes that need an RC transmitter this vehicle does not have.
 _STICK_MODES = {FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ACRO}
 
@@ -102,17 +40,18 @@ _STICK_MODES = {FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ACRO}
 class Commander:
     """Arming and mode state of one vehicle (see module docstring)."""
 
-    def __init__(self, params: ParamRegistry) -> None:
+    def __init__(self, params: ParamRegistry, messages: deque[LogMessage] | None = None) -> None:
         self.params = params
         self.armed = False
         self.mode = FlightMode.HOLD
-        self.messages: deque[tuple[Severity, str]] = deque(maxlen=64)
+        #: Status texts for the ground stations (the vehicle's outbox).
+        self.messages: deque[LogMessage] = messages if messages is not None else deque(maxlen=64)
         self._armed_on_ground_s = 0.0
         self._landed_after_flight_s = 0.0
         self._has_flown = False
 
     def say(self, severity: Severity, text: str) -> None:
-        self.messages.append((severity, text))
+        self.messages.append(LogMessage(Severity(int(severity)), text))
 
     def _refuse(self, result: Result, text: str) -> Outcome:
         self.say(Severity.CRITICAL if result is Result.DENIED else Severity.WARNING, text)

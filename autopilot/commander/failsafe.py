@@ -36,9 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
-from autopilot.commander.commander import Severity
-from autopilot.commander.geofence import BreachType
 from autopilot.params.registry import ParamRegistry
+from common.records import BreachType, Severity
 
 
 class Action(IntEnum):
@@ -53,16 +52,6 @@ class Action(IntEnum):
     LAND = 6
     TERMINATE = 7
     DISARM = 8
-
-
-class SystemStatus(IntEnum):
-    """HEARTBEAT.system_status, numbered as MAVLink's MAV_STATE."""
-
-    STANDBY = 3
-    ACTIVE = 4
-    CRITICAL = 5
-    EMERGENCY = 6
-    FLIGHT_TERMINATION = 8
 
 
 class BatteryLevel(IntEnum):

@@ -18,11 +18,11 @@ exact enough for fences a few kilometres across.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
 from common.geodesy import GeoPoint
+from common.records import BreachType
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002
@@ -34,15 +34,6 @@ FENCE_COMMANDS = {
     FENCE_CIRCLE_INCLUSION,
     FENCE_CIRCLE_EXCLUSION,
 }
-
-
-class BreachType(IntEnum):
-    """As MAVLink's FENCE_BREACH."""
-
-    NONE = 0
-    MINALT = 1
-    MAXALT = 2
-    BOUNDARY = 3
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,14 @@ Links (PX4 SITL, spec section 10), for instance N and system id N+1, component 1
 - API link: local port 14580+N, default remote 127.0.0.1:14540+N (MAVSDK, MAVROS);
 - GCS link: local port 18570+N, default remote 127.0.0.1:14550 (QGC, MAVProxy).
 
-``poll`` reads and answers everything waiting (commands, parameters, pings) at once, so
-replies never wait for the simulation; ``tick`` sends what simulated time made due
-(streams, status texts, parameter list bursts). Messages addressed to another system or
-component are ignored; so are undecodable datagrams.
+``poll`` reads everything waiting and answers what the link answers itself (parameters,
+pings, mission transfers, message requests) at once; what is for the flight stack
+(commands, setpoints, sticks, follow-me fixes, ground-station heartbeats) goes into its
+inbox. ``tick`` sends what simulated time made due: the flight stack's command results,
+status texts and mission progress from its outbox, the streams of its published records,
+parameter list bursts. Messages addressed to another system or component are ignored; so
+are undecodable datagrams. Nothing here reads the vehicle itself: only the
+``autopilot.services.vehicle_link.VehicleServices`` it is given.
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.commander.modes import FlightMode
 from autopilot.mavlink import offboard, telemetry
-from autopilot.mavlink.commands import Command, CommandService
+from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.link import Address, UdpLink
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
-from autopilot.vehicle.vehicle import ManualInput, Vehicle
+from autopilot.services.vehicle_link import VehicleServices
+from common.records import FollowTarget, ManualControlSetpoint, VehicleCommand
 
 API_LOCAL_PORT = 14580
 API_REMOTE_PORT = 14540
@@ -59,12 +63,15 @@ class MavlinkEndpoint:
 
     def __init__(
         self,
-        vehicle: Vehicle,
+        services: VehicleServices,
         instance: int = 0,
         remote_host: str = "127.0.0.1",
         on_packet: Callable[[bytes, bool], None] | None = None,
     ) -> None:
-        self.vehicle = vehicle
+        self.services = services
+        self.topics = services.topics
+        self.inbox = services.inbox
+        self.outbox = services.outbox
         self.instance = instance
         self.sysid = instance + 1
         self.links: dict[str, UdpLink] = {}
@@ -82,10 +89,10 @@ class MavlinkEndpoint:
             "api": telemetry.StreamTable(telemetry.ONBOARD_RATES),
             "gcs": telemetry.StreamTable(telemetry.NORMAL_RATES),
         }
-        self.commands = CommandService(self)
-        self.missions = MissionService(self)
+        self.link_requests = LinkRequests(self)
+        self.missions = MissionService(self, services.missions)
         self.params = ParamService(
-            vehicle.params, on_change=vehicle.on_param_changed, say=vehicle.commander.say
+            services.params, on_change=services.on_param_change, say=services.outbox.say
         )
         self.unix_start_s = time.time()
         self._home_version_sent = 0
@@ -102,10 +109,6 @@ class MavlinkEndpoint:
     def fileno_list(self) -> list[int]:
         return [link.fileno() for link in self.links.values()]
 
-    def home_alt_amsl(self) -> float:
-        v = self.vehicle
-        return v.home.alt_amsl_m if v.home is not None else v.origin.alt_amsl_m
-
     # -- outbound -------------------------------------------------------------------------
 
     def can_build(self, msg_id: int) -> bool:
@@ -119,8 +122,8 @@ class MavlinkEndpoint:
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return telemetry.autopilot_version(link.mav, self.sysid)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return telemetry.system_time(link.mav, self.vehicle, self.unix_start_s)
-        return telemetry.STREAMABLE[msg_id][1](link.mav, self.vehicle)
+            return telemetry.system_time(link.mav, self.topics, self.unix_start_s)
+        return telemetry.STREAMABLE[msg_id][1](link.mav, self.topics)
 
     def send_message_id(self, msg_id: int, link: UdpLink, to: Address | None = None) -> None:
         msg = self.build(msg_id, link)
@@ -137,13 +140,13 @@ class MavlinkEndpoint:
     def send_heartbeats(self) -> None:
         """One heartbeat on every link (also sent before the first simulation step)."""
         for link in self.links.values():
-            link.send(telemetry.heartbeat(link.mav, self.vehicle))
+            link.send(telemetry.heartbeat(link.mav, self.topics))
 
     def _state_signature(self) -> tuple:
-        v = self.vehicle
+        s = self.topics.vehicle_status
         return (
-            v.armed, v.mode, v.landed_state, not v.health().failures(), v.system_status,
-            v.fence_breach,
+            s.armed, s.nav_state, s.landed_state, not s.health.failures(), s.system_status,
+            s.fence_breach,
         )  # fmt: skip
 
     def tick(self, wall_s: float | None = None) -> None:
@@ -155,7 +158,8 @@ class MavlinkEndpoint:
         client does not time the vehicle out when it runs slower than real time.
         """
         wall_s = time.monotonic() if wall_s is None else wall_s
-        sim_s = self.vehicle.time_s
+        sim_s = self.topics.time_s
+        self.send_acks()
         self._send_status_texts()
         signature = self._state_signature()
         if signature != self._signature:
@@ -167,8 +171,9 @@ class MavlinkEndpoint:
         elif wall_s - self._last_heartbeat_wall_s > 1.0:
             self.send_heartbeats()
             self._last_heartbeat_wall_s = wall_s
-        if self.vehicle.home_version != self._home_version_sent and self.vehicle.home:
-            self._home_version_sent = self.vehicle.home_version
+        home = self.topics.home_position
+        if home is not None and home.version != self._home_version_sent:
+            self._home_version_sent = home.version
             for link in self.links.values():
                 self.send_message_id(mavlink.MAVLINK_MSG_ID_HOME_POSITION, link)
         for name, link in self.links.items():
@@ -184,18 +189,19 @@ class MavlinkEndpoint:
 
     def _send_mission_progress(self) -> None:
         """MISSION_ITEM_REACHED per item done, and MISSION_CURRENT as soon as it changes."""
-        m = self.vehicle.mission
-        while m.reached:
-            seq = m.reached.popleft()
+        reached = self.outbox.items_reached
+        while reached:
+            seq = reached.popleft()
             for link in self.links.values():
                 link.send(link.mav.mission_item_reached_encode(seq))
+        m = self.topics.mission_result
         progress = (m.current, m.total, m.state)
         if progress != self._mission_progress:
             self._mission_progress = progress
             self.send_mission_current()
 
     def _send_status_texts(self) -> None:
-        messages = self.vehicle.messages
+        messages = self.outbox.log_messages
         while messages:
             severity, text = messages.popleft()
             data = text.encode("ascii", errors="replace")
@@ -234,8 +240,9 @@ class MavlinkEndpoint:
             return
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        inbox, now = self.inbox, self.topics.time_s
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._command(msg, addr, link)
+            self._command(decode(msg, (link.name, addr, src)), link)
         elif kind == "PARAM_REQUEST_LIST":
             self.params.request_list(self._param_reply(link, addr))
         elif kind == "PARAM_REQUEST_READ":
@@ -243,67 +250,76 @@ class MavlinkEndpoint:
         elif kind == "PARAM_SET":
             self.params.set(msg, self._param_broadcast)
         elif kind == "SET_MODE":
-            self._set_mode_message(msg, addr, link)
+            self._set_mode_message(msg, (link.name, addr, src))
         elif kind == "PING" and msg.target_system == 0:
             link.send(link.mav.ping_encode(msg.time_usec, msg.seq, *src), addr)
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, addr, link)
         elif kind == "MANUAL_CONTROL":
-            self.vehicle.manual_input(
-                ManualInput(
-                    self.vehicle.time_s, msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0,
-                    msg.r / 1000.0,
-                )
-            )  # fmt: skip
+            inbox.manual = ManualControlSetpoint(
+                now, msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0
+            )
         elif kind in offboard.DECODERS:
             try:
-                setpoint = offboard.DECODERS[kind](msg, self.vehicle)
+                decoder = offboard.DECODERS[kind]
+                setpoint = decoder(msg, self.topics, inbox.offboard, self.services.hover_thrust)
             except offboard.InvalidSetpointError:
                 return  # corrupt: as if it never came (the offboard timeout still runs)
-            self.vehicle.offboard_setpoint(setpoint)
+            inbox.offboard = setpoint
         elif kind == "FOLLOW_TARGET":
             # est_capabilities bit 1: the velocity is valid.
             vel = tuple(msg.vel[:3]) if msg.est_capabilities & 2 else None
-            self.vehicle.follow_target_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, vel)
+            inbox.follow_targets.append(
+                FollowTarget(now, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, vel)
+            )
         elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
-            self.vehicle.gcs_heartbeat()
+            inbox.gcs_heartbeats += 1
         # HEARTBEAT from ground stations, REQUEST_DATA_STREAM (legacy; the default streams
         # stay on) and anything else need no answer.
 
-    def _command(self, msg, addr: Address, link: UdpLink) -> None:
+    def _command(self, cmd: VehicleCommand, link: UdpLink) -> None:
+        """Answer a request about the link at once; pass anything else to the flight stack."""
         self.commands_received += 1
-        cmd = Command.from_message(msg)
-        result, follow_up = self.commands.execute(cmd, link)
-        link.send(
-            link.mav.command_ack_encode(
-                cmd.command,
-                int(result),
-                target_system=msg.get_srcSystem(),
-                target_component=msg.get_srcComponent(),
-            ),
-            addr,
-        )
+        if not self.link_requests.answers(cmd.command):
+            self.inbox.submit(cmd)
+            return
+        result, follow_up = self.link_requests.answer(cmd, link)
+        self._send_ack(cmd, int(result))
         if follow_up is not None:
             follow_up()
-        # Status texts and a changed mode should reach the client right after the ACK.
-        self._send_status_texts()
-        link.send(telemetry.heartbeat(link.mav, self.vehicle), addr)
 
-    def _set_mode_message(self, msg, addr: Address, link: UdpLink) -> None:
-        result = mavlink.MAV_RESULT_UNSUPPORTED
+    def _set_mode_message(self, msg, reply_to: tuple) -> None:
         if int(msg.base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            mode = FlightMode.from_custom_mode(int(msg.custom_mode))
-            if mode is not None:
-                result = int(self.vehicle.set_mode(mode).result)
+            self.inbox.submit(set_mode_command(msg, reply_to))
+            return
+        cmd = VehicleCommand(mavlink.MAV_CMD_DO_SET_MODE, (0.0,) * 4, reply_to=reply_to,
+                             ack_as=mavlink.MAVLINK_MSG_ID_SET_MODE)  # fmt: skip
+        self._send_ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _send_ack(self, cmd: VehicleCommand, result: int) -> None:
+        """COMMAND_ACK for ``cmd`` to its sender; then the status texts and a heartbeat, so
+        that what the command said and a changed mode reach the client right after it."""
+        name, addr, (sysid, compid) = cmd.reply_to
+        link = self.links[name]
         link.send(
             link.mav.command_ack_encode(
-                mavlink.MAVLINK_MSG_ID_SET_MODE,
-                result,
-                target_system=msg.get_srcSystem(),
-                target_component=msg.get_srcComponent(),
+                cmd.ack_as, result, target_system=sysid, target_component=compid
             ),
             addr,
         )
+        self._send_status_texts()
+        link.send(telemetry.heartbeat(link.mav, self.topics), addr)
+
+    def send_acks(self) -> None:
+        """The flight stack's answers to the commands it took (and what follows them)."""
+        acks = self.outbox.acks
+        while acks:
+            ack = acks.popleft()
+            cmd = ack.command
+            if cmd.ack_as is not None and cmd.reply_to is not None:
+                self._send_ack(cmd, int(ack.result))
+            if ack.then == "MISSION_CURRENT":
+                self.send_mission_current()
 
     def _param_reply(self, link: UdpLink, addr: Address):
         def reply(name: str) -> None:

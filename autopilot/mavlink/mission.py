@@ -2,7 +2,7 @@
 
 Upload (vehicle receives): MISSION_COUNT -> MISSION_REQUEST_INT for seq 0, 1, ... one at a
 time -> MISSION_ITEM_INT each -> MISSION_ACK ACCEPTED after the last. Each item is checked
-as it arrives (``autopilot.navigator.mission_check``) and the plan as a whole after the
+as it arrives (``autopilot.services.mission_check``) and the plan as a whole after the
 last: an item the vehicle cannot fly ends the transfer with the MISSION_ACK result PX4
 gives (UNSUPPORTED, UNSUPPORTED_FRAME, INVALID_PARAMx ...) and a status text, and the plan
 that was there is kept. A request not answered within ``RETRY_S`` (wall clock) is sent
@@ -20,13 +20,15 @@ once. Plans of types 0 (mission), 1 (geofence) and 2 (rally) are stored.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.navigator.mission import MissionItem
-from autopilot.navigator.mission_check import Rejection, check_item, check_plan
+from autopilot.services.mission_check import Rejection, check_item, check_plan
+from autopilot.services.mission_store import MissionItem, MissionStore
+from common.records import VehicleCommand
 
 RETRY_S = 0.5
 RETRIES = 5
@@ -47,9 +49,12 @@ class _Upload:
 
 
 class MissionService:
-    def __init__(self, endpoint) -> None:
+    """The mission protocol of one vehicle over its ``store`` (``endpoint`` is the
+    ``MavlinkEndpoint``: its outbox for status texts, its inbox for MISSION_SET_CURRENT)."""
+
+    def __init__(self, endpoint, store: MissionStore) -> None:
         self.endpoint = endpoint
-        self.vehicle = endpoint.vehicle
+        self.store = store
         self._upload: _Upload | None = None
 
     # -- helpers --------------------------------------------------------------------------
@@ -67,7 +72,7 @@ class MissionService:
         up.last_request_s = time.monotonic()
 
     def _say(self, severity: int, text: str) -> None:
-        self.vehicle.commander.say(severity, text)
+        self.endpoint.outbox.say(severity, text)
 
     # -- inbound --------------------------------------------------------------------------
 
@@ -75,7 +80,7 @@ class MissionService:
         """Handle ``msg`` if it belongs to the mission protocol; True if it did."""
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        store = self.vehicle.missions
+        store = self.store
         if kind == "MISSION_COUNT":
             self._count(msg, addr, link, src)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -109,16 +114,18 @@ class MissionService:
                 return True
             self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
         elif kind == "MISSION_SET_CURRENT":
-            if not self.vehicle.mission.set_current(int(msg.seq)):
-                self._say(4, f"Mission set current {msg.seq} refused: no such item")
-            self.endpoint.send_mission_current()
+            # The flight stack answers with MISSION_CURRENT (no COMMAND_ACK for a message).
+            params = (float(msg.seq), 0.0, math.nan, math.nan)
+            self.endpoint.inbox.submit(
+                VehicleCommand(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, params)
+            )
         else:
             return False
         return True
 
     def _count(self, msg, addr, link, src) -> None:
         mtype = self._type(msg)
-        store = self.vehicle.missions
+        store = self.store
         up = self._upload
         if up is not None and src != up.src and not self._stale(up):
             self._ack(link, addr, src, mavlink.MAV_MISSION_DENIED, mtype)
@@ -179,7 +186,7 @@ class MissionService:
         self._say(3, f"{name} rejected, {rejection.reason}")
 
     def _commit(self, mission_type: int, items: list[MissionItem]) -> None:
-        self.vehicle.missions.replace(mission_type, items)
+        self.store.replace(mission_type, items)
         name = _NAMES.get(mission_type, "Plan")
         self._say(6, f"{name} with {len(items)} items received")
 

@@ -1,11 +1,11 @@
 """Telemetry: one builder per MAVLink message, and the per-link stream table.
 
-Each builder turns the vehicle's state into one message, converting at this edge only:
-degrees, degE7, millimetres, centimetres per second, centidegrees. Streams run on
-simulated time (their rates are PX4's, per link profile) and are also capped in wall-clock
-rate at ``WALL_RATE_CAP_HZ`` so that a client is not flooded when the simulation runs many
-times faster than real time. Commands, ACKs and parameters never pass through here and
-are never capped.
+Each builder turns the records the flight stack publishes (``VehicleTopics``) into one
+message, converting at this edge only: degrees, degE7, millimetres, centimetres per second,
+centidegrees. Streams run on simulated time (their rates are PX4's, per link profile) and
+are also capped in wall-clock rate at ``WALL_RATE_CAP_HZ`` so that a client is not flooded
+when the simulation runs many times faster than real time. Commands, ACKs and parameters
+never pass through here and are never capped.
 """
 
 from __future__ import annotations
@@ -17,11 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.commander.modes import FlightMode
-from autopilot.vehicle.core import SensorReadings
-from autopilot.vehicle.vehicle import Vehicle
+from autopilot.services.vehicle_link import VehicleTopics
 from common.atmosphere import isa_temperature_c
-from common.geodesy import ned_to_geodetic
+from common.flight_mode import FlightMode
+from common.records import SensorReadings, VehicleStatus
 from common.rotation import quat_from_euler, rotate_to_body
 
 #: Most messages of one stream per wall-clock second on one link.
@@ -55,11 +54,11 @@ _UINT16_UNKNOWN = 65535
 _INT16_MAX = 32767
 
 
-def base_mode(vehicle: Vehicle) -> int:
+def base_mode(status: VehicleStatus) -> int:
     """HEARTBEAT.base_mode as PX4 fills it for the current mode and arming state."""
     flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    mode = vehicle.mode
-    if vehicle.armed:
+    mode = status.nav_state
+    if status.armed:
         flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if mode.is_auto:
         flags |= (
@@ -76,35 +75,51 @@ def base_mode(vehicle: Vehicle) -> int:
     return flags
 
 
-# -- builders: (mav, vehicle) -> message -----------------------------------------------------
+def _boot_ms(t: VehicleTopics) -> int:
+    return int(t.time_s * 1000.0)
 
 
-def heartbeat(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def _us(t: VehicleTopics) -> int:
+    return int(t.time_s * 1e6)
+
+
+def _home_alt(t: VehicleTopics) -> float:
+    """Home altitude (m AMSL), the origin's until home is set."""
+    home = t.home_position
+    return home.alt_amsl_m if home is not None else t.origin.alt_amsl_m
+
+
+# -- builders: (mav, topics) -> message ------------------------------------------------------
+
+
+def heartbeat(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    status = t.vehicle_status
     return mav.heartbeat_encode(
         mavlink.MAV_TYPE_QUADROTOR,
         mavlink.MAV_AUTOPILOT_PX4,
-        base_mode(v),
-        v.mode.custom_mode,
-        int(v.system_status),  # MAV_STATE: standby, active, critical, emergency, ...
+        base_mode(status),
+        status.nav_state.custom_mode,
+        int(status.system_status),  # MAV_STATE: standby, active, critical, emergency, ...
     )
 
 
-def sys_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    health = v.health()
+def sys_status(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    status = t.vehicle_status
+    health = status.health
     bits = sum(bit for name, bit in SENSOR_BITS.items() if getattr(health, name))
     if not health.failures():
         bits |= PREARM
     # Health bits mean "no error": the geofence bit is clear only while it is breached
     # (MAVProxy's fence module announces a breach when it is clear).
     present = SENSORS_PRESENT
-    if v.fence_enabled:
+    if status.fence_enabled:
         present |= mavlink.MAV_SYS_STATUS_GEOFENCE
-    if not v.fence_breach:
+    if not status.fence_breach:
         bits |= mavlink.MAV_SYS_STATUS_GEOFENCE
-    if v.rc_available:
+    if status.rc_available:
         present |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
         bits |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
-    b = v.battery
+    b = t.battery_status
     return mav.sys_status_encode(
         present,
         present,
@@ -126,47 +141,43 @@ def _heading_cdeg(yaw: float) -> int:
     return int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
 
 
-def global_position_int(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    lat, lon, alt = v.geodetic
-    est = v.estimate
-    vel = est.velocity_ned[0]
-    home_alt = v.home.alt_amsl_m if v.home is not None else v.origin.alt_amsl_m
+def global_position_int(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    g = t.vehicle_global_position
+    vel = t.vehicle_local_position.velocity_ned
     return mav.global_position_int_encode(
-        v.time_boot_ms,
-        int(round(lat * 1e7)),
-        int(round(lon * 1e7)),
-        int(round(alt * 1000)),
-        int(round((alt - home_alt) * 1000)),
+        _boot_ms(t),
+        int(round(g.lat_deg * 1e7)),
+        int(round(g.lon_deg * 1e7)),
+        int(round(g.alt_amsl_m * 1000)),
+        int(round((g.alt_amsl_m - _home_alt(t)) * 1000)),
         int(round(vel[0] * 100)),
         int(round(vel[1] * 100)),
         int(round(vel[2] * 100)),
-        _heading_cdeg(float(est.euler[0, 2])),
+        _heading_cdeg(float(t.vehicle_attitude.euler[2])),
     )
 
 
-def local_position_ned(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    est = v.estimate
-    p, vel = est.position_ned[0], est.velocity_ned[0]
-    return mav.local_position_ned_encode(v.time_boot_ms, *map(float, p), *map(float, vel))
+def local_position_ned(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    local = t.vehicle_local_position
+    p, vel = local.position_ned, local.velocity_ned
+    return mav.local_position_ned_encode(_boot_ms(t), *map(float, p), *map(float, vel))
 
 
-def attitude(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    est = v.estimate
-    e, r = est.euler[0], est.rates[0]
-    return mav.attitude_encode(v.time_boot_ms, *map(float, e), *map(float, r))
+def attitude(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    att = t.vehicle_attitude
+    return mav.attitude_encode(_boot_ms(t), *map(float, att.euler), *map(float, att.rates))
 
 
-def attitude_quaternion(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    est = v.estimate
-    q, r = est.quaternion[0], est.rates[0]
+def attitude_quaternion(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    att = t.vehicle_attitude
     return mav.attitude_quaternion_encode(
-        v.time_boot_ms, *map(float, q), *map(float, r), [0.0, 0.0, 0.0, 0.0]
+        _boot_ms(t), *map(float, att.quaternion), *map(float, att.rates), [0.0, 0.0, 0.0, 0.0]
     )
 
 
-def gps_raw_int(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    gps = v.core.last_gps
-    t_us = int(v.time_s * 1e6)
+def gps_raw_int(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    gps = t.vehicle_gps_position
+    t_us = _us(t)
     if gps is None:
         return mav.gps_raw_int_encode(t_us, 0, 0, 0, 0, _UINT16_UNKNOWN, _UINT16_UNKNOWN,
                                       _UINT16_UNKNOWN, _UINT16_UNKNOWN, 0)  # fmt: skip
@@ -192,10 +203,11 @@ def gps_raw_int(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     )
 
 
-def home_position(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
-    if v.home is None:
+def home_position(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
+    h = t.home_position
+    if h is None:
         return None
-    h, x = v.home, v.home_ned
+    x = h.position_ned
     return mav.home_position_encode(
         int(round(h.lat_deg * 1e7)),
         int(round(h.lon_deg * 1e7)),
@@ -207,16 +219,17 @@ def home_position(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message |
         0.0,
         0.0,
         0.0,
-        time_usec=int(v.time_s * 1e6),
+        time_usec=_us(t),
     )
 
 
-def extended_sys_state(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, v.landed_state.value)
+def extended_sys_state(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    landed = int(t.vehicle_status.landed_state)
+    return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
-def battery_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    b = v.battery
+def battery_status(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    b = t.battery_status
     cells = [int(c * 1000) for c in b.cell_voltages_v][:10]
     cells += [_UINT16_UNKNOWN] * (10 - len(cells))
     return mav.battery_status_encode(
@@ -232,39 +245,38 @@ def battery_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     )
 
 
-def vfr_hud(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    est = v.estimate
-    vel = est.velocity_ned[0]
+def vfr_hud(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    vel = t.vehicle_local_position.velocity_ned
     speed = float(np.hypot(vel[0], vel[1]))
-    heading = int(round(math.degrees(float(est.euler[0, 2])) % 360.0)) % 360
+    heading = int(round(math.degrees(float(t.vehicle_attitude.euler[2])) % 360.0)) % 360
+    throttle = float(np.mean(t.actuator_motors.control))
+    alt = t.vehicle_global_position.alt_amsl_m
     return mav.vfr_hud_encode(
-        speed, speed, heading, int(round(v.throttle * 100)), v.geodetic[2], -float(vel[2])
+        speed, speed, heading, int(round(throttle * 100)), alt, -float(vel[2])
     )
 
 
-def altitude(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    alt = v.geodetic[2]
-    down = float(v.estimate.position_ned[0, 2])
-    home_alt = v.home.alt_amsl_m if v.home is not None else v.origin.alt_amsl_m
-    above_ground = v.land_detector.ground_down_m - down
+def altitude(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    alt = t.vehicle_global_position.alt_amsl_m
+    local = t.vehicle_local_position
+    down = float(local.position_ned[2])
+    above_ground = local.ground_down_m - down
     return mav.altitude_encode(
-        int(v.time_s * 1e6), alt, alt, -down, alt - home_alt, math.nan, max(above_ground, 0.0)
+        _us(t), alt, alt, -down, alt - _home_alt(t), math.nan, max(above_ground, 0.0)
     )
 
 
-def hil_state_quaternion(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def hil_state_quaternion(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """Ground truth (PX4 SITL sends it on request; MAVSDK's ``ground_truth()``)."""
-    s = v.core.state
-    pos, vel = s.position[0], s.velocity[0]
-    lat, lon, alt = ned_to_geodetic(pos, v.origin)
-    rates = s.rates[0]
+    s = t.ground_truth
+    vel = s.velocity_ned
     return mav.hil_state_quaternion_encode(
-        int(v.time_s * 1e6),
-        [float(x) for x in s.quaternion[0]],
-        *map(float, rates),
-        int(round(float(lat) * 1e7)),
-        int(round(float(lon) * 1e7)),
-        int(round(float(alt) * 1000)),
+        _us(t),
+        [float(x) for x in s.quaternion],
+        *map(float, s.rates),
+        int(round(s.lat_deg * 1e7)),
+        int(round(s.lon_deg * 1e7)),
+        int(round(s.alt_amsl_m * 1000)),
         *(int(round(float(x) * 100)) for x in vel),
         int(round(float(np.hypot(vel[0], vel[1])) * 100)),
         int(round(float(np.hypot(vel[0], vel[1])) * 100)),
@@ -285,13 +297,13 @@ def _temperature_c(r: SensorReadings) -> float:
     return float(isa_temperature_c(np.array(r.pressure_alt_m)))
 
 
-def highres_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def highres_imu(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The latest IMU, magnetometer and barometer readings in SI units (MAVSDK's
     ``telemetry.imu()``): specific force m/s^2 and rates rad/s (FRD), field gauss,
     pressure hPa, pressure altitude m."""
-    r = v.core.sensor_readings
+    r = t.sensor_readings
     return mav.highres_imu_encode(
-        int(v.time_s * 1e6),
+        _us(t),
         *map(float, r.accel),
         *map(float, r.gyro),
         *map(float, r.mag),
@@ -303,11 +315,11 @@ def highres_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     )
 
 
-def scaled_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def scaled_imu(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The same readings scaled as SCALED_IMU: mG, mrad/s, mgauss, cdegC."""
-    r = v.core.sensor_readings
+    r = t.sensor_readings
     return mav.scaled_imu_encode(
-        v.time_boot_ms,
+        _boot_ms(t),
         *(_clamp_int16(a / _G * 1000.0) for a in r.accel),
         *(_clamp_int16(w * 1000.0) for w in r.gyro),
         *(_clamp_int16(m * 1000.0) for m in r.mag),
@@ -315,34 +327,34 @@ def scaled_imu(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
     )
 
 
-def scaled_pressure(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def scaled_pressure(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """Barometer: absolute pressure hPa, no differential sensor, temperature cdegC."""
-    r = v.core.sensor_readings
+    r = t.sensor_readings
     return mav.scaled_pressure_encode(
-        v.time_boot_ms, r.pressure_pa / 100.0, 0.0, _clamp_int16(_temperature_c(r) * 100.0)
+        _boot_ms(t), r.pressure_pa / 100.0, 0.0, _clamp_int16(_temperature_c(r) * 100.0)
     )
 
 
-def odometry(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def odometry(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The estimate as PX4 sends it: position in local NED, attitude, velocity and rates
     in the body frame (FRD); covariances unknown (NaN)."""
-    est = v.estimate
-    q = est.quaternion[0]
-    vel_body = rotate_to_body(q[None, :], est.velocity_ned[0][None, :])[0]
+    att, local = t.vehicle_attitude, t.vehicle_local_position
+    q = att.quaternion
+    vel_body = rotate_to_body(q[None, :], local.velocity_ned[None, :])[0]
     unknown = [math.nan] + [0.0] * 20
     return mav.odometry_encode(
-        int(v.time_s * 1e6),
+        _us(t),
         mavlink.MAV_FRAME_LOCAL_NED,
         mavlink.MAV_FRAME_BODY_FRD,
-        *map(float, est.position_ned[0]),
+        *map(float, local.position_ned),
         [float(x) for x in q],
         *map(float, vel_body),
-        *map(float, est.rates[0]),
+        *map(float, att.rates),
         unknown,
         unknown,
         0,
         mavlink.MAV_ESTIMATOR_TYPE_GPS_INS,
-        100 if bool(est.position_valid[0]) else 0,
+        100 if local.position_valid else 0,
     )
 
 
@@ -354,15 +366,14 @@ _ATTITUDE_ONLY = (
 )
 
 
-def attitude_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def attitude_target(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
     """What the attitude loops fly (QGC plots it against ATTITUDE); None on the ground."""
-    sp = v.core.attitude_setpoint
+    sp = t.vehicle_attitude_setpoint
     if sp is None:
         return None
-    euler, thrust = sp
-    q = quat_from_euler(*(np.array([a]) for a in euler))[0]
+    q = quat_from_euler(*(np.array([a]) for a in sp.euler))[0]
     return mav.attitude_target_encode(
-        v.time_boot_ms, _ATTITUDE_ONLY, [float(x) for x in q], 0.0, 0.0, 0.0, thrust
+        _boot_ms(t), _ATTITUDE_ONLY, [float(x) for x in q], 0.0, 0.0, 0.0, sp.thrust
     )
 
 
@@ -371,14 +382,16 @@ def attitude_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message
 _POSITION_TARGET = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
-def position_target_local_ned(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
-    """The navigator's setpoint the position loop tracks (local NED); None on the ground."""
-    if not v.armed or v.landed:
+def position_target_local_ned(
+    mav: mavlink.MAVLink, t: VehicleTopics
+) -> mavlink.MAVLink_message | None:
+    """The setpoint the position loop tracks (local NED); None on the ground."""
+    sp = t.trajectory_setpoint
+    if sp is None:
         return None
-    sp = v.core.setpoint
     accel = sp.accel_ne if sp.accel_ne is not None else (0.0, 0.0)
     return mav.position_target_local_ned_encode(
-        v.time_boot_ms,
+        _boot_ms(t),
         mavlink.MAV_FRAME_LOCAL_NED,
         _POSITION_TARGET,
         *map(float, sp.position_ned),
@@ -397,41 +410,44 @@ def position_target_local_ned(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLi
 PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000
 
 
-def servo_output_raw(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def servo_output_raw(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The four motor outputs as PWM: the rotors' commanded thrust fractions mapped onto
     PWM_MIN..PWM_MAX while armed (rotor order of the airframe), PWM_DISARMED otherwise."""
-    if v.armed:
-        pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * float(f))) for f in v.core.thrust_fraction]
+    if t.vehicle_status.armed:
+        outputs = t.actuator_motors.control
+        pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * float(f))) for f in outputs]
     else:
         pwm = [PWM_DISARMED] * 4
-    return mav.servo_output_raw_encode(int(v.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+    return mav.servo_output_raw_encode(_us(t) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
 
 
-def rc_channels(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def rc_channels(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
     """MANUAL_CONTROL's sticks as four RC channels (roll, pitch, throttle, yaw; us), while
     they arrive (None otherwise), signal strength unknown (255)."""
-    sticks = v.sticks
+    sticks = t.manual_control_setpoint
     if sticks is None:
         return None
     us = lambda x: int(round(1500 + 500 * max(-1.0, min(1.0, x))))  # noqa: E731
     channels = [us(sticks.y), us(sticks.x), us(2.0 * sticks.z - 1.0), us(sticks.r)]
-    return mav.rc_channels_encode(v.time_boot_ms, 4, *channels, *([_UINT16_UNKNOWN] * 14), 255)
+    return mav.rc_channels_encode(_boot_ms(t), 4, *channels, *([_UINT16_UNKNOWN] * 14), 255)
 
 
-def actuator_output_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def actuator_output_status(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The four rotors' commanded thrust fractions (0..1, airframe rotor order), all zero
     while disarmed (MAVSDK's ``telemetry.actuator_output_status()``)."""
-    outputs = [float(f) for f in v.core.thrust_fraction] if v.armed else [0.0] * 4
-    return mav.actuator_output_status_encode(int(v.time_s * 1e6), 0b1111, outputs + [0.0] * 28)
+    armed = t.vehicle_status.armed
+    outputs = [float(f) for f in t.actuator_motors.control] if armed else [0.0] * 4
+    return mav.actuator_output_status_encode(_us(t), 0b1111, outputs + [0.0] * 28)
 
 
-def flight_information(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
+def flight_information(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """As PX4 fills it: arming and takeoff times in us since boot (the fields say UTC;
     MAVSDK reads them as since boot), 0 before they happen; the flight's number this boot
     as its id."""
-    us = lambda t: 0 if t is None else int(t * 1e6)  # noqa: E731
+    status = t.vehicle_status
+    us = lambda s: 0 if s is None else int(s * 1e6)  # noqa: E731
     return mav.flight_information_encode(
-        v.time_boot_ms, us(v.arming_time_s), us(v.takeoff_time_s), v.flight_count
+        _boot_ms(t), us(status.arming_time_s), us(status.takeoff_time_s), status.flight_count
     )
 
 
@@ -439,33 +455,32 @@ def _clamp_int16(x: float) -> int:
     return int(max(-_INT16_MAX, min(_INT16_MAX, round(float(x)))))
 
 
-def fence_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def fence_status(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
     """FENCE_STATUS, once a fence or a fence limit exists (none before)."""
-    f = v.failsafes
-    if not (v.fence_enabled or f.breach_count):
+    s = t.vehicle_status
+    if not (s.fence_enabled or s.fence_breach_count):
         return None
     return mav.fence_status_encode(
-        int(bool(v.fence_breach)),
-        min(f.breach_count, 65535),
-        int(v.fence_breach),
-        int(f.breach_time_s * 1000),
+        int(bool(s.fence_breach)),
+        min(s.fence_breach_count, 65535),
+        int(s.fence_breach),
+        int(s.fence_breach_time_s * 1000),
         mavlink.FENCE_MITIGATE_NONE,
     )
 
 
-def mission_current(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message:
-    m = v.mission
-    m.has_mission()  # bring the state up to date with the store
+def mission_current(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    m = t.mission_result
     # After the last item PX4 keeps reporting the last one (with state COMPLETE).
     # mission_mode: 1 in a mode that flies the mission, 2 suspended (any other mode).
-    mission_mode = 1 if v.mode is FlightMode.MISSION else 2
+    mission_mode = 1 if m.in_mission_mode else 2
     return mav.mission_current_encode(
-        min(m.current, max(m.total - 1, 0)), m.total, int(m.state), mission_mode
+        min(m.current, max(m.total - 1, 0)), m.total, m.state, mission_mode
     )
 
 
-def system_time(mav: mavlink.MAVLink, v: Vehicle, unix_start_s: float) -> mavlink.MAVLink_message:
-    return mav.system_time_encode(int((unix_start_s + v.time_s) * 1e6), v.time_boot_ms)
+def system_time(mav: mavlink.MAVLink, t: VehicleTopics, unix_start_s: float):
+    return mav.system_time_encode(int((unix_start_s + t.time_s) * 1e6), _boot_ms(t))
 
 
 def autopilot_version(mav: mavlink.MAVLink, sysid: int) -> mavlink.MAVLink_message:
@@ -484,10 +499,10 @@ def autopilot_version(mav: mavlink.MAVLink, sysid: int) -> mavlink.MAVLink_messa
     )
 
 
-def landing_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def landing_target(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
     """The vision approach's latest target fix (None without a fresh one): direction off
     the camera axis and box size (rad), range (m), and the target in local NED (m)."""
-    r = v.approach.fresh_report(v.time_s)
+    r = t.landing_target
     if r is None:
         return None
     x, y, z = (float(c) for c in r.position_ned)
@@ -509,22 +524,21 @@ def landing_target(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message 
     )
 
 
-def orbit_execution_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def orbit_execution_status(
+    mav: mavlink.MAVLink, t: VehicleTopics
+) -> mavlink.MAVLink_message | None:
     """ORBIT_EXECUTION_STATUS while orbiting (None otherwise): signed radius (m, positive
     clockwise), centre latitude/longitude (degE7, frame GLOBAL) and altitude AMSL (m)."""
-    plan = v.navigator.orbit_plan
-    if v.mode is not FlightMode.ORBIT or plan is None:
+    orbit = t.orbit_status
+    if orbit is None:
         return None
-    center = np.array([plan.center_ne[0], plan.center_ne[1], plan.down])
-    lat, lon, alt = ned_to_geodetic(center, v.origin)
-    radius = plan.radius if plan.speed >= 0 else -plan.radius
     return mav.orbit_execution_status_encode(
-        int(v.time_s * 1e6),
-        float(radius),
+        _us(t),
+        orbit.radius_m,
         mavlink.MAV_FRAME_GLOBAL,
-        int(round(float(lat) * 1e7)),
-        int(round(float(lon) * 1e7)),
-        float(alt),
+        int(round(orbit.lat_deg * 1e7)),
+        int(round(orbit.lon_deg * 1e7)),
+        orbit.alt_amsl_m,
     )
 
 
@@ -532,20 +546,18 @@ def orbit_execution_status(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_
 APPROACH_STATE_CODES = {"searching": 0, "closing": 1, "holding": 2, "failed": 3}
 
 
-def approach_state(mav: mavlink.MAVLink, v: Vehicle) -> mavlink.MAVLink_message | None:
+def approach_state(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
     """NAMED_VALUE_INT ``APPR_STATE`` while an approach is engaged (None otherwise): its
     state as ``APPROACH_STATE_CODES``, so a ground station that joins late still knows it."""
-    state = v.approach.state
+    state = t.approach_state
     if state is None:
         return None
-    return mav.named_value_int_encode(
-        v.time_boot_ms, b"APPR_STATE", APPROACH_STATE_CODES[state.value]
-    )
+    return mav.named_value_int_encode(_boot_ms(t), b"APPR_STATE", APPROACH_STATE_CODES[state])
 
 
 # -- streams ---------------------------------------------------------------------------------
 
-Builder = Callable[[mavlink.MAVLink, Vehicle], "mavlink.MAVLink_message | None"]
+Builder = Callable[[mavlink.MAVLink, VehicleTopics], "mavlink.MAVLink_message | None"]
 
 #: Message id -> (name, builder) of every message a stream can carry.
 STREAMABLE: dict[int, tuple[str, Builder]] = {

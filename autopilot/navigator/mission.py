@@ -32,14 +32,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from enum import IntEnum
 from typing import Protocol
 
 import numpy as np
 
-from autopilot.navigator import mission_check as mc
-from autopilot.navigator.mission_check import (
+from autopilot.navigator.navigator import Navigator, Phase
+from autopilot.params.registry import ParamRegistry
+from autopilot.services import mission_check as mc
+from autopilot.services.mission_check import (
     DO_CHANGE_SPEED,
     DO_JUMP,
     DO_SET_HOME,
@@ -51,9 +51,8 @@ from autopilot.navigator.mission_check import (
     NAV_TAKEOFF,
     NAV_WAYPOINT,
 )
-from autopilot.navigator.navigator import Navigator, Phase
-from autopilot.params.registry import ParamRegistry
-from common.geodesy import GeoPoint, geodetic_to_ned
+from autopilot.services.mission_store import MissionItem, MissionState, MissionStore
+from common.geodesy import GeoPoint
 
 #: Frame 2 (MAV_FRAME_MISSION) keeps x/y as plain integers rather than degE7.
 FRAME_MISSION = mc.FRAME_MISSION
@@ -62,70 +61,6 @@ FACE_MIN_DISTANCE_M = 2.0
 #: Items that take no time, done in one navigation tick at most (a DO_JUMP loop of
 #: such items otherwise never yields).
 MAX_INSTANT_ITEMS = 16
-
-
-class MissionState(IntEnum):
-    """As MAVLink's MISSION_STATE."""
-
-    UNKNOWN = 0
-    NO_MISSION = 1
-    NOT_STARTED = 2
-    ACTIVE = 3
-    PAUSED = 4
-    COMPLETE = 5
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One MISSION_ITEM_INT as received (x, y: degE7 in global frames; z: m)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = 0
-
-    def local_ne(self, origin: GeoPoint) -> np.ndarray:
-        """The item's latitude/longitude (x/y, degE7) as north/east metres about
-        ``origin``, shape (2,)."""
-        return geodetic_to_ned(self.x * 1e-7, self.y * 1e-7, origin.alt_amsl_m, origin)[:2]
-
-    @property
-    def has_position(self) -> bool:
-        return (
-            self.frame != FRAME_MISSION
-            and (self.x != 0 or self.y != 0)
-            and abs(self.x) <= 900_000_000
-            and abs(self.y) <= 1_800_000_000
-        )
-
-
-class MissionStore:
-    """The three plans, by MAVLink mission type (0 mission, 1 geofence, 2 rally)."""
-
-    def __init__(self) -> None:
-        self.plans: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
-        #: Incremented on every change of the mission (type 0) plan.
-        self.version = 0
-        #: Incremented on every change of each plan, by mission type.
-        self.versions: dict[int, int] = {0: 0, 1: 0, 2: 0}
-
-    def replace(self, mission_type: int, items: list[MissionItem]) -> None:
-        self.plans[mission_type] = list(items)
-        self.versions[mission_type] = self.versions.get(mission_type, 0) + 1
-        if mission_type == 0:
-            self.version += 1
-
-    def items(self, mission_type: int = 0) -> list[MissionItem]:
-        return self.plans.get(mission_type, [])
 
 
 class MissionActions(Protocol):

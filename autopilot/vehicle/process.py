@@ -19,14 +19,16 @@ import threading
 import time
 from pathlib import Path
 
-from autopilot.commander.commander import Severity
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
-from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
+from autopilot.services.vehicle_link import VehicleServices
+from autopilot.vehicle.core import HOVER_THRUST, PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.scheduler import LockstepScheduler
+from autopilot.vehicle.topics import PublishedTopics
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from common.geodesy import PX4_SITL_HOME, GeoPoint
+from common.records import Severity
 
 #: Rate of the MAVLink task (streams are due in multiples of its period), Hz.
 MAVLINK_HZ = 50.0
@@ -71,19 +73,25 @@ class SitlProcess:
                 Path(log_dir) / f"{stamp}-instance{instance}.tlog",
                 lambda: self.unix_start_s + self.vehicle.time_s,
             )
+        v = self.vehicle
+        services = VehicleServices(
+            topics=PublishedTopics(v),
+            inbox=v.inbox,
+            outbox=v.outbox,
+            params=v.params,
+            missions=v.missions,
+            on_param_change=self._param_changed,
+            hover_thrust=HOVER_THRUST,
+        )
         self.endpoint = MavlinkEndpoint(
-            self.vehicle,
+            services,
             instance,
             remote_host,
             on_packet=self.tlog.write if self.tlog is not None else None,
         )
         self.endpoint.unix_start_s = self.unix_start_s
-        if self.param_file is not None:
-            self._apply_param = self.endpoint.params.on_change
-            self.endpoint.params.on_change = self._param_changed
         self._fds = self.endpoint.fileno_list()
         self._stop = threading.Event()
-        v = self.vehicle
         self.scheduler = LockstepScheduler(
             PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=PACE_EVERY
         )
@@ -95,8 +103,10 @@ class SitlProcess:
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
 
     def _param_changed(self, name: str) -> None:
-        """A client set ``name``: the vehicle takes it, then the file is rewritten."""
-        self._apply_param(name)
+        """A client set ``name``: the vehicle takes it, then the file (if any) is rewritten."""
+        self.vehicle.on_param_changed(name)
+        if self.param_file is None:
+            return
         try:
             self.param_file.save()
         except OSError as exc:

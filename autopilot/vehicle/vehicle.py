@@ -17,42 +17,41 @@ MAV_CMD_INJECT_FAILURE act on the simulated sensors, motors and battery.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from autopilot.commander.commander import (
-    ACCEPTED,
-    Commander,
-    Health,
-    LandedState,
-    Outcome,
-    Result,
-    Severity,
-)
-from autopilot.commander.failsafe import (
-    Action,
-    BatteryLevel,
-    Decision,
-    Failsafes,
-    SystemStatus,
-)
-from autopilot.commander.geofence import BreachType, Geofence, check_breach
+from autopilot.commander.commander import ACCEPTED, Commander, Outcome
+from autopilot.commander.failsafe import Action, BatteryLevel, Decision, Failsafes
+from autopilot.commander.geofence import Geofence, check_breach
 from autopilot.commander.land_detector import LandDetector
-from autopilot.commander.modes import FlightMode
 from autopilot.guidance.approach import ApproachState
-from autopilot.navigator.mission import MissionExecutor, MissionStore
+from autopilot.navigator.mission import MissionExecutor
 from autopilot.navigator.navigator import Navigator, Phase
 from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamRegistry
+from autopilot.services.mission_store import MissionStore
+from autopilot.services.vehicle_link import VehicleInbox, VehicleOutbox
 from autopilot.vehicle.approach_mode import ApproachMode
 from autopilot.vehicle.battery import Battery
+from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, AttitudeTarget, FlightCore, Motors
 from autopilot.vehicle.follow_me import FollowMe, TargetFix
 from autopilot.vehicle.orbit_command import known_yaw_behaviour, resolve_orbit
+from common.flight_mode import FlightMode
 from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
-from common.records import FailureInjection, FailureType
+from common.records import (
+    BreachType,
+    FailureInjection,
+    FailureType,
+    Health,
+    LandedState,
+    ManualControlSetpoint,
+    OffboardSetpoint,
+    Result,
+    Severity,
+    SystemStatus,
+)
 
 _HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
 #: What a mode already does, as a failsafe action: a milder action does not replace it.
@@ -96,46 +95,6 @@ def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
     return params
 
 
-@dataclass(frozen=True)
-class OffboardSetpoint:
-    """The latest offboard setpoint and the simulated time it arrived (s).
-
-    Position stack: position, velocity and/or acceleration (local NED, m, m/s, m/s^2; None
-    if not given; NaN position components keep the current value), yaw (rad) or yaw rate
-    (rad/s), each None if not given. A position with a velocity is tracked with the
-    velocity as its feed-forward.
-
-    Attitude stack (SET_ATTITUDE_TARGET): ``thrust`` 0..1 (not None marks these), with
-    ``attitude`` = Z-Y-X [roll, pitch, yaw] (rad) or ``body_rates`` (rad/s, FRD).
-    """
-
-    time_s: float
-    position: np.ndarray | None = None
-    velocity: np.ndarray | None = None
-    yaw: float | None = None
-    acceleration: np.ndarray | None = None
-    yaw_rate: float | None = None
-    attitude: np.ndarray | None = None
-    body_rates: np.ndarray | None = None
-    thrust: float | None = None
-
-    @property
-    def is_attitude(self) -> bool:
-        return self.thrust is not None
-
-
-@dataclass(frozen=True)
-class ManualInput:
-    """Sticks (MANUAL_CONTROL): pitch ``x`` and roll ``y`` in -1..1 (forward, right),
-    throttle ``z`` in 0..1 (0.5 centre), yaw ``r`` in -1..1, and when they arrived (s)."""
-
-    time_s: float
-    x: float
-    y: float
-    z: float
-    r: float
-
-
 #: Stick travel below this is ignored.
 STICK_DEADBAND = 0.05
 #: Full stick: horizontal speed (m/s) and yaw rate (rad/s) in Position/Altitude mode.
@@ -158,13 +117,17 @@ class Vehicle:
     ) -> None:
         self.params = params if params is not None else vehicle_registry()
         self.origin = origin
+        #: What the MAVLink side left for the vehicle, and what the vehicle has for it.
+        self.inbox = VehicleInbox()
+        self.outbox = VehicleOutbox()
         self.core = FlightCore(self.params, origin, seed=seed)
         self.battery = Battery()
-        self.commander = Commander(self.params)
+        self.commander = Commander(self.params, self.outbox.log_messages)
         self.navigator = Navigator(self.params)
         self.land_detector = LandDetector()
         self.missions = MissionStore()
         self.mission = MissionExecutor(self.missions, self.params, say=self.commander.say)
+        self.outbox.items_reached = self.mission.reached
         #: The vision approach (mode APPROACH); it needs a camera task (pida-sitl --world).
         self.approach = ApproachMode(self.params)
         #: PX4's follow-me, the same mode on a vehicle without a camera.
@@ -174,7 +137,6 @@ class Vehicle:
         #: Incremented whenever home changes, so telemetry can re-send HOME_POSITION.
         self.home_version = 0
         self._takeoff_height: float | None = None  # m above home, for a pending takeoff
-        self._offboard: OffboardSetpoint | None = None
         self._accel_velocity: np.ndarray | None = None  # integrated acceleration setpoint
         self.failsafes = Failsafes(self.params)
         self._failsafe_action: Action | None = None  # the action now under way, if any
@@ -189,7 +151,6 @@ class Vehicle:
         self.flight_count = 0
         self.arming_time_s: float | None = None
         self.takeoff_time_s: float | None = None
-        self._manual: ManualInput | None = None
         self._sticks_active = False
         self._was_landed = True
         #: Simulated seconds per wall second the process achieves (set by the process):
@@ -226,8 +187,9 @@ class Vehicle:
 
     @property
     def messages(self):
-        """Status texts not yet sent: a deque of ``(Severity, text)``, consumed by telemetry."""
-        return self.commander.messages
+        """Status texts not yet sent: a deque of ``LogMessage`` (severity, text), consumed
+        by the MAVLink side."""
+        return self.outbox.log_messages
 
     @property
     def landed_state(self) -> LandedState:
@@ -334,8 +296,25 @@ class Vehicle:
         """``n`` physics ticks in a row (the compiled step takes them at once)."""
         self.core.advance(n)
 
+    def take_inbox(self) -> None:
+        """What the MAVLink side received since the last tick: commands (each answered in
+        the outbox), ground-station heartbeats, follow-me fixes. The latest offboard and
+        manual setpoints are read from the inbox where they are used."""
+        inbox = self.inbox
+        while inbox.commands:
+            self.outbox.acks.append(handle_command(self, inbox.commands.popleft()))
+        if inbox.gcs_heartbeats:
+            inbox.gcs_heartbeats = 0
+            self.gcs_heartbeat()
+        while inbox.follow_targets:
+            fix = inbox.follow_targets.popleft()
+            self.follow_target_fix(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, fix.velocity_ned,
+                                   fix.time_s)  # fmt: skip
+
     def navigation_tick(self) -> None:
-        """Land detector, home, commander timers, navigator and position loop (50 Hz)."""
+        """The inbox, land detector, home, commander timers, navigator and position loop
+        (50 Hz)."""
+        self.take_inbox()
         core = self.core
         dt = core.position_dt
         self.battery.update(dt, core.collective_thrust_n)
@@ -462,7 +441,7 @@ class Vehicle:
 
     def _manual_control_lost(self) -> bool:
         """No MANUAL_CONTROL for COM_RC_LOSS_T (wall clock, scaled like offboard's)."""
-        m = self._manual
+        m = self.inbox.manual
         timeout = float(self.params["COM_RC_LOSS_T"]) * max(self.time_scale, 1.0)
         return m is None or self.time_s - m.time_s > max(timeout, MANUAL_TIMEOUT_S)
 
@@ -511,15 +490,15 @@ class Vehicle:
 
     def offboard_setpoint(self, setpoint: OffboardSetpoint) -> None:
         """A SET_POSITION_TARGET_* / SET_ATTITUDE_TARGET arrived (any mode, as PX4)."""
-        self._offboard = setpoint
+        self.inbox.offboard = setpoint
 
     @property
     def latest_offboard_setpoint(self) -> OffboardSetpoint | None:
-        return self._offboard
+        return self.inbox.offboard
 
     def offboard_ready(self) -> bool:
         """A setpoint arrived within COM_OF_LOSS_T (scaled to the speed factor)."""
-        sp = self._offboard
+        sp = self.inbox.offboard
         if sp is None:
             return False
         timeout = float(self.params["COM_OF_LOSS_T"]) * max(self.time_scale, 1.0)
@@ -534,7 +513,7 @@ class Vehicle:
                 # The action was milder than one under way: at least stop following.
                 self._enter(FlightMode.HOLD)
             return
-        sp = self._offboard
+        sp = self.inbox.offboard
         if sp.is_attitude:
             self._follow_attitude(sp, pos)
             return
@@ -658,14 +637,18 @@ class Vehicle:
 
     # -- follow-me ------------------------------------------------------------------------
 
-    def follow_target_fix(self, lat: float, lon: float, alt_amsl: float, velocity_ned) -> None:
-        """A FOLLOW_TARGET arrived: the target at ``lat``/``lon`` (deg), ``alt_amsl`` (m),
-        moving at ``velocity_ned`` (m/s, None if unknown)."""
+    def follow_target_fix(
+        self, lat: float, lon: float, alt_amsl: float, velocity_ned, time_s: float | None = None
+    ) -> None:
+        """A FOLLOW_TARGET arrived (at ``time_s``, s; None: now): the target at
+        ``lat``/``lon`` (deg), ``alt_amsl`` (m), moving at ``velocity_ned`` (m/s, None if
+        unknown)."""
         if not valid_position(lat, lon, alt_amsl):
             return
         ned = geodetic_to_ned(lat, lon, alt_amsl, self.origin)
         vel = None if velocity_ned is None else np.asarray(velocity_ned, float)
-        self.follow_me.target_fix(TargetFix(self.time_s, np.asarray(ned, float), vel))
+        when = self.time_s if time_s is None else time_s
+        self.follow_me.target_fix(TargetFix(when, np.asarray(ned, float), vel))
 
     def start_follow_me(self) -> Outcome:
         """AUTO.FOLLOW_TARGET without a camera: follow FOLLOW_TARGET (see follow_me)."""
@@ -698,12 +681,12 @@ class Vehicle:
 
     # -- manual input ---------------------------------------------------------------------
 
-    def manual_input(self, sticks: ManualInput) -> None:
+    def manual_input(self, sticks: ManualControlSetpoint) -> None:
         """A MANUAL_CONTROL arrived (PX4 treats it as RC input)."""
-        self._manual = sticks
+        self.inbox.manual = sticks
 
     @property
-    def sticks(self) -> ManualInput | None:
+    def sticks(self) -> ManualControlSetpoint | None:
         """The latest MANUAL_CONTROL while it arrives, None otherwise."""
         return self._fresh_sticks()
 
@@ -712,8 +695,8 @@ class Vehicle:
         """MANUAL_CONTROL is arriving (reported as the RC receiver, as PX4 does)."""
         return self._fresh_sticks() is not None
 
-    def _fresh_sticks(self) -> ManualInput | None:
-        m = self._manual
+    def _fresh_sticks(self) -> ManualControlSetpoint | None:
+        m = self.inbox.manual
         if m is None or self.time_s - m.time_s > MANUAL_TIMEOUT_S * max(self.time_scale, 1.0):
             return None
         return m
@@ -800,7 +783,7 @@ class Vehicle:
         if mode is FlightMode.ORBIT:
             nan = math.nan
             return self.orbit(nan, nan, nan, nan, nan, nan)
-        sp = self._offboard
+        sp = self.inbox.offboard
         outcome = self.commander.check_mode(
             mode,
             self.health(),

@@ -1,0 +1,146 @@
+"""What passes between the MAVLink side and the flight stack of one vehicle.
+
+As PX4's mavlink module reads uORB topics and publishes ``vehicle_command``, the MAVLink
+side (``autopilot.mavlink``) reads the records the flight stack publishes through a
+``VehicleTopics`` and leaves what it receives in the flight stack's ``VehicleInbox``:
+commands, offboard and manual-control setpoints, follow-me fixes, ground-station
+heartbeats. The flight stack takes them at its next navigation tick and answers through
+its ``VehicleOutbox``: command results, status texts, mission items reached. Neither side
+holds the other; the composition root (``autopilot.vehicle.process``) hands both the same
+inbox and outbox.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from autopilot.params.registry import ParamRegistry
+from autopilot.services.mission_store import MissionStore
+from common.geodesy import GeoPoint
+from common.records import (
+    ActuatorMotors,
+    BatteryStatus,
+    FollowTarget,
+    GpsFix,
+    HomePosition,
+    LandingTarget,
+    LogMessage,
+    ManualControlSetpoint,
+    MissionResult,
+    OffboardSetpoint,
+    OrbitStatus,
+    SensorReadings,
+    Severity,
+    TrajectorySetpoint,
+    VehicleAttitude,
+    VehicleAttitudeSetpoint,
+    VehicleCommand,
+    VehicleCommandAck,
+    VehicleGlobalPosition,
+    VehicleGroundTruth,
+    VehicleLocalPosition,
+    VehicleStatus,
+)
+
+#: Status texts kept for the wire (the oldest dropped beyond this).
+LOG_MESSAGES_KEPT = 64
+
+
+class VehicleTopics(Protocol):
+    """The latest record of each topic the flight stack publishes (read-only).
+
+    ``time_s`` is the simulated time (s), ``origin`` the geodetic point of the local NED
+    origin. A topic that has nothing to say now is None: no GPS fix yet, no home, no
+    attitude setpoint while not flying, ...
+    """
+
+    @property
+    def time_s(self) -> float: ...
+    @property
+    def origin(self) -> GeoPoint: ...
+    @property
+    def vehicle_status(self) -> VehicleStatus: ...
+    @property
+    def vehicle_local_position(self) -> VehicleLocalPosition: ...
+    @property
+    def vehicle_global_position(self) -> VehicleGlobalPosition: ...
+    @property
+    def vehicle_attitude(self) -> VehicleAttitude: ...
+    @property
+    def vehicle_gps_position(self) -> GpsFix | None: ...
+    @property
+    def home_position(self) -> HomePosition | None: ...
+    @property
+    def battery_status(self) -> BatteryStatus: ...
+    @property
+    def sensor_readings(self) -> SensorReadings: ...
+    @property
+    def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None: ...
+    @property
+    def trajectory_setpoint(self) -> TrajectorySetpoint | None: ...
+    @property
+    def actuator_motors(self) -> ActuatorMotors: ...
+    @property
+    def manual_control_setpoint(self) -> ManualControlSetpoint | None: ...
+    @property
+    def mission_result(self) -> MissionResult: ...
+    @property
+    def orbit_status(self) -> OrbitStatus | None: ...
+    @property
+    def landing_target(self) -> LandingTarget | None: ...
+    @property
+    def approach_state(self) -> str | None: ...
+    @property
+    def ground_truth(self) -> VehicleGroundTruth: ...
+
+
+@dataclass
+class VehicleInbox:
+    """What the wire received for the flight stack, not yet taken.
+
+    ``commands`` in arrival order; of the setpoint streams only the latest matters:
+    ``offboard`` (the latest offboard setpoint), ``manual`` (sticks), ``follow_targets``
+    (fixes since the last tick); ``gcs_heartbeats`` counts ground-station heartbeats.
+    """
+
+    commands: deque[VehicleCommand] = field(default_factory=deque)
+    offboard: OffboardSetpoint | None = None
+    manual: ManualControlSetpoint | None = None
+    follow_targets: deque[FollowTarget] = field(default_factory=deque)
+    gcs_heartbeats: int = 0
+
+    def submit(self, command: VehicleCommand) -> None:
+        self.commands.append(command)
+
+
+@dataclass
+class VehicleOutbox:
+    """What the flight stack has for the wire: command results, status texts and the
+    mission items reached, in order, each taken once."""
+
+    acks: deque[VehicleCommandAck] = field(default_factory=deque)
+    log_messages: deque[LogMessage] = field(default_factory=lambda: deque(maxlen=LOG_MESSAGES_KEPT))
+    items_reached: deque[int] = field(default_factory=deque)
+
+    def say(self, severity: Severity | int, text: str) -> None:
+        """Queue a status text."""
+        self.log_messages.append(LogMessage(Severity(int(severity)), text))
+
+
+@dataclass
+class VehicleServices:
+    """Everything the MAVLink side of one vehicle is given: its published ``topics``, its
+    ``inbox`` and ``outbox``, its parameters (with ``on_param_change`` called with the name
+    of each one a client sets), its stored plans (``missions``), and the offboard thrust
+    (0..1) that holds a hover."""
+
+    topics: VehicleTopics
+    inbox: VehicleInbox
+    outbox: VehicleOutbox
+    params: ParamRegistry
+    missions: MissionStore
+    on_param_change: Callable[[str], None]
+    hover_thrust: float

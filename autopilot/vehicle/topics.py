@@ -1,0 +1,180 @@
+"""The records one vehicle's flight stack publishes, for the MAVLink side to read.
+
+``PublishedTopics`` is the flight stack's ``autopilot.services.vehicle_link.VehicleTopics``:
+each property builds its record from the part that owns it when the wire asks, so
+nothing is copied for topics no one reads (the wire reads at its stream rates, a few times
+per navigation tick at most). A record once returned never changes.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from common.flight_mode import FlightMode
+from common.geodesy import GeoPoint, ned_to_geodetic
+from common.records import (
+    ActuatorMotors,
+    BatteryStatus,
+    GpsFix,
+    HomePosition,
+    LandingTarget,
+    ManualControlSetpoint,
+    MissionResult,
+    OrbitStatus,
+    SensorReadings,
+    TrajectorySetpoint,
+    VehicleAttitude,
+    VehicleAttitudeSetpoint,
+    VehicleGlobalPosition,
+    VehicleGroundTruth,
+    VehicleLocalPosition,
+    VehicleStatus,
+)
+
+if TYPE_CHECKING:
+    from autopilot.vehicle.vehicle import Vehicle
+
+
+class PublishedTopics:
+    """The topics of ``vehicle`` (see module docstring)."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self._v = vehicle
+
+    @property
+    def time_s(self) -> float:
+        return self._v.time_s
+
+    @property
+    def origin(self) -> GeoPoint:
+        return self._v.origin
+
+    @property
+    def vehicle_status(self) -> VehicleStatus:
+        v = self._v
+        f = v.failsafes
+        return VehicleStatus(
+            armed=v.armed,
+            nav_state=v.mode,
+            system_status=v.system_status,
+            landed_state=v.landed_state,
+            health=v.health(),
+            rc_available=v.rc_available,
+            fence_enabled=v.fence_enabled,
+            fence_breach=v.fence_breach,
+            fence_breach_count=f.breach_count,
+            fence_breach_time_s=f.breach_time_s,
+            flight_count=v.flight_count,
+            arming_time_s=v.arming_time_s,
+            takeoff_time_s=v.takeoff_time_s,
+        )
+
+    @property
+    def vehicle_local_position(self) -> VehicleLocalPosition:
+        v = self._v
+        est = v.estimate
+        return VehicleLocalPosition(
+            position_ned=est.position_ned[0],
+            velocity_ned=est.velocity_ned[0],
+            position_valid=bool(est.position_valid[0]),
+            ground_down_m=v.land_detector.ground_down_m,
+        )
+
+    @property
+    def vehicle_global_position(self) -> VehicleGlobalPosition:
+        lat, lon, alt = self._v.geodetic
+        return VehicleGlobalPosition(lat, lon, alt)
+
+    @property
+    def vehicle_attitude(self) -> VehicleAttitude:
+        est = self._v.estimate
+        return VehicleAttitude(est.quaternion[0], est.euler[0], est.rates[0])
+
+    @property
+    def vehicle_gps_position(self) -> GpsFix | None:
+        return self._v.core.last_gps
+
+    @property
+    def home_position(self) -> HomePosition | None:
+        v = self._v
+        h = v.home
+        if h is None:
+            return None
+        return HomePosition(h.lat_deg, h.lon_deg, h.alt_amsl_m, v.home_ned.copy(), v.home_version)
+
+    @property
+    def battery_status(self) -> BatteryStatus:
+        b = self._v.battery
+        return BatteryStatus(
+            b.voltage_v, b.current_a, b.remaining, b.consumed_mah, tuple(b.cell_voltages_v)
+        )
+
+    @property
+    def sensor_readings(self) -> SensorReadings:
+        return self._v.core.sensor_readings
+
+    @property
+    def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None:
+        sp = self._v.core.attitude_setpoint
+        return None if sp is None else VehicleAttitudeSetpoint(*sp)
+
+    @property
+    def trajectory_setpoint(self) -> TrajectorySetpoint | None:
+        v = self._v
+        if not v.armed or v.landed:
+            return None
+        return v.core.setpoint
+
+    @property
+    def actuator_motors(self) -> ActuatorMotors:
+        return ActuatorMotors(self._v.core.thrust_fraction.copy())
+
+    @property
+    def manual_control_setpoint(self) -> ManualControlSetpoint | None:
+        return self._v.sticks
+
+    @property
+    def mission_result(self) -> MissionResult:
+        v = self._v
+        m = v.mission
+        m.has_mission()  # bring the state up to date with the store
+        return MissionResult(m.current, m.total, int(m.state), v.mode is FlightMode.MISSION)
+
+    @property
+    def orbit_status(self) -> OrbitStatus | None:
+        v = self._v
+        plan = v.navigator.orbit_plan
+        if v.mode is not FlightMode.ORBIT or plan is None:
+            return None
+        center = np.array([plan.center_ne[0], plan.center_ne[1], plan.down])
+        lat, lon, alt = ned_to_geodetic(center, v.origin)
+        radius = plan.radius if plan.speed >= 0 else -plan.radius
+        return OrbitStatus(float(radius), float(lat), float(lon), float(alt))
+
+    @property
+    def landing_target(self) -> LandingTarget | None:
+        v = self._v
+        r = v.approach.fresh_report(v.time_s)
+        if r is None:
+            return None
+        return LandingTarget(
+            r.time_s, r.position_ned, r.range_m, r.angle_x, r.angle_y, r.size_x, r.size_y
+        )
+
+    @property
+    def approach_state(self) -> str | None:
+        state = self._v.approach.state
+        return None if state is None else state.value
+
+    @property
+    def ground_truth(self) -> VehicleGroundTruth:
+        v = self._v
+        s = v.core.state
+        pos = s.position[0].copy()
+        lat, lon, alt = ned_to_geodetic(pos, v.origin)
+        return VehicleGroundTruth(
+            s.quaternion[0].copy(), s.rates[0].copy(), pos, s.velocity[0].copy(),
+            float(lat), float(lon), float(alt),
+        )  # fmt: skip
