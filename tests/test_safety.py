@@ -672,9 +672,9 @@ def test_return_lands_at_the_closest_safe_point(rtl_type, fly_to, lands_at, anno
 
 
 def _centred_sticks(v) -> None:
-    from autopilot.vehicle.vehicle import ManualInput
+    from common.records import ManualControlSetpoint
 
-    v.manual_input(ManualInput(v.time_s, 0.0, 0.0, 0.5, 0.0))
+    v.manual_input(ManualControlSetpoint(v.time_s, 0.0, 0.0, 0.5, 0.0))
 
 
 def test_manual_control_loss_returns_by_default_and_regain_is_announced():

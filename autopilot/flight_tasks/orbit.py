@@ -1,4 +1,7 @@
-"""DO_ORBIT's parameters, resolved into the circle the navigator flies (PX4's rules).
+"""Orbit (DO_ORBIT, PX4's POSCTL.ORBIT): out to the circle, then round it.
+
+``OrbitTask`` flies the circle; ``resolve_orbit`` turns DO_ORBIT's parameters into it, by
+PX4's rules:
 
 ``radius`` (m) positive is clockwise seen from above, negative anticlockwise; NaN or 0
 keeps the orbit under way's, else ``ORBIT_RADIUS_MIN_M``; limited to
@@ -16,6 +19,7 @@ import math
 
 import numpy as np
 
+from autopilot.flight_tasks import NavigatorTask
 from autopilot.navigator.navigator import ACCEL_XY, OrbitPlan, OrbitYaw
 
 #: Smallest radius (m) and the speed when none is given (m/s), PX4's.
@@ -72,3 +76,16 @@ def resolve_orbit(
         OrbitYaw(int(code)),
         float(heading),
     )
+
+
+class OrbitTask(NavigatorTask):
+    """Flies ``plan``: the navigator goes out to the nearest point of the circle at its
+    height, then round it (see ``autopilot.navigator.navigator.OrbitPlan``)."""
+
+    def start(self, plan: OrbitPlan) -> None:
+        self.navigator.orbit(plan)
+
+    @property
+    def plan(self) -> OrbitPlan | None:
+        """The circle being flown (None before the first orbit)."""
+        return self.navigator.orbit_plan

@@ -1,10 +1,11 @@
-"""The vehicle side of the vision approach (flight mode APPROACH, PX4's AUTO.FOLLOW_TARGET).
+"""The vision approach (flight mode APPROACH, PX4's AUTO.FOLLOW_TARGET with a camera).
 
 ``ApproachMode`` sits between three parts: the camera task that hands it perception's
-measurements (``observe``), the navigator that flies its velocity and heading commands
-(``fly``, at the navigation rate), and the MAVLink layer that reports the latest target
-fix (``report``, streamed as LANDING_TARGET). It owns one
-:class:`autopilot.guidance.approach.VisionApproach` per engagement.
+measurements (``observe``), ``ApproachTask`` that flies its velocity and heading commands
+at the navigation rate, and the MAVLink side that reports the latest target fix
+(``fresh_report``, streamed as LANDING_TARGET). It owns one
+:class:`autopilot.guidance.approach.VisionApproach` per engagement. When guidance gives up
+(the target not found), the task asks for Hold.
 
 Frames: local NED about the estimator's origin, metres; perception computes the target
 from the *estimated* pose, so guidance never sees ground truth.
@@ -13,16 +14,22 @@ from the *estimated* pose, so guidance never sees ground truth.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from autopilot.estimation.complementary import VehicleEstimate
+from autopilot.flight_tasks import Setpoint, TaskContext, here, wrap_heading
 from autopilot.guidance.approach import (
     ApproachCommand,
     ApproachState,
     VisionApproach,
     config_from_params,
 )
+from autopilot.navigator.navigator import Phase
+from common.flight_mode import FlightMode
+from common.records import Severity
 
 #: A target fix older than this (s) is no longer reported.
 REPORT_MAX_AGE_S = 0.5
@@ -106,3 +113,40 @@ class ApproachMode:
     @property
     def state(self) -> ApproachState | None:
         return None if self.approach is None else self.approach.state
+
+
+class ApproachTask:
+    """Flies ``approach``'s guidance: its velocity command moves the navigator's setpoint
+    (guidance steers the setpoint, not the estimate), its heading or yaw rate turns the
+    nose; ``enter`` switches the mode when the approach fails."""
+
+    def __init__(
+        self, ctx: TaskContext, approach: ApproachMode, enter: Callable[[FlightMode], None]
+    ) -> None:
+        self.ctx = ctx
+        self.navigator = ctx.navigator
+        self.approach = approach
+        self._enter = enter
+
+    def activate(self, estimate: VehicleEstimate) -> None:
+        """The approach started with the command that entered the mode."""
+
+    def update(self, estimate: VehicleEstimate, dt: float) -> Setpoint:
+        nav = self.navigator
+        if nav.phase is not Phase.GROUND and self.approach.active:
+            self._fly(estimate)
+        return nav.update(dt, here(estimate))
+
+    def _fly(self, estimate: VehicleEstimate) -> None:
+        nav, ctx = self.navigator, self.ctx
+        cmd = self.approach.step(ctx.now(), ctx.position_dt, estimate, nav.setpoint.position_ned)
+        for text in cmd.events:
+            bad = cmd.state is ApproachState.FAILED or "lost" in text
+            ctx.say(Severity.WARNING if bad else Severity.INFO, text)
+        if cmd.state is ApproachState.FAILED:
+            self.approach.stop()
+            self._enter(FlightMode.HOLD)
+            return
+        nav.offboard(here(estimate), None, cmd.velocity_ned, cmd.yaw)
+        if cmd.yaw_rate is not None:
+            nav.yaw_target = wrap_heading(nav.setpoint.yaw + cmd.yaw_rate * ctx.position_dt)

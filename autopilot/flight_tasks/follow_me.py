@@ -1,8 +1,9 @@
 """PX4's follow-me: AUTO.FOLLOW_TARGET on a vehicle without a camera follows the position
 a ground station sends in FOLLOW_TARGET (MAVSDK's ``follow_me.set_target_location``).
 
-With a camera (``pida-sitl --world``) the same mode is the vision approach instead (see
-:mod:`autopilot.vehicle.approach_mode`).
+``FollowMe`` keeps the target estimate and picks the follow point; ``FollowMeTask`` flies
+to it. With a camera (``pida-sitl --world``) the same mode is the vision approach instead
+(see :mod:`autopilot.flight_tasks.approach`).
 
 The follow point is ``FLW_TGT_DST`` (m) from the target, horizontally, at ``FLW_TGT_FA``
 (deg) from the target's course (0 in front, 90 right, 180 behind); its height is
@@ -29,6 +30,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from autopilot.estimation.complementary import VehicleEstimate
+from autopilot.flight_tasks import Setpoint, TaskContext, here
+from autopilot.navigator.navigator import Phase
+from common.records import Severity
 
 #: A target not heard from for this long (s) is lost; the vehicle holds.
 TARGET_TIMEOUT_S = 3.0
@@ -147,3 +153,35 @@ class FollowMe:
             point[2] = home_down - height
         point[2] = min(point[2], home_down - MIN_HEIGHT_M)
         return point
+
+
+class FollowMeTask:
+    """Flies to ``follow_me``'s follow point at up to FLW_TGT_MAX_VEL (and MPC_XY_VEL_MAX),
+    keeping the target's speed on arrival, nose on the target."""
+
+    def __init__(self, ctx: TaskContext, follow_me: FollowMe) -> None:
+        self.ctx = ctx
+        self.navigator = ctx.navigator
+        self.follow_me = follow_me
+
+    def activate(self, estimate: VehicleEstimate) -> None:
+        self.navigator.hold(here(estimate))
+
+    def update(self, estimate: VehicleEstimate, dt: float) -> Setpoint:
+        pos = here(estimate)
+        if self.follow_me.active and self.navigator.phase is not Phase.GROUND:
+            self._follow(pos)
+        return self.navigator.update(dt, pos)
+
+    def _follow(self, pos: np.ndarray) -> None:
+        ctx = self.ctx
+        _, home_ned = ctx.home()
+        cmd = self.follow_me.step(ctx.now(), pos, home_ned)
+        for text in cmd.events:
+            ctx.say(Severity.WARNING if "lost" in text else Severity.INFO, text)
+        if cmd.point_ned is not None:
+            p = ctx.params
+            limit = min(float(p["FLW_TGT_MAX_VEL"]), float(p["MPC_XY_VEL_MAX"]))
+            self.navigator.goto(
+                cmd.point_ned, cmd.yaw, pass_speed=min(cmd.speed, limit), speed=limit
+            )
