@@ -4,10 +4,12 @@
   ``GpsFix``, batched with a leading vehicle axis N), which the estimator turns into the
   estimate (``autopilot.estimation.VehicleEstimate``, ``vehicle_local_position`` with
   ``vehicle_attitude`` for N vehicles).
-- Flight stack -> world: ``MotorCommand`` (``actuator_motors``, batched) and
-  ``FailureInjection`` (``failure_injection``: what the world must break).
+- Flight stack -> world: ``ActuatorMotors`` (``actuator_motors``) and ``FailureInjection``
+  (``failure_injection``: what the world must break).
 - Inside the flight stack: ``TrajectorySetpoint`` (``trajectory_setpoint``; batched
-  ``TrajectorySetpoints``) from the flight tasks to the position loop.
+  ``TrajectorySetpoints``) from the flight tasks to the position loop, or from offboard
+  attitude control ``VehicleAttitudeSetpoint`` and ``VehicleRatesSetpoint``
+  (``vehicle_attitude_setpoint``, ``vehicle_rates_setpoint``) to the attitude loops.
 - Flight stack -> wire: ``VehicleStatus``, ``VehicleLocalPosition``,
   ``VehicleGlobalPosition``, ``VehicleAttitude``, ``HomePosition``, ``BatteryStatus``,
   ``SensorReadings``, ``VehicleAttitudeSetpoint``, ``ActuatorMotors``, ``MissionResult``,
@@ -86,17 +88,6 @@ class SensorSample:
     mag: np.ndarray | None = None
     baro: BaroSample | None = None
     gps: GpsFix | None = None
-
-
-@dataclass(frozen=True)
-class MotorCommand:
-    """Normalised thrust demand per rotor, ``thrust_fraction`` of shape (N, 4) in [0, 1].
-
-    1 is a rotor's full thrust; the airframe makes steady thrust linear in the command.
-    Rotor order follows ``sim.airframe`` (1 rear, 2 left, 3 front, 4 right).
-    """
-
-    thrust_fraction: np.ndarray
 
 
 class FailureType(IntEnum):
@@ -359,6 +350,15 @@ class VehicleAttitudeSetpoint:
     (rad), and the collective thrust as a fraction 0..1 of full thrust."""
 
     euler: np.ndarray
+    thrust: float
+
+
+@dataclass(frozen=True)
+class VehicleRatesSetpoint:
+    """``vehicle_rates_setpoint``: body rates to turn at (rad/s, FRD) and the collective
+    thrust as a fraction 0..1 of full thrust."""
+
+    rates: np.ndarray
     thrust: float
 
 

@@ -1,7 +1,7 @@
 """The architecture's import rules: the ``[tool.importlinter]`` contracts of pyproject.toml.
 
-lint-imports checks them on the project as it is, and on a scratch copy with violations
-added, which shows that the contracts catch them.
+lint-imports checks them on the project as it is (every contract kept), and on a scratch
+copy with violations added, which shows that the contracts catch them.
 """
 
 from __future__ import annotations
@@ -17,10 +17,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("autopilot", "common", "groundstation", "sim")
 
-# Contracts (by id) that the project does not keep yet: the MAVLink endpoint still imports
-# the vehicle while its package is being rewritten. Empty this set once lint-imports keeps
-# it, and the test requires every contract.
-CONTRACTS_NOT_YET_KEPT: frozenset[str] = frozenset({"mavlink"})
 
 # A module that breaks the rule of each contract (by id): its path and its source.
 VIOLATIONS: dict[str, tuple[str, str]] = {
@@ -91,10 +87,11 @@ def copy_project(destination: Path) -> Path:
     return destination
 
 
-def test_the_project_keeps_every_contract_but_those_not_yet_kept() -> None:
-    assert CONTRACTS_NOT_YET_KEPT.issubset(contract_ids(ROOT).values())
+def test_the_project_keeps_every_contract() -> None:
+    assert set(contract_ids(ROOT).values()) == {"world", "flight-algorithms", "groundstation",
+                                                "mavlink"}  # fmt: skip
     broken, output = broken_contracts(ROOT)
-    assert broken <= CONTRACTS_NOT_YET_KEPT, output
+    assert not broken, output
 
 
 def test_the_contracts_catch_violations_in_a_scratch_copy(tmp_path: Path) -> None:

@@ -53,7 +53,7 @@ class Commander:
     def say(self, severity: Severity, text: str) -> None:
         self.messages.append(LogMessage(Severity(int(severity)), text))
 
-    def _refuse(self, result: Result, text: str) -> Outcome:
+    def refuse(self, result: Result, text: str) -> Outcome:
         self.say(Severity.CRITICAL if result is Result.DENIED else Severity.WARNING, text)
         return Outcome(result, text)
 
@@ -65,12 +65,12 @@ class Commander:
         if not force:
             failures = health.failures()
             if failures:
-                return self._refuse(Result.DENIED, f"Arming denied: {failures[0]}")
+                return self.refuse(Result.DENIED, f"Arming denied: {failures[0]}")
             if not landed:
-                return self._refuse(Result.DENIED, "Arming denied: not landed")
+                return self.refuse(Result.DENIED, "Arming denied: not landed")
             # AUTO.MISSION may be armed in (QGC sets the mode, then arms): it then takes off.
             if self.mode in (FlightMode.LAND, FlightMode.RTL):
-                return self._refuse(
+                return self.refuse(
                     Result.DENIED, f"Arming denied: not possible in {self.mode.name} mode"
                 )
         self.armed = True
@@ -84,7 +84,7 @@ class Commander:
         if not self.armed:
             return ACCEPTED
         if not landed and not force:
-            return self._refuse(Result.DENIED, "Disarming denied: not landed")
+            return self.refuse(Result.DENIED, "Disarming denied: not landed")
         self.armed = False
         if self.mode in (FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL):
             self.mode = FlightMode.HOLD
@@ -109,25 +109,25 @@ class Commander:
             return ACCEPTED
         name = mode.name
         if mode in _STICK_MODES:
-            return self._refuse(Result.DENIED, f"Switching to {name} denied: no RC")
+            return self.refuse(Result.DENIED, f"Switching to {name} denied: no RC")
         if mode is FlightMode.MISSION and not has_mission:
-            return self._refuse(Result.DENIED, "Switching to MISSION denied: no valid mission")
+            return self.refuse(Result.DENIED, "Switching to MISSION denied: no valid mission")
         if mode is FlightMode.OFFBOARD and not offboard_ready:
-            return self._refuse(Result.DENIED, "Switching to OFFBOARD denied: no setpoints")
+            return self.refuse(Result.DENIED, "Switching to OFFBOARD denied: no setpoints")
         if mode is FlightMode.OFFBOARD and offboard_attitude:
             if not health.attitude:
-                return self._refuse(Result.DENIED, "Switching to OFFBOARD denied: no attitude")
+                return self.refuse(Result.DENIED, "Switching to OFFBOARD denied: no attitude")
             return ACCEPTED
         if mode is FlightMode.READY:
-            return self._refuse(Result.DENIED, "Switching to READY denied")
+            return self.refuse(Result.DENIED, "Switching to READY denied")
         if mode is FlightMode.ALTCTL:
             if not (health.baro and health.attitude):
-                return self._refuse(Result.DENIED, f"Switching to {name} denied: no altitude")
+                return self.refuse(Result.DENIED, f"Switching to {name} denied: no altitude")
             return ACCEPTED
         if not health.position:
-            return self._refuse(Result.DENIED, f"Switching to {name} denied: no position estimate")
+            return self.refuse(Result.DENIED, f"Switching to {name} denied: no position estimate")
         if mode is FlightMode.RTL and not health.home:
-            return self._refuse(Result.DENIED, "Switching to RTL denied: no home position")
+            return self.refuse(Result.DENIED, "Switching to RTL denied: no home position")
         return ACCEPTED
 
     def set_mode(self, mode: FlightMode) -> None:

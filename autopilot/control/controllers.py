@@ -2,7 +2,8 @@
 
 From trajectory setpoints (``common.records.TrajectorySetpoints``, the navigator's, or a
 batch run's position setpoints), an attitude/altitude setpoint (the paper's scenario 1) or
-an offboard attitude/rate setpoint, ``VehicleControllers`` writes each vehicle's control row
+an offboard attitude or rate setpoint (``VehicleAttitudeSetpoint``,
+``VehicleRatesSetpoint``), ``VehicleControllers`` writes each vehicle's control row
 (``autopilot.control.attitude_altitude.CTL_*``): the mode of its rotors, the attitude and
 altitude setpoint of its PIDA loops and the vertical thrust feed-forward. The horizontal
 position cascade runs here, in Python, at the navigation rate (50 Hz); the PIDA loops, the
@@ -13,8 +14,6 @@ Units SI, local NED, body FRD, radians; altitude is metres above home, up.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,26 +39,12 @@ from autopilot.control.position import HorizontalPositionController, PositionGai
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation.complementary import VehicleEstimate
 from autopilot.params.definitions import CHANNELS
-from common.records import TrajectorySetpoints
+from common.records import TrajectorySetpoints, VehicleAttitudeSetpoint, VehicleRatesSetpoint
 
 #: Thrust fraction of each rotor while armed on the ground (PX4's idle spin).
 IDLE_THRUST_FRACTION = 0.05
 #: How far (rad) an integrated rate setpoint may lead the estimated roll/pitch.
 RATE_LEASH_RAD = 0.3
-
-
-@dataclass
-class AttitudeTarget:
-    """An offboard attitude setpoint: ``euler`` = Z-Y-X [roll, pitch, yaw] (rad) and
-    collective ``thrust`` as a fraction 0..1 of full thrust.
-
-    With ``body_rates`` (rad/s, FRD) the vehicle turns at those rates instead: the control
-    step integrates them into the attitude setpoint, which the PIDA loops track.
-    """
-
-    euler: np.ndarray
-    thrust: float
-    body_rates: np.ndarray | None = None
 
 
 class VehicleControllers:
@@ -186,19 +171,28 @@ class VehicleControllers:
         )
         rows[:, CTL_RATE_MODE] = 0.0
 
-    def track_attitude_target(self, target: AttitudeTarget) -> None:
-        """An offboard attitude or rate setpoint for every vehicle: the PIDA angle loops fly
-        it on the setpoint's collective thrust (the rotors' mode becomes ``MODE_THRUST``).
-        Rates are integrated from the current setpoint, which the first rate setpoint
-        after an attitude one takes from ``target.euler``."""
+    def track_attitude_setpoint(self, sp: VehicleAttitudeSetpoint) -> None:
+        """An offboard attitude setpoint for every vehicle: the PIDA angle loops fly it on
+        the setpoint's collective thrust (the rotors' mode becomes ``MODE_THRUST``)."""
         rows = self.rows
-        rate_mode = target.body_rates is not None
-        if not (rate_mode and rows[0, CTL_RATE_MODE] != 0.0):
-            rows[:, CTL_SETPOINT : CTL_SETPOINT + 3] = target.euler
-        rows[:, CTL_THRUST] = target.thrust
+        rows[:, CTL_SETPOINT : CTL_SETPOINT + 3] = sp.euler
+        self._fly_thrust(sp.thrust, rate_mode=False)
+
+    def track_rates_setpoint(self, estimate: VehicleEstimate, sp: VehicleRatesSetpoint) -> None:
+        """An offboard body-rate setpoint for every vehicle: the control step integrates the
+        rates into the attitude setpoint, from the estimated attitude when rate control
+        begins (else from where the integration is), and the PIDA angle loops fly it on the
+        setpoint's collective thrust."""
+        rows = self.rows
+        starting = rows[:, CTL_RATE_MODE] == 0.0
+        rows[starting, CTL_SETPOINT : CTL_SETPOINT + 3] = estimate.euler[starting]
+        rows[:, CTL_RATES : CTL_RATES + 3] = sp.rates
+        self._fly_thrust(sp.thrust, rate_mode=True)
+
+    def _fly_thrust(self, thrust: float, rate_mode: bool) -> None:
+        rows = self.rows
+        rows[:, CTL_THRUST] = thrust
         rows[:, CTL_RATE_MODE] = float(rate_mode)
-        if rate_mode:
-            rows[:, CTL_RATES : CTL_RATES + 3] = target.body_rates
         rows[:, CTL_MODE] = MODE_THRUST
         self.position.reset()
 
@@ -237,7 +231,6 @@ __all__ = [
     "MODE_IDLE",
     "MODE_OFF",
     "MODE_THRUST",
-    "AttitudeTarget",
     "VehicleControllers",
     "vertical_feed_forward",
 ]

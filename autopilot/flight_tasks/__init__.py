@@ -2,8 +2,8 @@
 
 As PX4's FlightTasks (``src/modules/flight_mode_manager/tasks/``), every mode is one task
 with one ``update(estimate, dt)`` that returns the setpoint the position loop flies: a
-``common.records.TrajectorySetpoint``, or for offboard attitude and rate setpoints an
-``autopilot.control.controllers.AttitudeTarget`` the attitude loops fly directly. A task
+``common.records.TrajectorySetpoint``, or for offboard attitude and rate setpoints a
+``VehicleAttitudeSetpoint`` or ``VehicleRatesSetpoint`` the attitude loops fly directly. A task
 is ``activate``-d when the commander enters its mode in flight.
 
 The tasks share the navigator (``autopilot.navigator.navigator.Navigator``): the moving
@@ -29,15 +29,19 @@ from typing import Protocol
 
 import numpy as np
 
-from autopilot.control.controllers import AttitudeTarget
 from autopilot.estimation.complementary import VehicleEstimate
 from autopilot.navigator.navigator import Navigator
 from autopilot.params.registry import ParamRegistry
 from common.geodesy import GeoPoint
-from common.records import Severity, TrajectorySetpoint
+from common.records import (
+    Severity,
+    TrajectorySetpoint,
+    VehicleAttitudeSetpoint,
+    VehicleRatesSetpoint,
+)
 
 #: What a task's update gives the controllers.
-Setpoint = TrajectorySetpoint | AttitudeTarget
+Setpoint = TrajectorySetpoint | VehicleAttitudeSetpoint | VehicleRatesSetpoint
 
 
 class FlightTask(Protocol):

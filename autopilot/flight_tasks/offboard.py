@@ -5,8 +5,9 @@ feed-forward), acceleration (integrated into a velocity from the estimated one) 
 yaw rate move the navigator's setpoint; velocities are limited to ``MPC_XY_VEL_MAX`` and
 ``MPC_Z_VEL_MAX_UP``/``_DN`` as PX4 limits them, accelerations to ``ACCEL_SETPOINT_MAX``.
 Attitude and body-rate setpoints (SET_ATTITUDE_TARGET) are flown by the attitude loops
-directly: the task returns an ``AttitudeTarget``. On the ground the vehicle stays put until
-a setpoint asks it to climb (a thrust above hover, for attitude setpoints).
+directly: the task returns a ``VehicleAttitudeSetpoint`` or ``VehicleRatesSetpoint``. On
+the ground the vehicle stays put until a setpoint asks it to climb (a thrust above hover,
+for attitude setpoints).
 
 What happens when the setpoints stop (COM_OF_LOSS_T) is the commander's failsafe.
 """
@@ -18,11 +19,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from autopilot.control.controllers import AttitudeTarget
 from autopilot.estimation.complementary import VehicleEstimate
 from autopilot.flight_tasks import Setpoint, TaskContext, here, wrap_heading
 from autopilot.navigator.navigator import Phase
-from common.records import OffboardSetpoint
+from common.records import OffboardSetpoint, VehicleAttitudeSetpoint, VehicleRatesSetpoint
 
 #: Largest offboard acceleration setpoint flown, m/s^2 per axis (what the tilt limit allows).
 ACCEL_SETPOINT_MAX = 10.0
@@ -43,8 +43,8 @@ class OffboardTask:
         self._setpoint = setpoint
         self.hover_thrust = hover_thrust
         self._accel_velocity: np.ndarray | None = None  # integrated acceleration setpoint
-        #: The attitude setpoint flown on the last step (None: the position stack flew).
-        self.attitude_target: AttitudeTarget | None = None
+        #: The attitude or rate setpoint flown on the last step (None: the position stack).
+        self.attitude_target: VehicleAttitudeSetpoint | VehicleRatesSetpoint | None = None
 
     def activate(self, estimate: VehicleEstimate) -> None:
         self._follow(estimate)
@@ -130,15 +130,11 @@ class OffboardTask:
                 return
             pos = here(estimate)
             nav.offboard(pos, pos, None, None)  # airborne; its setpoint is not flown
-        target = self.attitude_target
         if sp.body_rates is not None:
-            if target is None or target.body_rates is None:
-                euler = np.array(estimate.euler[0], dtype=float)
-            else:
-                euler = target.euler
-            self.attitude_target = AttitudeTarget(euler, thrust, np.array(sp.body_rates))
+            # Integrated by the control step from where the attitude setpoint is.
+            self.attitude_target = VehicleRatesSetpoint(np.array(sp.body_rates), thrust)
         else:
             euler = np.array(sp.attitude, dtype=float)
             if not math.isfinite(euler[2]):
                 euler[2] = float(estimate.euler[0, 2])
-            self.attitude_target = AttitudeTarget(euler, thrust)
+            self.attitude_target = VehicleAttitudeSetpoint(euler, thrust)

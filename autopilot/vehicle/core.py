@@ -35,7 +35,6 @@ from autopilot.control.attitude_altitude import (
 from autopilot.control.controllers import (
     IDLE_THRUST_FRACTION,
     RATE_LEASH_RAD,
-    AttitudeTarget,
     VehicleControllers,
 )
 from autopilot.control.position import PositionGains
@@ -44,7 +43,14 @@ from autopilot.estimation import Estimator, VehicleEstimate
 from autopilot.params.definitions import derivative_on_estimate
 from autopilot.params.registry import ParamRegistry
 from common.geodesy import GeoPoint
-from common.records import FailureInjection, GpsFix, TrajectorySetpoint, TrajectorySetpoints
+from common.records import (
+    FailureInjection,
+    GpsFix,
+    TrajectorySetpoint,
+    TrajectorySetpoints,
+    VehicleAttitudeSetpoint,
+    VehicleRatesSetpoint,
+)
 from sim.airframe import AirframeParams, AirframeState
 from sim.disturbance import DisturbanceParams
 from sim.sensors import READING_ACCEL, READING_BARO, READING_GYRO, READING_MAG, SensorParams
@@ -66,7 +72,6 @@ __all__ = [
     "PHYSICS_HZ",
     "POSITION_HZ",
     "RATE_LEASH_RAD",
-    "AttitudeTarget",
     "FlightCore",
     "Motors",
     "SensorReadings",
@@ -130,8 +135,8 @@ class FlightCore:
             self.world, self.controllers, estimator, round(self.control_dt / self.physics_dt)
         )
         self._motors = Motors.OFF
-        #: Offboard attitude/rate setpoint; None while the position stack flies.
-        self.attitude_target: AttitudeTarget | None = None
+        #: Offboard attitude or rate setpoint; None while the position stack flies.
+        self.attitude_target: VehicleAttitudeSetpoint | VehicleRatesSetpoint | None = None
         self.setpoint = TrajectorySetpoint(np.zeros(3), 0.0)
 
     # -- state ----------------------------------------------------------------------------
@@ -228,9 +233,13 @@ class FlightCore:
         if self._motors is not Motors.FLYING:
             return
         c = self.controllers
-        if self.attitude_target is not None:
+        target = self.attitude_target
+        if target is not None:
             c.set_modes(np.array([MODE_THRUST]))
-            c.track_attitude_target(self.attitude_target)
+            if isinstance(target, VehicleRatesSetpoint):
+                c.track_rates_setpoint(self.estimate, target)
+            else:
+                c.track_attitude_setpoint(target)
             return
         c.set_modes(np.array([MODE_ALTITUDE]))
         c.track_trajectories(self.estimate, TrajectorySetpoints.of(self.setpoint))

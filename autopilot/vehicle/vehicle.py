@@ -12,27 +12,25 @@ step (``navigation_tick``, 50 Hz), in PX4's order:
 5. the flight core (``core``): the position loop at this rate, then the compiled closed
    loop of PIDA, mixer, airframe, sensors and estimator (``physics_tick``) until the next.
 
-Its action methods (``arm``, ``set_mode``, ``takeoff``, ...) are what commands ask for,
-each answered with an ``Outcome``; what it publishes for the MAVLink side is
-``autopilot.vehicle.topics``. Frames: the estimator's local NED origin is the ``--home``
+Its actions (``autopilot.vehicle.actions``: ``arm``, ``set_mode``, ``takeoff``, ...) are
+what commands ask for, each answered with an ``Outcome``; what it publishes for the MAVLink
+side is ``autopilot.vehicle.topics``. Frames: the estimator's local NED origin is the ``--home``
 point the process was started with; the vehicle's home (HOME_POSITION) is set from the
 position estimate when it first becomes valid and again at every arming, as PX4 does.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from autopilot.commander.commander import ACCEPTED, Commander, Outcome
+from autopilot.commander.commander import Commander
 from autopilot.commander.failsafe import Failsafes
 from autopilot.commander.geofence import Geofence, check_breach
 from autopilot.commander.home import Home
 from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.safety import Safety
-from autopilot.control.controllers import AttitudeTarget
 from autopilot.flight_tasks import FlightTask, TaskContext
 from autopilot.flight_tasks.approach import ApproachMode, ApproachTask
 from autopilot.flight_tasks.follow_me import FollowMe, FollowMeTask, TargetFix
@@ -41,7 +39,7 @@ from autopilot.flight_tasks.land import LandTask
 from autopilot.flight_tasks.manual import ManualTask
 from autopilot.flight_tasks.mission import MissionTask
 from autopilot.flight_tasks.offboard import OffboardTask
-from autopilot.flight_tasks.orbit import OrbitTask, known_yaw_behaviour, resolve_orbit
+from autopilot.flight_tasks.orbit import OrbitTask
 from autopilot.flight_tasks.rtl import RtlTask
 from autopilot.flight_tasks.takeoff import TakeoffTask
 from autopilot.navigator.mission import MissionExecutor
@@ -50,6 +48,7 @@ from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamRegistry
 from autopilot.services.mission_store import MissionStore
 from autopilot.services.vehicle_link import VehicleInbox, VehicleOutbox
+from autopilot.vehicle.actions import VehicleActions
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, FlightCore, Motors
@@ -57,38 +56,22 @@ from common.flight_mode import FlightMode
 from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
 from common.records import (
     BreachType,
-    FailureInjection,
-    FailureType,
     Health,
     LandedState,
     ManualControlSetpoint,
     OffboardSetpoint,
-    Result,
     Severity,
     SystemStatus,
+    TrajectorySetpoint,
 )
 
 __all__ = ["OffboardSetpoint", "Vehicle", "vehicle_registry"]
 
-_HOLD_MODES = (FlightMode.HOLD, FlightMode.POSCTL, FlightMode.ALTCTL)
-#: MAVLink FAILURE_UNIT values the vehicle simulates: sensors, battery and motors.
-FAILURE_SENSOR_UNITS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}
-FAILURE_UNIT_BATTERY = 100
-FAILURE_UNIT_MOTOR = 101
-#: MAVLink FAILURE_TYPE_OK and FAILURE_TYPE_OFF (the others are ``common.records.FailureType``).
-FAILURE_OK, FAILURE_OFF = 0, 1
 #: Sticks older than this (s of wall clock, scaled like offboard) count as released.
 MANUAL_TIMEOUT_S = 0.5
 
 #: Airframe defaults applied over the registry's (see the file's header).
 AIRFRAME_PARAMS = Path(__file__).with_name("airframes") / "pida_quad.params"
-
-
-def _off_the_earth(lat: float, lon: float, alt_amsl: float) -> bool:
-    """A position a command gave that no vehicle can fly to: infinite, or a latitude,
-    longitude or altitude out of range (NaN is not given: it keeps the current value)."""
-    given = [0.0 if math.isnan(x) else x for x in (lat, lon, alt_amsl)]
-    return not valid_position(*given)
 
 
 def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
@@ -103,7 +86,7 @@ def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
     return params
 
 
-class Vehicle:
+class Vehicle(VehicleActions):
     """The flight stack of one simulated quadcopter (see module docstring)."""
 
     def __init__(
@@ -399,7 +382,7 @@ class Vehicle:
     def _fly(self, out) -> None:
         """The rotors' state and the setpoint the core flies."""
         core = self.core
-        core.attitude_target = out if isinstance(out, AttitudeTarget) else None
+        core.attitude_target = None if isinstance(out, TrajectorySetpoint) else out
         if not self.commander.armed:
             core.motors = Motors.OFF
             return
@@ -494,10 +477,6 @@ class Vehicle:
             # The action was milder than one under way: at least stop following.
             self._enter(FlightMode.HOLD)
 
-    def terminate(self) -> Outcome:
-        """Flight termination (PX4): motors off at once, wherever the vehicle is."""
-        return self.safety.terminate()
-
     # -- inputs from the wire ---------------------------------------------------------------
 
     def offboard_setpoint(self, setpoint: OffboardSetpoint) -> None:
@@ -548,265 +527,6 @@ class Vehicle:
         vel = None if velocity_ned is None else np.asarray(velocity_ned, float)
         when = self.time_s if time_s is None else time_s
         self.follow_me.target_fix(TargetFix(when, np.asarray(ned, float), vel))
-
-    # -- actions --------------------------------------------------------------------------
-
-    def arm(self, force: bool = False) -> Outcome:
-        was_armed = self.commander.armed
-        if not (was_armed or force) and self.failsafes.breach and int(self.params["GF_ACTION"]):
-            return self.commander._refuse(Result.DENIED, "Arming denied: outside the geofence")
-        outcome = self.commander.arm(self.health(), self.land_detector.landed, force)
-        if outcome.accepted and not was_armed:
-            self.safety.armed()
-            if bool(self.core.estimate.position_valid[0]):
-                self.home_position.set_here(self.core.estimate.position_ned[0])
-        return outcome
-
-    def disarm(self, force: bool = False) -> Outcome:
-        return self.commander.disarm(self.land_detector.landed, force)
-
-    def set_mode(self, mode: FlightMode) -> Outcome:
-        if mode is FlightMode.APPROACH:
-            return self.start_approach() if self.approach.camera else self.start_follow_me()
-        if mode is FlightMode.ORBIT:
-            nan = math.nan
-            return self.orbit(nan, nan, nan, nan, nan, nan)
-        sp = self.inbox.offboard
-        outcome = self.commander.check_mode(
-            mode,
-            self.health(),
-            self.mission.has_mission(),
-            self.offboard_ready(),
-            offboard_attitude=sp is not None and sp.is_attitude,
-        )
-        if not outcome.accepted:
-            return outcome
-        # The pilot takes over: a failsafe under way no longer stands in the way of others.
-        self.safety.take_over()
-        self.failsafes.offboard_lost = False
-        if mode is FlightMode.TAKEOFF:
-            return self.takeoff(None)
-        self._enter(mode)
-        return ACCEPTED
-
-    def _enter(self, mode: FlightMode) -> None:
-        """Enter ``mode`` (already checked); in flight, its task starts from here."""
-        flying = self.commander.armed and self.navigator.phase is not Phase.GROUND
-        if mode is FlightMode.MISSION:
-            self.mission.start()
-        elif self.commander.mode is FlightMode.MISSION:
-            self.mission.pause()
-        self.commander.set_mode(mode)
-        if flying and (mode in _HOLD_MODES or mode in self.tasks):
-            self.task(mode).activate(self.core.estimate)
-
-    def _take_over(self) -> None:
-        """A command flies the vehicle from now on: a failsafe action under way no longer
-        stands in the way of others, and a mission under way is paused (resumable)."""
-        self.safety.take_over()
-        if self.commander.mode is FlightMode.MISSION:
-            self.mission.pause()
-
-    def takeoff(self, altitude_amsl: float | None) -> Outcome:
-        """NAV_TAKEOFF: climb to ``altitude_amsl`` (m), or MIS_TAKEOFF_ALT above home if None.
-
-        Accepted disarmed too (QGC sends takeoff, then arms): the climb starts on arming.
-        """
-        outcome = self.commander.check_mode(FlightMode.TAKEOFF, self.health())
-        if not outcome.accepted:
-            return outcome
-        if altitude_amsl is None or not math.isfinite(altitude_amsl):
-            height = float(self.params["MIS_TAKEOFF_ALT"])
-        else:
-            height = altitude_amsl - self.home_position.alt_amsl_m
-        if height < 1.0:
-            return self.commander._refuse(
-                Result.DENIED, f"Takeoff denied: altitude {height:.1f} m above home too low"
-            )
-        self.takeoff_task.request(height)
-        self.commander.set_mode(FlightMode.TAKEOFF)
-        if self.commander.armed:
-            self.takeoff_task.start(self.core.estimate)
-        return ACCEPTED
-
-    def land(self) -> Outcome:
-        return self.set_mode(FlightMode.LAND)
-
-    def return_to_launch(self) -> Outcome:
-        return self.set_mode(FlightMode.RTL)
-
-    def reposition(self, lat: float, lon: float, alt_amsl: float, yaw: float) -> Outcome:
-        """DO_REPOSITION: fly to a point and hold there (reported as Hold, as PX4 does).
-
-        NaN latitude/longitude keep the current horizontal position, NaN altitude the
-        current altitude; all NaN means "hold here".
-        """
-        if not self.commander.armed or self.navigator.phase is Phase.GROUND:
-            return self.commander._refuse(Result.DENIED, "Reposition denied: not flying")
-        if _off_the_earth(lat, lon, alt_amsl):
-            return self.commander._refuse(Result.DENIED, "Reposition denied: invalid position")
-        outcome = self.commander.check_mode(FlightMode.HOLD, self.health())
-        if not outcome.accepted:
-            return outcome
-        target = np.array(self.core.estimate.position_ned[0], dtype=float)
-        if math.isfinite(lat) and math.isfinite(lon):
-            target[:2] = geodetic_to_ned(lat, lon, self.origin.alt_amsl_m, self.origin)[:2]
-        if math.isfinite(alt_amsl):
-            target[2] = self.origin.alt_amsl_m - alt_amsl
-        self.commander.set_mode(FlightMode.HOLD)
-        self.hold_task.goto(self.core.estimate, target, yaw)
-        return ACCEPTED
-
-    def orbit(
-        self,
-        radius: float,
-        speed: float,
-        yaw_behaviour: float,
-        lat: float,
-        lon: float,
-        alt_amsl: float,
-    ) -> Outcome:
-        """DO_ORBIT: circle a point (POSCTL.ORBIT, as PX4); the parameters as
-        :mod:`autopilot.flight_tasks.orbit` reads them. Centre ``lat``/``lon`` (deg)
-        and ``alt_amsl`` (m, AMSL whatever the command's frame, as PX4 reads it); NaN
-        keeps the orbit under way's, else here and the current height."""
-        if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
-            return self.commander._refuse(Result.DENIED, "Orbit denied: not flying")
-        if _off_the_earth(lat, lon, alt_amsl):
-            return self.commander._refuse(Result.DENIED, "Orbit denied: invalid position")
-        if not known_yaw_behaviour(yaw_behaviour):
-            return self.commander._refuse(
-                Result.DENIED, f"Orbit denied: yaw behaviour {yaw_behaviour:g} unknown"
-            )
-        outcome = self.commander.check_mode(FlightMode.ORBIT, self.health())
-        if not outcome.accepted:
-            return outcome
-        center = down = None
-        if math.isfinite(lat) and math.isfinite(lon):
-            center = geodetic_to_ned(lat, lon, self.origin.alt_amsl_m, self.origin)[:2]
-        if math.isfinite(alt_amsl):
-            down = self.origin.alt_amsl_m - alt_amsl
-        est = self.core.estimate
-        plan = resolve_orbit(
-            self.params,
-            self.orbit_task.plan if self.commander.mode is FlightMode.ORBIT else None,
-            radius,
-            speed,
-            yaw_behaviour,
-            center,
-            down,
-            heading=float(est.euler[0, 2]),
-            default_down=float(self.navigator.setpoint.position_ned[2]),
-            here_ne=np.array(est.position_ned[0][:2], dtype=float),
-        )
-        self._take_over()
-        self.commander.set_mode(FlightMode.ORBIT)
-        self.orbit_task.start(plan)
-        return ACCEPTED
-
-    def change_speed(self, speed: float) -> Outcome:
-        """DO_CHANGE_SPEED (ground speed, m/s); -1 or NaN restores MPC_XY_CRUISE."""
-        if not math.isfinite(speed) or speed < 0:
-            self.navigator.speed_override = None
-        else:
-            limit = float(self.params["MPC_XY_VEL_MAX"])
-            self.navigator.speed_override = min(max(speed, 0.5), limit)
-        return ACCEPTED
-
-    def set_home(self, use_current: bool, lat: float, lon: float, alt_amsl: float) -> Outcome:
-        if use_current:
-            if not bool(self.core.estimate.position_valid[0]):
-                return Outcome(Result.DENIED, "Set home denied: no position estimate")
-            self.home_position.set_here(self.core.estimate.position_ned[0])
-            return ACCEPTED
-        if not valid_position(lat, lon, alt_amsl):
-            return Outcome(Result.DENIED, "Set home denied: invalid position")
-        self.home_position.set_at(lat, lon, alt_amsl)
-        return ACCEPTED
-
-    def start_approach(self, safe_distance: float | None = None, n: float | None = None) -> Outcome:
-        """Enter APPROACH: fly to ``safe_distance`` (m; PPN_SAFE_DIST if None) from the
-        target the camera sees, by PPN with constant ``n`` (PPN_N if None)."""
-        if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
-            return self.commander._refuse(Result.DENIED, "Approach denied: not flying")
-        if not self.approach.camera:
-            return self.commander._refuse(
-                Result.DENIED, "Approach denied: no camera (pida-sitl --world)"
-            )
-        outcome = self.commander.check_mode(FlightMode.APPROACH, self.health())
-        if not outcome.accepted:
-            return outcome
-        if self.commander.mode is FlightMode.APPROACH and self.approach.active:
-            return ACCEPTED  # a retransmission, or already under way
-        self._take_over()
-        self.approach.start(self.time_s, self.core.estimate.velocity_ned[0], safe_distance, n)
-        self.commander.set_mode(FlightMode.APPROACH)
-        self.commander.say(Severity.INFO, "Approach: started, searching for the target")
-        return ACCEPTED
-
-    def start_follow_me(self) -> Outcome:
-        """AUTO.FOLLOW_TARGET without a camera: follow FOLLOW_TARGET (see follow_me)."""
-        if not self.commander.armed or self.navigator.phase is Phase.GROUND or self.landed:
-            return self.commander._refuse(Result.DENIED, "Follow-me denied: not flying")
-        outcome = self.commander.check_mode(FlightMode.APPROACH, self.health())
-        if not outcome.accepted:
-            return outcome
-        if self.commander.mode is FlightMode.APPROACH and self.follow_me.active:
-            return ACCEPTED
-        self._take_over()
-        self.follow_me.start()
-        self._approach_tasks[False].activate(self.core.estimate)
-        self.commander.set_mode(FlightMode.APPROACH)
-        if self.follow_me.latest is None:
-            self.commander.say(Severity.INFO, "Follow-me: waiting for the target (FOLLOW_TARGET)")
-        return ACCEPTED
-
-    def inject_failure(self, unit: int, kind: int, instance: int = 0) -> Outcome:
-        """MAV_CMD_INJECT_FAILURE: ``unit`` (FAILURE_UNIT), ``kind`` (FAILURE_TYPE, 0 restores),
-        ``instance`` (0: all; motors 1-4 in Eq 7 order: rear, left, front, right).
-
-        Refused unless SYS_FAILURE_EN is 1, as PX4 does. Simulated: gyro and accelerometer
-        stuck/garbage/wrong; magnetometer, barometer and GPS off/stuck/garbage/wrong (see
-        ``sim.sensor_failures``); motors off; battery off (reads empty) and wrong (reads
-        the critical level, BAT_CRIT_THR). Anything else is UNSUPPORTED. Sensors and
-        motors are the world's: the vehicle hands it a ``FailureInjection``.
-        """
-        if int(self.params["SYS_FAILURE_EN"]) != 1:
-            return self.commander._refuse(
-                Result.DENIED, "Failure injection disabled (SYS_FAILURE_EN=0)"
-            )
-        what = self._injected(unit, kind, instance)
-        if what is None:
-            return Outcome(Result.UNSUPPORTED, "failure not simulated")
-        self.commander.say(Severity.WARNING, f"Failure injected: {what}")
-        return ACCEPTED
-
-    def _injected(self, unit: int, kind: int, instance: int) -> str | None:
-        """Inject the failure; what it is, in words (None: not simulated)."""
-        if unit in FAILURE_SENSOR_UNITS:
-            sensor = FAILURE_SENSOR_UNITS[unit]
-            try:
-                failure = FailureInjection(FailureType(kind), sensor=sensor)
-            except ValueError:
-                return None
-            if not self.core.inject(failure):
-                return None
-            return f"{sensor} {failure.kind.name.lower()}"
-        if unit == FAILURE_UNIT_MOTOR and kind in (FAILURE_OK, FAILURE_OFF):
-            if not 0 <= instance <= 4:
-                return None
-            rotors = tuple(range(4)) if instance == 0 else (instance - 1,)
-            self.core.inject(FailureInjection(FailureType(kind), rotors=rotors))
-            which = "all motors" if instance == 0 else f"motor {instance}"
-            return f"{which} {'off' if kind == FAILURE_OFF else 'ok'}"
-        if unit == FAILURE_UNIT_BATTERY and kind in (FAILURE_OK, FAILURE_OFF, FailureType.WRONG):
-            levels = {FAILURE_OK: None, FAILURE_OFF: 0.0}
-            levels[FailureType.WRONG] = float(self.params["BAT_CRIT_THR"])
-            self.battery.injected_remaining = levels[kind]
-            return {FAILURE_OK: "battery ok", FAILURE_OFF: "battery empty"}.get(
-                kind, "battery at critical level"
-            )
-        return None
 
     def on_param_changed(self, name: str) -> None:
         """Apply a parameter that a ground station changed."""
