@@ -247,8 +247,8 @@ def test_mavsdk_classic_do_orbit_as_its_example_sends_it(sitl_factory):
 
 
 def test_orbit_parameters_resolved_as_px4_limits_them():
-    from autopilot.params.definitions import default_registry
     from autopilot.flight_tasks.orbit import known_yaw_behaviour, resolve_orbit
+    from autopilot.params.definitions import default_registry
 
     params = default_registry()
     nan, here = math.nan, np.zeros(2)
