@@ -502,11 +502,12 @@ class VehicleCommand:
 @dataclass(frozen=True)
 class VehicleCommandAck:
     """``vehicle_command_ack``: the result of a ``VehicleCommand``, for its ``reply_to``;
-    ``then`` names a message the answer is followed by (e.g. "MISSION_CURRENT")."""
+    ``mission`` the mission's state right after the command, for a command the answer of
+    which is MISSION_CURRENT (None for the others)."""
 
     command: VehicleCommand
     result: Result
-    then: str | None = None
+    mission: MissionResult | None = None
 
 
 class LogMessage(NamedTuple):

@@ -318,8 +318,11 @@ class MavlinkEndpoint:
             cmd = ack.command
             if cmd.ack_as is not None and cmd.reply_to is not None:
                 self._send_ack(cmd, int(ack.result))
-            if ack.then == "MISSION_CURRENT":
-                self.send_mission_current()
+            if ack.mission is not None:
+                # The mission as the command left it (a DO_JUMP set current may already
+                # have jumped on by now).
+                for link in self.links.values():
+                    link.send(telemetry.mission_current_of(link.mav, ack.mission))
 
     def _param_reply(self, link: UdpLink, addr: Address):
         def reply(name: str) -> None:

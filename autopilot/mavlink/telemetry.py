@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.services.vehicle_link import VehicleTopics
 from common.atmosphere import isa_temperature_c
 from common.flight_mode import FlightMode
-from common.records import SensorReadings, VehicleStatus
+from common.records import MissionResult, SensorReadings, VehicleStatus
 from common.rotation import quat_from_euler, rotate_to_body
 
 #: Most messages of one stream per wall-clock second on one link.
@@ -470,7 +470,11 @@ def fence_status(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_mess
 
 
 def mission_current(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
-    m = t.mission_result
+    return mission_current_of(mav, t.mission_result)
+
+
+def mission_current_of(mav: mavlink.MAVLink, m: MissionResult) -> mavlink.MAVLink_message:
+    """MISSION_CURRENT of the mission state ``m``."""
     # After the last item PX4 keeps reporting the last one (with state COMPLETE).
     # mission_mode: 1 in a mode that flies the mission, 2 suspended (any other mode).
     mission_mode = 1 if m.in_mission_mode else 2

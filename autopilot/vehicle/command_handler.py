@@ -149,7 +149,7 @@ def _set_mission_current(v: Vehicle, cmd: VehicleCommand) -> VehicleCommandAck:
         result = Result.DENIED
     elif reset == 1:
         mission.reset_jumps()
-    return VehicleCommandAck(cmd, result, then="MISSION_CURRENT")
+    return VehicleCommandAck(cmd, result, mission=v.mission_result)
 
 
 def _terminate(v: Vehicle, cmd: VehicleCommand) -> Outcome:

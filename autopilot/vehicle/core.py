@@ -18,7 +18,6 @@ estimator is given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -46,6 +45,7 @@ from common.geodesy import GeoPoint
 from common.records import (
     FailureInjection,
     GpsFix,
+    SensorReadings,
     TrajectorySetpoint,
     TrajectorySetpoints,
     VehicleAttitudeSetpoint,
@@ -74,22 +74,7 @@ __all__ = [
     "RATE_LEASH_RAD",
     "FlightCore",
     "Motors",
-    "SensorReadings",
 ]
-
-
-@dataclass(frozen=True)
-class SensorReadings:
-    """The latest reading of each simulated sensor, as the autopilot saw it: ``gyro``
-    (rad/s, FRD), ``accel`` (specific force, m/s^2, FRD), ``mag`` (gauss, FRD),
-    ``pressure_pa`` (Pa) and the barometer's ``pressure_alt_m`` (m AMSL). Zero before
-    the first reading."""
-
-    gyro: np.ndarray
-    accel: np.ndarray
-    mag: np.ndarray
-    pressure_pa: float
-    pressure_alt_m: float
 
 
 class Motors(Enum):

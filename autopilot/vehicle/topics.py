@@ -137,10 +137,7 @@ class PublishedTopics:
 
     @property
     def mission_result(self) -> MissionResult:
-        v = self._v
-        m = v.mission
-        m.has_mission()  # bring the state up to date with the store
-        return MissionResult(m.current, m.total, int(m.state), v.mode is FlightMode.MISSION)
+        return self._v.mission_result
 
     @property
     def orbit_status(self) -> OrbitStatus | None:

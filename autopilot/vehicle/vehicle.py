@@ -59,6 +59,7 @@ from common.records import (
     Health,
     LandedState,
     ManualControlSetpoint,
+    MissionResult,
     OffboardSetpoint,
     Severity,
     SystemStatus,
@@ -257,6 +258,13 @@ class Vehicle(VehicleActions):
         """A fence is uploaded or a GF_MAX_* distance limit is set."""
         p = self.params
         return bool(self.geofence) or bool(p["GF_MAX_HOR_DIST"]) or bool(p["GF_MAX_VER_DIST"])
+
+    @property
+    def mission_result(self) -> MissionResult:
+        """The mission's state now (``mission_result``)."""
+        m = self.mission
+        m.has_mission()  # bring the state up to date with the store
+        return MissionResult(m.current, m.total, int(m.state), self.mode is FlightMode.MISSION)
 
     @property
     def fence_breach(self) -> BreachType:
