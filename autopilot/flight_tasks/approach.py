@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,24 +28,10 @@ from autopilot.guidance.approach import (
 )
 from autopilot.navigator.navigator import Phase
 from common.flight_mode import FlightMode
-from common.records import Severity
+from common.records import LandingTarget, Severity
 
 #: A target fix older than this (s) is no longer reported.
 REPORT_MAX_AGE_S = 0.5
-
-
-@dataclass(frozen=True)
-class TargetReport:
-    """The latest visible fix, as LANDING_TARGET carries it: target position (NED m), range
-    (m), direction off the optical axis ``angle_x``/``angle_y`` and box size (rad)."""
-
-    time_s: float
-    position_ned: np.ndarray
-    range_m: float
-    angle_x: float
-    angle_y: float
-    size_x: float
-    size_y: float
 
 
 class ApproachMode:
@@ -56,7 +41,7 @@ class ApproachMode:
         self.params = params
         self.camera = False
         self.approach: VisionApproach | None = None
-        self.report: TargetReport | None = None
+        self.report: LandingTarget | None = None
         self._intrinsics = None
 
     @property
@@ -85,7 +70,7 @@ class ApproachMode:
             self.approach.observe(m.time_s, m.position_ned, m.covariance_ned, trusted)
         fu, fv, cu, cv = self._intrinsics
         x1, y1, x2, y2 = (float(v) for v in m.box)
-        self.report = TargetReport(
+        self.report = LandingTarget(
             m.time_s,
             np.array(m.position_ned, float),
             float(m.range_m),
@@ -95,7 +80,7 @@ class ApproachMode:
             (y2 - y1) / fv,
         )
 
-    def fresh_report(self, time_s: float) -> TargetReport | None:
+    def fresh_report(self, time_s: float) -> LandingTarget | None:
         r = self.report
         return r if r is not None and time_s - r.time_s <= REPORT_MAX_AGE_S else None
 

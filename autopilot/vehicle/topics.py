@@ -153,12 +153,7 @@ class PublishedTopics:
     @property
     def landing_target(self) -> LandingTarget | None:
         v = self._v
-        r = v.approach.fresh_report(v.time_s)
-        if r is None:
-            return None
-        return LandingTarget(
-            r.time_s, r.position_ned, r.range_m, r.angle_x, r.angle_y, r.size_x, r.size_y
-        )
+        return v.approach.fresh_report(v.time_s)
 
     @property
     def approach_state(self) -> str | None:
