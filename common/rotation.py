@@ -8,8 +8,9 @@ leading batch dimension (``q`` of shape ``(..., 4)``).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from common.compiled import kernel
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -93,13 +94,13 @@ def wrap_pi(angle: np.ndarray) -> np.ndarray:
 # Single-vehicle versions for compiled loops (the same formulas as the array functions).
 
 
-@numba.njit(cache=True)
+@kernel
 def wrap_pi_scalar(angle):  # pragma: no cover - compiled
     """One angle wrapped to [-pi, pi), as ``wrap_pi``."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-@numba.njit(cache=True)
+@kernel
 def euler_from_quat_into(q, out):  # pragma: no cover - compiled
     """``euler_from_quat`` of one quaternion ``q`` (4,) into ``out`` (3,)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -108,7 +109,7 @@ def euler_from_quat_into(q, out):  # pragma: no cover - compiled
     out[2] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-@numba.njit(cache=True)
+@kernel
 def rotation_from_quat_into(q, r):  # pragma: no cover - compiled
     """Body-to-NED rotation of one unit quaternion ``q`` (4,) into ``r`` (9,), row-major.
 
@@ -127,7 +128,7 @@ def rotation_from_quat_into(q, r):  # pragma: no cover - compiled
     r[8] = w * w - x * x - y * y + z * z
 
 
-@numba.njit(cache=True)
+@kernel
 def quat_from_euler_into(roll, pitch, yaw, out):  # pragma: no cover - compiled
     """``quat_from_euler`` of one set of Z-Y-X angles (rad) into ``out`` (4,)."""
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)

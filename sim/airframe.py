@@ -38,9 +38,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from common.rotation import quat_from_euler
 
 STATE_SIZE = 17
@@ -212,7 +212,7 @@ class ExternalLoads:
         return cls(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
 
 
-@numba.njit(cache=True, fastmath=False)
+@kernel
 def _derivative(s, wcmd, wind, fext, text, P, out):  # pragma: no cover - compiled
     """Time derivative of one vehicle's state ``s`` into ``out`` (see module docstring)."""
     m, arm, g, c = P[0], P[1], P[2], P[3]
@@ -266,7 +266,7 @@ def _derivative(s, wcmd, wind, fext, text, P, out):  # pragma: no cover - compil
         out[13 + i] = (wcmd[i] - s[13 + i]) / tau_m
 
 
-@numba.njit(cache=True)
+@kernel
 def _rk4_steps(x, wcmd, wind, fext, text, P, dt, n_steps, contact):  # pragma: no cover
     """Advance every row of ``x`` by ``n_steps`` RK4 steps of ``dt`` with held inputs."""
     n = x.shape[0]
@@ -282,7 +282,7 @@ def _rk4_steps(x, wcmd, wind, fext, text, P, dt, n_steps, contact):  # pragma: n
             )
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def rk4_step(s, wcmd, wind, fext, text, P, dt, k1, k2, k3, k4, tmp):  # pragma: no cover
     """One RK4 step of one vehicle's state ``s`` in place, with ground contact.
 
@@ -331,7 +331,7 @@ def rk4_step(s, wcmd, wind, fext, text, P, dt, k1, k2, k3, k4, tmp):  # pragma: 
     return True
 
 
-@numba.njit(cache=True)
+@kernel
 def _speeds_from_fractions(u, max_speed, out):  # pragma: no cover - compiled
     """``max_speed * sqrt(u)`` with ``u`` clipped to [0, 1] (NaN taken as 0)."""
     for i in range(u.size):
@@ -343,7 +343,7 @@ def _speeds_from_fractions(u, max_speed, out):  # pragma: no cover - compiled
         out[i] = max_speed * np.sqrt(f)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def rotor_commands_into(fractions, failed, P, out):  # pragma: no cover - compiled
     """One vehicle's rotor speed commands (rad/s, (4,)) for thrust ``fractions`` (4,) in
     [0, 1] (``Airframe.motor_command_to_speed``): a ``failed`` rotor gets none."""
@@ -353,7 +353,7 @@ def rotor_commands_into(fractions, failed, P, out):  # pragma: no cover - compil
             out[i] = 0.0
 
 
-@numba.njit(cache=True)
+@kernel
 def _derivatives(x, wcmd, wind, fext, text, P, out):  # pragma: no cover - compiled
     for b in range(x.shape[0]):
         _derivative(x[b], wcmd[b], wind[b], fext[b], text[b], P, out[b])

@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from sim.airframe import AirframeParams, ExternalLoads
 
 Channel = Literal["roll", "pitch", "yaw"]
@@ -162,7 +162,7 @@ DIST_TORQUE_ON, DIST_TORQUE_START, DIST_AXIS, DIST_INERTIA, DIST_MEAN, DIST_SIGM
 DIST_GUSTY, DIST_DECAY, DIST_DRIVE, DIST_WIND, DIST_ROWS, DIST_SIZE = 6, 7, 8, 11, 14, 15
 
 
-@numba.njit(cache=True)
+@kernel
 def step_draws(t, dist_p, cursor):  # pragma: no cover - compiled
     """Where the torque and the gust draws of the step starting at ``t`` (s) begin in the
     noise, and the cursor after them (``Disturbances.loads``'s order: torque, then gusts)."""
@@ -178,22 +178,35 @@ def step_draws(t, dist_p, cursor):  # pragma: no cover - compiled
     return c_torque, c_gust, cursor
 
 
-@numba.njit(cache=True)
-def loads_into(b, dist_p, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
+@kernel
+def step_loads(dist_p):  # pragma: no cover - compiled
+    """``Disturbances.packed_params`` as the scalars ``loads_into`` reads, unpacked once per
+    step: rows of noise, torque axis, gusts on, gust decay, the axis' inertia, torque mean
+    and sigma, the mean wind (3) and the gust drive (3)."""
+    return (
+        int(dist_p[DIST_ROWS]),
+        int(dist_p[DIST_AXIS]),
+        dist_p[DIST_GUSTY] != 0.0,
+        dist_p[DIST_DECAY],
+        dist_p[DIST_INERTIA],
+        dist_p[DIST_MEAN],
+        dist_p[DIST_SIGMA],
+        (dist_p[DIST_WIND], dist_p[DIST_WIND + 1], dist_p[DIST_WIND + 2]),
+        (dist_p[DIST_DRIVE], dist_p[DIST_DRIVE + 1], dist_p[DIST_DRIVE + 2]),
+    )
+
+
+@kernel(inline="always")
+def loads_into(b, loads, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
     """Vehicle ``b``'s wind (m/s, NED) and disturbance torque (N m, FRD) of one step into
-    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; ``c_torque``/``c_gust``
-    from ``step_draws`` (-1: no torque this step)."""
-    rows = int(dist_p[DIST_ROWS])
+    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; ``loads`` from
+    ``step_loads``, ``c_torque``/``c_gust`` from ``step_draws`` (-1: no torque this
+    step)."""
+    rows, axis, gusty, decay, inertia, mean, sigma, wind_mean, drive = loads
     row = b if rows > 1 else 0
-    axis = int(dist_p[DIST_AXIS])
-    for j in range(3):
-        torque[j] = 0.0
     if c_torque >= 0:
-        sigma_z = dist_p[DIST_SIGMA] * noise[c_torque + row]
-        torque[axis] = dist_p[DIST_INERTIA] * (dist_p[DIST_MEAN] + sigma_z)
-    gusty = dist_p[DIST_GUSTY] != 0.0
+        torque[axis] = inertia * (mean + sigma * noise[c_torque + row])
     for j in range(3):
         if gusty:
-            drive = dist_p[DIST_DRIVE + j] * noise[c_gust + 3 * row + j]
-            gust[b, j] = dist_p[DIST_DECAY] * gust[b, j] + drive
-        wind[j] = dist_p[DIST_WIND + j] + gust[b, j]
+            gust[b, j] = decay * gust[b, j] + drive[j] * noise[c_gust + 3 * row + j]
+        wind[j] = wind_mean[j] + gust[b, j]

@@ -20,9 +20,9 @@ from __future__ import annotations
 import dataclasses
 from enum import Enum
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from common.records import BaroSample, GpsFix, SensorSample
 
 SENSORS = ("gyro", "accel", "mag", "baro", "gps")
@@ -180,7 +180,7 @@ def fault_codes(failures: SensorFailures) -> np.ndarray:
     return np.array([f.value if (f := failures.faults.get(s)) else 0 for s in SENSORS])
 
 
-@numba.njit(cache=True)
+@kernel
 def _held_value(values, held, sensor, first):  # pragma: no cover - compiled
     """Write ``values`` into ``held`` while healthy; a stuck sensor reads ``held`` back."""
     at, width = _HELD_AT[sensor], _HELD_WIDTH[sensor]
@@ -192,7 +192,7 @@ def _held_value(values, held, sensor, first):  # pragma: no cover - compiled
         values[j] = held[at + j]
 
 
-@numba.njit(cache=True)
+@kernel
 def apply_faults_into(faults, due, reading, held, noise, bases, row, n):  # pragma: no cover
     """Rewrite one vehicle's due readings as its faulty sensors report them.
 
@@ -234,7 +234,7 @@ def apply_faults_into(faults, due, reading, held, noise, bases, row, n):  # prag
                 reading[5][j] = gps[3 + j]
 
 
-@numba.njit(cache=True)
+@kernel
 def _corrupt(sensor, garbage, values, noise, base, row, n):  # pragma: no cover - compiled
     """A GARBAGE (white noise) or WRONG (constant error) reading, as ``SensorFailures``."""
     std = _GARBAGE_STD[sensor]
@@ -259,7 +259,7 @@ def _corrupt(sensor, garbage, values, noise, base, row, n):  # pragma: no cover 
         _corrupt_gps(garbage, std, values, noise, base, row, n)
 
 
-@numba.njit(cache=True)
+@kernel
 def _corrupt_gps(garbage, std, values, noise, base, row, n):  # pragma: no cover - compiled
     """``SensorFailures._gps`` of one vehicle; its draws for all ``n`` vehicles are north,
     east, up (one block of ``n`` each), then the velocity (``n``, 3)."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from common.atmosphere import (
@@ -23,6 +22,7 @@ from common.atmosphere import (
     ISA_SEA_LEVEL_TEMPERATURE_K,
     isa_temperature_c,
 )
+from common.compiled import kernel
 from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint
 from common.records import BaroSample, GpsFix, SensorSample
 from common.rotation import rotation_from_quat_into
@@ -96,7 +96,7 @@ def _schedule(rate_hz: float) -> np.ndarray:
     return np.array([1e6 / rate_hz if rate_hz > 0 else 0.0, 0.0, 0.0, 0.0])
 
 
-@numba.njit(cache=True)
+@kernel
 def schedule_due(s, t_us):  # pragma: no cover - compiled
     """Whether a sample of schedule ``s`` is due at ``t_us`` (microseconds); if so, advance ``s``.
 
@@ -120,7 +120,7 @@ def schedule_due(s, t_us):  # pragma: no cover - compiled
     return True
 
 
-@numba.njit(cache=True)
+@kernel
 def _due(schedules, t_us, due):  # pragma: no cover - compiled
     for i in range(schedules.shape[0]):
         due[i] = schedule_due(schedules[i], t_us)
@@ -308,7 +308,7 @@ _P_GYRO, _P_ACCEL, _P_MAG, _P_BARO, _P_GPS_H, _P_GPS_V, _P_GPS_VEL, _P_G = range
 _P_FIELD, _P_HOME_ALT, _P_SIN_LAT0, _P_COS_LAT0, _P_LON0 = 8, 11, 12, 13, 14
 
 
-@numba.njit(cache=True)
+@kernel
 def inertial_into(x, accel_ned, bias, params, noise, i_gyro, i_accel, gyro, accel, r):
     """Gyro and accelerometer of the vehicle in state row ``x`` into ``gyro``/``accel`` (3,).
 
@@ -325,7 +325,7 @@ def inertial_into(x, accel_ned, bias, params, noise, i_gyro, i_accel, gyro, acce
         accel[j] = f0 * r[j] + f1 * r[3 + j] + f2 * r[6 + j] + bias[3 + j] + n
 
 
-@numba.njit(cache=True)
+@kernel
 def mag_into(params, noise, i_mag, r, mag):  # pragma: no cover - compiled
     """Magnetometer reading (3,) of a vehicle with rotation matrix ``r`` (9,)."""
     e0, e1, e2 = params[_P_FIELD], params[_P_FIELD + 1], params[_P_FIELD + 2]
@@ -334,7 +334,7 @@ def mag_into(params, noise, i_mag, r, mag):  # pragma: no cover - compiled
         mag[j] = e0 * r[j] + e1 * r[3 + j] + e2 * r[6 + j] + n
 
 
-@numba.njit(cache=True)
+@kernel
 def baro_into(x, params, noise, i_baro, out):  # pragma: no cover - compiled
     """Pressure (Pa) and pressure altitude (m AMSL) of the vehicle in state row ``x``."""
     alt = params[_P_HOME_ALT] - x[2]
@@ -347,7 +347,7 @@ def baro_into(x, params, noise, i_baro, out):  # pragma: no cover - compiled
     out[1] = ISA_SEA_LEVEL_TEMPERATURE_K / ISA_LAPSE_RATE_K_PER_M * (1.0 - ratio)
 
 
-@numba.njit(cache=True)
+@kernel
 def gps_into(x, params, noise, i_h, i_v, i_vel, geo, vel):  # pragma: no cover - compiled
     """GPS fix of the vehicle in state row ``x``: ``geo`` = [lat, lon (deg), alt (m)], ``vel``."""
     north, east, down = x[0], x[1], x[2]
@@ -376,7 +376,7 @@ def gps_into(x, params, noise, i_h, i_v, i_vel, geo, vel):  # pragma: no cover -
         vel[j] = x[3 + j] + n
 
 
-@numba.njit(cache=True)
+@kernel
 def noise_offsets(due, flags, start, offsets):  # pragma: no cover - compiled
     """Where each reading's draws start in the noise of one sample, into ``offsets`` (7,).
 
@@ -398,12 +398,12 @@ def noise_offsets(due, flags, start, offsets):  # pragma: no cover - compiled
     return c
 
 
-@numba.njit(cache=True)
+@kernel
 def _row_offset(base, row, width):  # pragma: no cover - compiled
     return base + width * row if base >= 0 else -1
 
 
-@numba.njit(cache=True)
+@kernel
 def sample_vehicle_into(
     x, accel_ned, bias, params, noise, due, offsets, row, gyro, accel, mag, baro, geo, vel, r
 ):  # pragma: no cover - compiled
@@ -432,7 +432,7 @@ def sample_vehicle_into(
         )  # fmt: skip
 
 
-@numba.njit(cache=True)
+@kernel
 def sample_rows_into(
     x, accel_ned, biases, params, noise, start, due, flags, gyro, accel, mag, baro, geo, vel
 ):  # pragma: no cover - compiled
@@ -452,7 +452,7 @@ def sample_rows_into(
     return end
 
 
-@numba.njit(cache=True)
+@kernel
 def _sample_rows(x, accel_ned, biases, params, noise, due, flags, gyro, accel, mag, baro, geo, vel):
     sample_rows_into(
         x, accel_ned, biases, params, noise, 0, due, flags, gyro, accel, mag, baro, geo, vel
@@ -469,7 +469,7 @@ READING_ROWS = 6
 _FIRST_ROW = np.array([READING_GYRO, READING_MAG, READING_BARO, READING_GEO, READING_ROWS])
 
 
-@numba.njit(cache=True)
+@kernel
 def fault_noise_bases(due, garbage, n, cursor, bases):  # pragma: no cover - compiled
     """Where each sensor's garbage draws for this sample start (``bases`` (5,)), for the
     sensors of ``sim.sensor_failures.SENSORS`` with a GARBAGE fault in any of ``n``
@@ -482,8 +482,8 @@ def fault_noise_bases(due, garbage, n, cursor, bases):  # pragma: no cover - com
     return cursor
 
 
-@numba.njit(cache=True)
-def sense_vehicle(
+@kernel
+def sense_faulty_vehicle(
     x,
     accel_ned,
     bias,
@@ -502,25 +502,23 @@ def sense_vehicle(
     scratch,
     r,
 ):  # pragma: no cover - compiled
-    """The readings one vehicle's sensors deliver this step, faults applied.
+    """The readings a vehicle with faulty sensors delivers this step.
 
-    Samples every ``due`` sensor (``sample_vehicle_into``), rewrites the samples as the
-    vehicle's ``faults`` make them (``sim.sensor_failures.apply_faults_into``) and copies
-    what is delivered into ``reading`` (``READING_*`` rows, the latest of each sensor).
-    ``delivered`` (4,) gets which of IMU, magnetometer, barometer and GPS delivered (an OFF
-    sensor does not). ``scratch`` (6, 3) and ``r`` (9,) are work space.
+    Samples every ``due`` sensor into ``scratch`` (6, 3) (``sample_vehicle_into``), rewrites
+    the samples as the vehicle's ``faults`` make them
+    (``sim.sensor_failures.apply_faults_into``) and copies what is delivered into
+    ``reading`` (``READING_*`` rows, the latest of each sensor): an OFF sensor delivers
+    nothing and its last reading stays. ``delivered`` (4,) gets which of IMU,
+    magnetometer, barometer and GPS delivered; ``r`` (9,) is work space. A healthy
+    vehicle's readings go straight into ``reading`` (the closed-loop step's fast path).
     """
+    for i in range(4):
+        delivered[i] = due[i]
     sample_vehicle_into(
         x, accel_ned, bias, params, noise, due, offsets, row, scratch[0], scratch[1],
         scratch[2], scratch[3], scratch[4], scratch[5], r,
     )  # fmt: skip
-    for i in range(4):
-        delivered[i] = due[i]
-    faulty = False
-    for sensor in range(5):
-        faulty = faulty or faults[sensor] != 0
-    if faulty:
-        apply_faults_into(faults, delivered, scratch, held, fault_noise, fault_bases, row, n)
+    apply_faults_into(faults, delivered, scratch, held, fault_noise, fault_bases, row, n)
     for i in range(4):
         if delivered[i]:
             for k in range(_FIRST_ROW[i], _FIRST_ROW[i + 1]):

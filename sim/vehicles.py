@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import FailureInjection, FailureType, GpsFix, SensorSample
 from sim.airframe import Airframe, AirframeParams, AirframeState, initial_state
@@ -117,8 +117,9 @@ class SimulatedVehicles:
         self.draw_flags = self.sensors.draw_flags()
         self.dist_params = self.disturbances.packed_params(physics_dt)
         self._draws_per_sample = self.sensors.draws_per_sample()
-        self._garbage_version = -1
+        self._fault_flags_version = -1
         self._garbage = np.zeros(len(SENSORS), dtype=bool)
+        self._faulty = np.zeros(n, dtype=bool)
 
     # -- what the flight stack's side may know ---------------------------------------------
 
@@ -206,10 +207,19 @@ class SimulatedVehicles:
 
     def garbage_sensors(self) -> np.ndarray:
         """Which sensors of ``SENSORS`` have a GARBAGE fault in any vehicle, (5,) bool."""
-        if self._garbage_version != self.fault_version:
-            self._garbage = (self.faults == _GARBAGE).any(axis=0)
-            self._garbage_version = self.fault_version
+        self._sync_fault_flags()
         return self._garbage
+
+    def faulty_vehicles(self) -> np.ndarray:
+        """Which vehicles have a sensor fault injected, (N,) bool."""
+        self._sync_fault_flags()
+        return self._faulty
+
+    def _sync_fault_flags(self) -> None:
+        if self._fault_flags_version != self.fault_version:
+            self._garbage = (self.faults == _GARBAGE).any(axis=0)
+            self._faulty = (self.faults != 0).any(axis=1)
+            self._fault_flags_version = self.fault_version
 
     def packed(self) -> tuple[tuple, tuple]:
         """The arrays the compiled step advances in place: the world's and the sensors'
@@ -220,7 +230,8 @@ class SimulatedVehicles:
         )  # fmt: skip
         sensing = (
             self.sensors.schedules, self.biases, self.sensor_params, self.draw_flags,
-            self.readings, self.faults, self.held, self.gps_time_s, self.garbage_sensors(),
+            self.readings, self.faults, self.faulty_vehicles(), self.held, self.gps_time_s,
+            self.garbage_sensors(),
         )  # fmt: skip
         return world, sensing
 
@@ -246,7 +257,7 @@ def keep_readings(sample: SensorSample, readings: np.ndarray) -> None:
         readings[:, READING_GPS_VEL] = sample.gps.vel_ned
 
 
-@numba.njit(cache=True)
+@kernel
 def count_samples(sched, k0, n_steps, dt):  # pragma: no cover - compiled
     """How many IMU, magnetometer, barometer and GPS samples the ends of physics steps
     ``k0 .. k0 + n_steps - 1`` produce (``sched`` is read, not advanced), (4,)."""

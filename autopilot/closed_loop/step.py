@@ -10,8 +10,9 @@ ticks where its Python has work), the paper's scenarios, the tuner and the bench
    speed commands (a failed rotor stops);
 2. the world: each vehicle's disturbance loads (``sim.disturbance.loads_into``) and one RK4
    airframe step (``sim.airframe.rk4_step``) with ground contact;
-3. at the step's end time, the sensors that are due (``sim.sensors.sense_vehicle``, faults
-   applied), and each vehicle's estimator row fuses what they delivered
+3. at the step's end time, the sensors that are due (``sim.sensors.sample_vehicle_into``;
+   ``sense_faulty_vehicle`` for a vehicle with a sensor fault injected), and each vehicle's
+   estimator row fuses what they delivered
    (``autopilot.estimation.complementary.update_vehicle``).
 
 With ideal sensors (``IDEAL``) the controllers read the true state and steps 3 is skipped.
@@ -27,7 +28,6 @@ module: after changing one of them, delete the ``__pycache__`` folders (``make c
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from autopilot.control.attitude_altitude import (
@@ -40,9 +40,10 @@ from autopilot.estimation.complementary import (
     PACKED_POSITION,
     update_vehicle,
 )
+from common.compiled import kernel
 from common.rotation import euler_from_quat_into
 from sim.airframe import rk4_step, rotor_commands_into
-from sim.disturbance import loads_into, step_draws
+from sim.disturbance import loads_into, step_draws, step_loads
 from sim.sensors import (
     READING_ACCEL,
     READING_BARO,
@@ -53,8 +54,9 @@ from sim.sensors import (
     READING_ROWS,
     fault_noise_bases,
     noise_offsets,
+    sample_vehicle_into,
     schedule_due,
-    sense_vehicle,
+    sense_faulty_vehicle,
 )
 
 #: Columns of a log row: true Euler angles, estimated Euler angles, body rates, position,
@@ -68,17 +70,20 @@ CURSOR_SENSOR, CURSOR_DIST, CURSOR_FAULT, CURSOR_LOG = range(4)
 OPT_CONTROL_EVERY, OPT_DT, OPT_IDEAL, OPT_GPS_OK, OPT_SIZE = range(5)
 
 
-@numba.njit(cache=True)
+@kernel
 def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, log):
     """Advance N vehicles by ``n_steps`` physics steps from step ``k0``, in place.
 
-    ``world`` = (x (N, 17), accel (N, 3), rotor_cmd (N, 4), failed_rotors (N, 4),
-    contact (N,), air_params, dist_params, gust (N, 3)); ``sensing`` = (schedules (4, 4),
-    biases (N, 6), sensor_params, draw_flags, readings (N, 6, 3), faults (N, 5),
-    held (N, 22), gps_time_s (N,), garbage (5,)); ``estimation`` = (rows (N, 66), params);
-    ``control`` = (rows (N, 20), pida_state (N, 4, 5), pida_gains (N, 4, 8), constants,
-    inverse allocation (4, 4)); ``noise`` = (sensor, disturbance, fault noise, cursors (4,));
-    ``log`` = (rows (N, L, LOG_WIDTH), log_every); ``options`` (``OPT_*``).
+    - ``world`` = (x (N, 17), accel (N, 3), rotor_cmd (N, 4), failed_rotors (N, 4),
+      contact (N,), air_params, dist_params, gust (N, 3));
+    - ``sensing`` = (schedules (4, 4), biases (N, 6), sensor_params, draw_flags,
+      readings (N, 6, 3), faults (N, 5), faulty (N,), held (N, 22), gps_time_s (N,),
+      garbage (5,));
+    - ``estimation`` = (rows (N, 66), params);
+    - ``control`` = (rows (N, 20), pida_state (N, 4, 5), pida_gains (N, 4, 8), constants,
+      inverse allocation (4, 4));
+    - ``noise`` = (sensor, disturbance, fault noise, cursors (4,));
+    - ``log`` = (rows (N, L, LOG_WIDTH), log_every); ``options`` (``OPT_*``).
     """  # pragma: no cover - compiled
     control_every = int(options[OPT_CONTROL_EVERY])
     dt = options[OPT_DT]
@@ -97,13 +102,13 @@ def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, 
             _sense_and_estimate((k + 1) * dt, options, world, sensing, estimation, noise)
 
 
-@numba.njit(cache=True)
+@kernel
 def _control(world, estimation, control, ideal):  # pragma: no cover - compiled
     """Every vehicle's control step, and the rotor speed commands of its thrust fractions."""
     x, rotor_cmd, failed, air_params = world[0], world[2], world[3], world[5]
     z = estimation[0]
     ctl, pida_state, pida_gains, constants, inv = control
-    euler = np.empty(3)
+    euler, u = np.empty(3), np.empty(4)
     for b in range(x.shape[0]):
         if ideal:
             euler_from_quat_into(x[b, 6:10], euler)
@@ -112,22 +117,23 @@ def _control(world, estimation, control, ideal):  # pragma: no cover - compiled
             for j in range(3):
                 euler[j] = z[b, PACKED_EULER + j]
             altitude = -z[b, PACKED_POSITION + 2]
-        control_vehicle(ctl[b], euler, altitude, pida_state[b], pida_gains[b], constants, inv)
+        control_vehicle(ctl[b], euler, altitude, pida_state[b], pida_gains[b], constants, inv, u)
         fractions = ctl[b, CTL_FRACTIONS : CTL_FRACTIONS + 4]
         rotor_commands_into(fractions, failed[b], air_params, rotor_cmd[b])
 
 
-@numba.njit(cache=True)
+@kernel
 def _physics(t, dt, world, noise):  # pragma: no cover - compiled
     """One airframe step from ``t`` (s) of every vehicle under its disturbance loads; the
     kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels)."""
     x, accel, rotor_cmd, _, contact, air_params, dist_params, gust = world
     dist_noise, cursors = noise[1], noise[3]
     c_torque, c_gust, cursors[CURSOR_DIST] = step_draws(t, dist_params, cursors[CURSOR_DIST])
+    loads = step_loads(dist_params)
     k1, k2, k3, k4, tmp = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
-    wind, torque, force = np.empty(3), np.empty(3), np.zeros(3)
+    wind, torque, force = np.empty(3), np.zeros(3), np.zeros(3)
     for b in range(x.shape[0]):
-        loads_into(b, dist_params, gust, dist_noise, c_torque, c_gust, wind, torque)
+        loads_into(b, loads, gust, dist_noise, c_torque, c_gust, wind, torque)
         s = x[b]
         v0, v1, v2 = s[3], s[4], s[5]
         contact[b] = rk4_step(
@@ -138,11 +144,13 @@ def _physics(t, dt, world, noise):  # pragma: no cover - compiled
         accel[b, 2] = (s[5] - v2) / dt
 
 
-@numba.njit(cache=True)
+@kernel
 def _sense_and_estimate(t, options, world, sensing, estimation, noise):  # pragma: no cover
     """The sensors due at ``t`` (s), then each vehicle's estimator on what they delivered."""
     x, accel = world[0], world[1]
-    sched, biases, sensor_params, draw_flags, readings, faults, held, gps_time, garbage = sensing
+    sched, biases, sensor_params, draw_flags, readings, faults, faulty, held, gps_time, garbage = (
+        sensing
+    )
     z, est_params = estimation
     sensor_noise, fault_noise, cursors = noise[0], noise[2], noise[3]
     t_us = np.rint(t * 1e6)
@@ -161,23 +169,60 @@ def _sense_and_estimate(t, options, world, sensing, estimation, noise):  # pragm
     delivered = np.zeros(4, dtype=np.bool_)
     scratch = np.zeros((READING_ROWS, 3))
     r = np.empty(9)
+    # One vehicle's readings at a time in arrays of their own: slicing the batch's arrays per
+    # vehicle would cost a reference count each, a large part of this loop.
+    gyro, specific, mag = np.zeros(3), np.zeros(3), np.zeros(3)
+    baro, geo, vel = np.zeros(3), np.zeros(3), np.zeros(3)
     for b in range(n):
         row = 0 if shared_noise else b
-        reading = readings[b]
-        sense_vehicle(
-            x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
-            faults[b], held[b], fault_noise, bases, n, reading, delivered, scratch, r,
-        )  # fmt: skip
-        if delivered[3]:
+        got = due
+        if faulty[b]:
+            sense_faulty_vehicle(
+                x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
+                faults[b], held[b], fault_noise, bases, n, readings[b], delivered, scratch, r,
+            )  # fmt: skip
+            got = delivered
+            _load_reading(readings, b, gyro, specific, mag, baro, geo, vel)
+        else:
+            sample_vehicle_into(
+                x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
+                gyro, specific, mag, baro, geo, vel, r,
+            )  # fmt: skip
+            _keep_reading(readings, b, due, gyro, specific, mag, baro, geo, vel)
+        if got[3]:
             gps_time[b] = t
-        update_vehicle(
-            z[b], t, delivered, reading[READING_GYRO], reading[READING_ACCEL],
-            reading[READING_MAG], reading[READING_BARO, 1], reading[READING_GEO],
-            reading[READING_GPS_VEL], gps_ok, est_params,
-        )  # fmt: skip
+        update_vehicle(z[b], t, got, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
+def _keep_reading(readings, b, due, gyro, specific, mag, baro, geo, vel):  # pragma: no cover
+    """Store vehicle ``b``'s ``due`` readings as its latest (``sim.sensors.READING_*``)."""
+    for j in range(3):
+        if due[0]:
+            readings[b, READING_GYRO, j] = gyro[j]
+            readings[b, READING_ACCEL, j] = specific[j]
+        if due[1]:
+            readings[b, READING_MAG, j] = mag[j]
+        if due[2]:
+            readings[b, READING_BARO, j] = baro[j]
+        if due[3]:
+            readings[b, READING_GEO, j] = geo[j]
+            readings[b, READING_GPS_VEL, j] = vel[j]
+
+
+@kernel(inline="always")
+def _load_reading(readings, b, gyro, specific, mag, baro, geo, vel):  # pragma: no cover
+    """Vehicle ``b``'s latest readings into the arrays the estimator reads."""
+    for j in range(3):
+        gyro[j] = readings[b, READING_GYRO, j]
+        specific[j] = readings[b, READING_ACCEL, j]
+        mag[j] = readings[b, READING_MAG, j]
+        baro[j] = readings[b, READING_BARO, j]
+        geo[j] = readings[b, READING_GEO, j]
+        vel[j] = readings[b, READING_GPS_VEL, j]
+
+
+@kernel
 def write_log_row(world, estimation, control, ideal, log_rows, index):  # pragma: no cover
     """One log row per vehicle at ``log_rows[:, index]`` (``LOG_*`` columns)."""
     x = world[0]

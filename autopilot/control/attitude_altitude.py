@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from autopilot.control.body_rates import integrate_body_rates_into
@@ -26,6 +25,7 @@ from autopilot.control.pida import PIDAGains, pida_update
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
 from autopilot.params.registry import ParamRegistry
+from common.compiled import kernel
 from common.rotation import wrap_pi_scalar
 
 
@@ -97,15 +97,16 @@ def control_constants(
     )
 
 
-@numba.njit(cache=True)
-def control_vehicle(ctl, euler, altitude, pida_state, gains, cc, inv):  # pragma: no cover
+@kernel(inline="always")
+def control_vehicle(ctl, euler, altitude, pida_state, gains, cc, inv, u):  # pragma: no cover
     """One control step of one vehicle: PIDA loops, yaw limit and mixer, into ``ctl``.
 
     ``ctl`` is the vehicle's control row (``CTL_*``), ``euler`` its estimated
     ``[roll, pitch, yaw]`` (rad), ``altitude`` its estimated height above home (m);
     ``pida_state`` (4, 5) and ``gains`` (4, 8) its four channels' PIDA state and gains
     (``autopilot.control.pida``), ``cc`` ``control_constants(...)``, ``inv`` the mixer's
-    inverse allocation (4, 4). Writes the thrust fractions and the collective thrust.
+    inverse allocation (4, 4), ``u`` (4,) scratch space. Writes the thrust fractions and the
+    collective thrust.
     """
     mode = int(ctl[CTL_MODE])
     out = ctl[CTL_FRACTIONS : CTL_FRACTIONS + 4]
@@ -122,7 +123,6 @@ def control_vehicle(ctl, euler, altitude, pida_state, gains, cc, inv):  # pragma
         )
     if mode == MODE_THRUST:
         sp[3] = altitude  # the thrust is given: the altitude channel holds (zero error)
-    u = np.empty(4)
     _pida_channels(sp, ctl[CTL_SETPOINT_PREV : CTL_SETPOINT_PREV + 4], euler, altitude,
                    pida_state, gains, cc, u)  # fmt: skip
     if mode == MODE_THRUST:
@@ -143,7 +143,7 @@ def control_vehicle(ctl, euler, altitude, pida_state, gains, cc, inv):  # pragma
     ctl[CTL_COLLECTIVE] = (((out[0] + out[1]) + out[2]) + out[3]) * cc[CC_F_MAX]
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _pida_channels(sp, sp_prev, euler, altitude, pida_state, gains, cc, u):  # pragma: no cover
     """The four PIDA channels on the errors of setpoint ``sp``; ``sp_prev`` becomes ``sp``.
 

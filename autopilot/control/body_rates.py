@@ -9,13 +9,13 @@ as asked does not wind the setpoint up.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from common.rotation import wrap_pi_scalar
 
 
-@numba.njit(cache=True)
+@kernel
 def integrate_body_rates_into(target, estimate, rates, dt, leash):  # pragma: no cover
     """Advance Z-Y-X Euler ``target`` (rad, its first three entries) in place by body
     ``rates`` (rad/s, FRD) for ``dt`` s, the Euler rates taken at ``estimate`` (rad);

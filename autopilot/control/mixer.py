@@ -14,10 +14,10 @@ it turns. PX4's control allocation gives yaw the same place.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from autopilot.control.vehicle_model import VehicleModel
+from common.compiled import kernel
 
 
 class Mixer:
@@ -64,7 +64,7 @@ class Mixer:
 _FLOAT_MAX = np.finfo(np.float64).max
 
 
-@numba.njit(cache=True)
+@kernel
 def _finite(v):  # pragma: no cover - compiled
     """``np.nan_to_num`` of one float."""
     if np.isnan(v):
@@ -76,7 +76,7 @@ def _finite(v):  # pragma: no cover - compiled
     return v
 
 
-@numba.njit(cache=True)
+@kernel
 def forces_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     """``Mixer.forces`` of one vehicle: rotor forces (4,) in N into ``out``.
 
@@ -117,13 +117,13 @@ def forces_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
         out[i] = min(max(rp[i] + per_rotor, 0.0), f_max)
 
 
-@numba.njit(cache=True)
+@kernel
 def _forces_rows(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     for b in range(torque.shape[0]):
         forces_into(torque[b], thrust[b], inv, f_max, out[b])
 
 
-@numba.njit(cache=True)
+@kernel
 def mix_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     """``Mixer.mix`` of one vehicle, for compiled loops: thrust fractions (4,) into ``out``."""
     forces_into(torque, thrust, inv, f_max, out)
@@ -131,7 +131,7 @@ def mix_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
         out[i] = out[i] / f_max
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def limit_yaw(roll, pitch, yaw, thrust, arm, yaw_coefficient, f_max):  # pragma: no cover
     """The yaw torque (N m) cut to what the rotors can add on top of collective ``thrust``
     (N) and the ``roll``/``pitch`` torques (N m): ``4 c`` times the smaller headroom of the

@@ -28,8 +28,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from common.compiled import kernel
 
 #: Layout of the packed arrays the compiled loops step (``PIDA.packed_state``/``packed_gains``).
 STATE_FIELDS = ("integral", "error_prev", "d1", "d2", "fresh")
@@ -167,7 +168,7 @@ class PIDA:
         return np.ascontiguousarray(g, dtype=float)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def pida_update(error, setpoint_step, state, gains, dt):  # pragma: no cover - compiled
     """``PIDA.step`` for one channel of one vehicle, for compiled loops.
 
@@ -218,7 +219,7 @@ def pida_transfer_function(kp: float, ki: float, kd: float, ka: float, tf: float
     return num, den
 
 
-@numba.njit(cache=True)
+@kernel
 def _pida_rows(
     e, ds, fresh, integral, error_prev, d1, d2, gains, dt, u, integral_out, d1_out, d2_out
 ):  # pragma: no cover - compiled

@@ -39,9 +39,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-import numba
 import numpy as np
 
+from common.compiled import kernel
 from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint
 from common.records import SensorSample
 from common.rotation import (
@@ -409,7 +409,7 @@ def warm_start_rows(
     z[:, PACKED_TIME] = t
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _clip(v, lim):  # pragma: no cover - compiled
     """``np.minimum(np.maximum(v, -lim), lim)`` of one float (NaN passes)."""
     if v < -lim:
@@ -419,14 +419,14 @@ def _clip(v, lim):  # pragma: no cover - compiled
     return v
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _tilt_correction(z, gyro, r, t0, t1, t2, j, tilt_gain, dt, k_bias, clip):  # pragma: no cover
     """Body axis ``j``'s rotation and gyro-bias step from the NED tilt error ``t``."""
     err = t0 * r[j] + t1 * r[3 + j] + t2 * r[6 + j]
     return (gyro[j] - z[PACKED_GYRO_BIAS + j] + tilt_gain * err) * dt, k_bias * _clip(err, clip)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     """The small NED rotation (rad) that would bring the tilt onto its reference: the
     GPS-aided one while fresh, else the accelerometer against gravity (see the module
@@ -448,7 +448,7 @@ def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     return -f1 * scale, f0 * scale, 0.0
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     """q <- normalise(q (x) [1, tan(|theta|/2) theta/|theta|]) for the body rotation theta
     (rad), with tan(h) ~ h + h^3/3; then the rotation matrix of the new q."""
@@ -468,7 +468,7 @@ def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     rotation_from_quat_into(q, r)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _predict_translation(z, r, accel, dt, P):  # pragma: no cover - compiled
     """Position and velocity predicted over ``dt`` (s) with the rotated accelerometer."""
     a0, a1, a2 = accel[0], accel[1], accel[2]
@@ -485,7 +485,7 @@ def _predict_translation(z, r, accel, dt, P):  # pragma: no cover - compiled
         z[PACKED_DV_PREDICTED + i] = z[PACKED_DV_PREDICTED + i] + dv
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def imu_update_row(z, gyro, accel, t, dt, pending, dt_mag, P):  # pragma: no cover - compiled
     """The IMU step of one initialised vehicle (``dt`` already limited): propagate and
     correct the attitude (and the heading with a pending magnetometer reading over
@@ -535,12 +535,12 @@ def imu_update_row(z, gyro, accel, t, dt, pending, dt_mag, P):  # pragma: no cov
     z[PACKED_EULER + 2] = np.arctan2(r[3], r[0])
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _bump_accel_bias(z, step, P):  # pragma: no cover - compiled
     z[PACKED_ACCEL_BIAS_DOWN] = _clip(z[PACKED_ACCEL_BIAS_DOWN] + step, P[_EP_AB_LIMIT])
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def baro_update_row(z, alt_amsl_m, dt, P):  # pragma: no cover - compiled
     """The barometer step of one vehicle with its height already established."""
     down = P[_EP_HOME_ALT] - alt_amsl_m
@@ -550,7 +550,7 @@ def baro_update_row(z, alt_amsl_m, dt, P):  # pragma: no cover - compiled
     _bump_accel_bias(z, -P[_EP_BARO_AB] * dt * err, P)
 
 
-@numba.njit(cache=True)
+@kernel
 def _sinc(x):  # pragma: no cover - compiled
     """``np.sinc`` of one float."""
     y = np.pi * x
@@ -559,7 +559,7 @@ def _sinc(x):  # pragma: no cover - compiled
     return np.sin(y) / y
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def gps_update_row(z, geo, vel, t, ok, altitude_init, P):  # pragma: no cover - compiled
     """The GPS step of one vehicle.
 
@@ -604,7 +604,7 @@ def gps_update_row(z, geo, vel, t, ok, altitude_init, P):  # pragma: no cover - 
         z[PACKED_T_GPS] = t
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _update_tilt_reference_row(z, t, ok, vel, P):  # pragma: no cover - compiled
     """Fold one GPS interval into the vehicle's GPS-aided tilt reference."""
     g = P[_EP_G]
@@ -643,7 +643,7 @@ def _update_tilt_reference_row(z, t, ok, vel, P):  # pragma: no cover - compiled
         z[PACKED_GPS_VEL_PREV_T] = t
 
 
-@numba.njit(cache=True)
+@kernel
 def _attitude_from_quaternion(z):  # pragma: no cover - compiled
     """The rotation matrix and Euler angles of row ``z`` from its quaternion."""
     r = z[PACKED_R : PACKED_R + 9]
@@ -653,13 +653,13 @@ def _attitude_from_quaternion(z):  # pragma: no cover - compiled
     z[PACKED_EULER + 2] = np.arctan2(r[3], r[0])
 
 
-@numba.njit(cache=True)
+@kernel
 def _set_attitude(z, roll, pitch, yaw):  # pragma: no cover - compiled
     quat_from_euler_into(roll, pitch, yaw, z[PACKED_Q : PACKED_Q + 4])
     _attitude_from_quaternion(z)
 
 
-@numba.njit(cache=True)
+@kernel
 def _align_heading(z, mag, P):  # pragma: no cover - compiled
     """Yaw from the magnetometer reading ``mag`` (body FRD) at the estimated roll and pitch."""
     roll, pitch = z[PACKED_EULER], z[PACKED_EULER + 1]
@@ -672,7 +672,7 @@ def _align_heading(z, mag, P):  # pragma: no cover - compiled
     z[PACKED_HEAD_INIT] = 1.0
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _mag_step(z, t, mag, P):  # pragma: no cover - compiled
     """A magnetometer reading: held for the tilt before the attitude is initialised, the
     heading at the first one after, then fused at the next IMU tick."""
@@ -695,7 +695,7 @@ def _mag_step(z, t, mag, P):  # pragma: no cover - compiled
     z[PACKED_T_MAG] = t
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _imu_step(z, t, gyro, accel, P):  # pragma: no cover - compiled
     """An IMU reading: the first sets the tilt (and the heading, if a magnetometer reading
     waits), later ones run ``imu_update_row``."""
@@ -717,7 +717,7 @@ def _imu_step(z, t, gyro, accel, P):  # pragma: no cover - compiled
     z[PACKED_PENDING] = 0.0
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def _baro_step(z, t, alt_amsl_m, P):  # pragma: no cover - compiled
     """A barometer reading: the first sets the height, later ones correct it."""
     if z[PACKED_ALT_INIT] == 0.0:
@@ -731,7 +731,7 @@ def _baro_step(z, t, alt_amsl_m, P):  # pragma: no cover - compiled
     baro_update_row(z, alt_amsl_m, dt, P)
 
 
-@numba.njit(cache=True)
+@kernel(inline="always")
 def update_vehicle(z, t, due, gyro, accel, mag, baro_alt, gps_geo, gps_vel, gps_ok, P):
     """Fuse the readings of one physics step at time ``t`` (s) into the vehicle row ``z``.
 
@@ -755,7 +755,7 @@ def update_vehicle(z, t, due, gyro, accel, mag, baro_alt, gps_geo, gps_vel, gps_
         z[PACKED_TIME] = t
 
 
-@numba.njit(cache=True)
+@kernel
 def update_rows(z, t, due, gyro, accel, mag, baro_alt, gps_geo, gps_vel, gps_ok, P):
     """``update_vehicle`` of every row of ``z`` with the same ``due``; a reading array of
     one row (the stand-ins for readings not due) serves every vehicle."""  # pragma: no cover
