@@ -1,7 +1,9 @@
 """Vehicle benchmarks, measured in one run against real pida-sitl processes:
 
 1. wall seconds from process start until MAVSDK reports the vehicle armable (PX4 SITL
-   needs about 10 s for its GPS/EKF checks), at speed factor 1 and as fast as possible;
+   needs about 10 s for its GPS/EKF checks), at speed factor 1 and as fast as possible,
+   with MAVSDK already listening on the instance's port, so that what is timed is the
+   vehicle's start-up and not when the client's socket happened to open;
 2. the speed factor a full vehicle achieves (all streams on, one MAVSDK native client
    connected) over a takeoff to 10 m, a 30 s hover and a landing, when asked to run as
    fast as it can; from simulated time (ATTITUDE_QUATERNION) over wall time, and as the
@@ -12,21 +14,31 @@ from __future__ import annotations
 
 import time
 
-from groundstation.pytest_plugin import start_vehicle
+from groundstation.sitl import free_instance, instance_ports, start_vehicle
 
 FAST = 1000.0
 
 
-def _connect(url: str):
+def _listen(url: str):
     import mavsdk
-    from mavsdk.plugins.action import Action
-    from mavsdk.plugins.telemetry import Telemetry
 
     config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     sdk = mavsdk.Mavsdk(config)
     sdk.add_any_connection(url)
+    return sdk
+
+
+def _plugins(sdk):
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.telemetry import Telemetry
+
     system = sdk.first_autopilot(30.0)
-    return sdk, Telemetry(system), Action(system)
+    return Telemetry(system), Action(system)
+
+
+def _connect(url: str):
+    sdk = _listen(url)
+    return sdk, *_plugins(sdk)
 
 
 def _wait(predicate, timeout_s: float) -> None:
@@ -38,9 +50,11 @@ def _wait(predicate, timeout_s: float) -> None:
 
 
 def time_to_armable(speed_factor: float) -> float:
-    vehicle = start_vehicle(speed_factor)
-    sdk, telemetry, _ = _connect(vehicle.url)
+    instance = free_instance()
+    sdk = _listen(f"udpin://0.0.0.0:{instance_ports(instance)[2]}")
+    vehicle = start_vehicle(speed_factor, instance=instance)
     try:
+        telemetry, _ = _plugins(sdk)
         _wait(lambda: telemetry.health().is_armable, 60)
         return time.monotonic() - vehicle.started_wall_s
     finally:

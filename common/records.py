@@ -153,15 +153,18 @@ class TrajectorySetpoints:
     @classmethod
     def of(cls, sp: TrajectorySetpoint, n: int = 1) -> TrajectorySetpoints:
         """``sp`` for each of ``n`` vehicles."""
-        accel = None if sp.accel_ne is None else np.tile(sp.accel_ne, (n, 1))
+
+        def each(value, dtype=float) -> np.ndarray:
+            return np.array([value] * n, dtype=dtype)
+
         return cls(
-            position_ned=np.tile(sp.position_ned, (n, 1)),
-            yaw=np.full(n, float(sp.yaw)),
-            velocity_ne=np.tile(sp.velocity_ne, (n, 1)),
-            accel_ne=accel,
-            velocity_down=np.full(n, float(sp.velocity_down)),
-            accel_down=np.full(n, float(sp.accel_down)),
-            horizontal=np.full(n, bool(sp.horizontal)),
+            position_ned=each(sp.position_ned),
+            yaw=each(sp.yaw),
+            velocity_ne=each(sp.velocity_ne),
+            accel_ne=None if sp.accel_ne is None else each(sp.accel_ne),
+            velocity_down=each(sp.velocity_down),
+            accel_down=each(sp.accel_down),
+            horizontal=each(sp.horizontal, bool),
         )
 
 

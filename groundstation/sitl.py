@@ -129,8 +129,26 @@ def _start(instance: int, speed_factor: float, extra: list[str]) -> SitlVehicle 
     raise RuntimeError(f"pida-sitl did not become ready: {err.strip() or 'timeout'}")
 
 
-def start_vehicle(speed_factor: float = 10.0, extra: list[str] | None = None) -> SitlVehicle:
-    """Start a vehicle on a free instance (see module docstring)."""
+def free_instance() -> int:
+    """A SITL instance among 1..9 whose vehicle and client ports are all free, tried from
+    a random start."""
+    start = random.randrange(len(INSTANCES))
+    for instance in list(INSTANCES)[start:] + list(INSTANCES)[:start]:
+        if all(udp_port_free(p) for p in instance_ports(instance)):
+            return instance
+    raise RuntimeError("no free SITL instance among 1..9")
+
+
+def start_vehicle(
+    speed_factor: float = 10.0, extra: list[str] | None = None, instance: int | None = None
+) -> SitlVehicle:
+    """Start a vehicle on a free instance (see module docstring), or on ``instance``, whose
+    client port a client may already be listening on."""
+    if instance is not None:
+        vehicle = _start(instance, speed_factor, extra or [])
+        if vehicle is None:
+            raise RuntimeError(f"instance {instance}'s vehicle ports are in use")
+        return vehicle
     start = random.randrange(len(INSTANCES))
     order = list(INSTANCES)[start:] + list(INSTANCES)[:start]
     for instance in order:

@@ -120,17 +120,25 @@ class SimulatedVehicles:
         self._fault_flags_version = -1
         self._garbage = np.zeros(len(SENSORS), dtype=bool)
         self._faulty = np.zeros(n, dtype=bool)
+        self._any_garbage = False
+        #: Per vehicle: the time of its latest GPS fix (s), its record, the sensor
+        #: parameters it was made with.
+        self._last_gps: dict[int, tuple[float, GpsFix, SensorParams]] = {}
 
     # -- what the flight stack's side may know ---------------------------------------------
 
     def last_gps(self, b: int = 0) -> GpsFix | None:
         """Vehicle ``b``'s latest GPS fix as the receiver reports it (None: none yet, or
         the receiver is off)."""
-        if math.isnan(self.gps_time_s[b]):
+        fix_time_s = float(self.gps_time_s[b])
+        if math.isnan(fix_time_s):
             return None
         p = self.sensors.params
+        cached = self._last_gps.get(b)
+        if cached is not None and cached[0] == fix_time_s and cached[2] is p:  # no new fix
+            return cached[1]
         geo, vel = self.readings[b, READING_GEO], self.readings[b, READING_GPS_VEL]
-        return GpsFix(
+        fix = GpsFix(
             lat_deg=geo[0:1].copy(),
             lon_deg=geo[1:2].copy(),
             alt_amsl_m=geo[2:3].copy(),
@@ -140,6 +148,8 @@ class SimulatedVehicles:
             fix_type=np.array([p.gps_fix_type], dtype=np.int64),
             satellites_visible=np.array([p.gps_satellites], dtype=np.int64),
         )
+        self._last_gps[b] = (fix_time_s, fix, p)
+        return fix
 
     @property
     def gps_has_fix(self) -> bool:
@@ -199,7 +209,7 @@ class SimulatedVehicles:
         sensor = self.sensors.rng.standard_normal(n_sensor) if n_sensor else _NO_NOISE
         garbage = self.garbage_sensors()
         n_fault = 0
-        if garbage.any():
+        if self._any_garbage:
             per_sample = self.n * GARBAGE_DRAWS * garbage
             n_fault = int(sum(counts[r] * per_sample[s] for s, r in enumerate((0, 0, 1, 2, 3))))
         fault = self.fault_rng.standard_normal(n_fault) if n_fault else _NO_NOISE
@@ -219,6 +229,7 @@ class SimulatedVehicles:
         if self._fault_flags_version != self.fault_version:
             self._garbage = (self.faults == _GARBAGE).any(axis=0)
             self._faulty = (self.faults != 0).any(axis=1)
+            self._any_garbage = bool(self._garbage.any())
             self._fault_flags_version = self.fault_version
 
     def packed(self) -> tuple[tuple, tuple]:

@@ -102,8 +102,12 @@ class VehicleControllers:
     def set_modes(self, modes: np.ndarray) -> None:
         """The rotors' modes (``MODE_*``, (N,)); vehicles that start to fly reset their
         loops, so engaging the controllers gives no kick."""
-        modes = np.broadcast_to(np.asarray(modes), (self.n,))
+        modes = np.asarray(modes)
         old = self.rows[:, CTL_MODE]
+        if modes.shape != (self.n,):
+            modes = np.broadcast_to(modes, (self.n,))
+        if (old == modes).all():  # the same modes: nothing starts or stops (every tick)
+            return
         starting = (modes >= MODE_ALTITUDE) & (old < MODE_ALTITUDE)
         if starting.any():
             self.reset(starting)

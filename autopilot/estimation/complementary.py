@@ -231,20 +231,30 @@ class Estimator:
         p = self.params
         # One copy; the estimate's arrays are views of it, so they never change.
         s = z[:, :PACKED_SIZE].copy()
-        t = float(s[:, PACKED_TIME].max())
-        gps_fresh = (t - s[:, PACKED_T_GPS]) < p.gps_timeout_s
-        baro_fresh = (t - s[:, PACKED_T_BARO]) < p.baro_timeout_s  # NaN: never read
-        altitude_init = s[:, PACKED_ALT_INIT] != 0.0
-        position_valid = (s[:, PACKED_POSITION_INIT] != 0.0) & gps_fresh
-        altitude_valid = altitude_init & (gps_fresh | baro_fresh)
-        attitude_valid = s[:, PACKED_ATT_INIT] != 0.0
-        heading_valid = s[:, PACKED_HEAD_INIT] != 0.0
         if self.n == 1:
-            # The shared read-only flags: numpy's per-call overhead is most of the cost.
+            # Python floats and the shared read-only flags: for one vehicle, numpy's
+            # per-call overhead would be most of the cost.
+            r = s[0].tolist()
+            t = r[PACKED_TIME]
+            gps = (t - r[PACKED_T_GPS]) < p.gps_timeout_s
+            baro = (t - r[PACKED_T_BARO]) < p.baro_timeout_s  # NaN: never read
             position_valid, altitude_valid, attitude_valid, heading_valid = (
-                self._true if flag[0] else self._false
-                for flag in (position_valid, altitude_valid, attitude_valid, heading_valid)
+                self._true if flag else self._false
+                for flag in (
+                    r[PACKED_POSITION_INIT] != 0.0 and gps,
+                    r[PACKED_ALT_INIT] != 0.0 and (gps or baro),
+                    r[PACKED_ATT_INIT] != 0.0,
+                    r[PACKED_HEAD_INIT] != 0.0,
+                )
             )
+        else:
+            t = float(s[:, PACKED_TIME].max())
+            gps_fresh = (t - s[:, PACKED_T_GPS]) < p.gps_timeout_s
+            baro_fresh = (t - s[:, PACKED_T_BARO]) < p.baro_timeout_s  # NaN: never read
+            position_valid = (s[:, PACKED_POSITION_INIT] != 0.0) & gps_fresh
+            altitude_valid = (s[:, PACKED_ALT_INIT] != 0.0) & (gps_fresh | baro_fresh)
+            attitude_valid = s[:, PACKED_ATT_INIT] != 0.0
+            heading_valid = s[:, PACKED_HEAD_INIT] != 0.0
         return VehicleEstimate(
             time_s=t,
             position_ned=s[:, PACKED_POSITION : PACKED_POSITION + 3],

@@ -29,7 +29,7 @@ from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.link import Address, UdpLink
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
-from autopilot.services.vehicle_link import VehicleServices
+from autopilot.services.vehicle_link import TopicSnapshot, VehicleServices, VehicleTopics
 from common.records import FollowTarget, ManualControlSetpoint, VehicleCommand
 
 API_LOCAL_PORT = 14580
@@ -69,7 +69,9 @@ class MavlinkEndpoint:
         on_packet: Callable[[bytes, bool], None] | None = None,
     ) -> None:
         self.services = services
-        self.topics = services.topics
+        self._live_topics = services.topics
+        #: What messages are built from: the live topics, or one tick's snapshot of them.
+        self.topics: VehicleTopics = services.topics
         self.inbox = services.inbox
         self.outbox = services.outbox
         self.instance = instance
@@ -161,6 +163,16 @@ class MavlinkEndpoint:
         sim_s = self.topics.time_s
         self.send_acks()
         self._send_status_texts()
+        self.topics = TopicSnapshot(self._live_topics)
+        try:
+            self._send_state_and_streams(sim_s, wall_s)
+        finally:
+            self.topics = self._live_topics
+        self.params.tick()
+        self.missions.tick()
+        self._send_mission_progress()
+
+    def _send_state_and_streams(self, sim_s: float, wall_s: float) -> None:
         signature = self._state_signature()
         if signature != self._signature:
             self._signature = signature
@@ -179,9 +191,6 @@ class MavlinkEndpoint:
         for name, link in self.links.items():
             for stream in self.streams[name].due(sim_s, wall_s):
                 self.send_message_id(telemetry.NAME_TO_ID[stream], link)
-        self.params.tick()
-        self.missions.tick()
-        self._send_mission_progress()
 
     def send_mission_current(self) -> None:
         for link in self.links.values():

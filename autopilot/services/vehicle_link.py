@@ -97,6 +97,20 @@ class VehicleTopics(Protocol):
     def ground_truth(self) -> VehicleGroundTruth: ...
 
 
+class TopicSnapshot:
+    """``topics`` as they stand now, each record read from them once and then reused: for
+    the messages of one telemetry tick, which read the same few records many times while
+    the flight stack does not run. Take a new snapshot for the next tick."""
+
+    def __init__(self, topics: VehicleTopics) -> None:
+        self._topics = topics
+
+    def __getattr__(self, name: str) -> object:
+        value = getattr(self._topics, name)
+        setattr(self, name, value)  # later reads find it without coming here
+        return value
+
+
 @dataclass
 class VehicleInbox:
     """What the wire received for the flight stack, not yet taken.

@@ -18,6 +18,7 @@ estimator is given.
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 
 import numpy as np
@@ -163,6 +164,14 @@ class FlightCore:
         return self.world.last_gps(0)
 
     @property
+    def gps_quality(self) -> tuple[int, int] | None:
+        """(fix type, satellites visible) of the latest GPS fix; None before the first."""
+        if math.isnan(self.world.gps_time_s[0]):
+            return None
+        p = self.world.sensors.params
+        return p.gps_fix_type, p.gps_satellites
+
+    @property
     def sensor_readings(self) -> SensorReadings:
         r = self.world.readings[0]
         return SensorReadings(
@@ -179,7 +188,8 @@ class FlightCore:
         collective thrust as a fraction 0..1 of full thrust; None while not flying."""
         if self._motors is not Motors.FLYING:
             return None
-        thrust = float(np.mean(self.thrust_fraction))
+        fractions = self.thrust_fraction.tolist()
+        thrust = sum(fractions) / len(fractions)
         return self.controllers.attitude_setpoint[0, :3].copy(), thrust
 
     @property

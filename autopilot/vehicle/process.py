@@ -95,12 +95,14 @@ class SitlProcess:
         self.scheduler = LockstepScheduler(
             PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=PACE_EVERY
         )
-        # Within a step: decide, then control and move the world, then report.
+        # Within a step: decide, report the state and the decision at the step's time, then
+        # control and move the world on; the closed loop is last, so that it flies from one
+        # navigation tick to the next in one compiled call.
         self.scheduler.every("navigation", POSITION_HZ, v.navigation_tick)
-        self.scheduler.every("closed loop", PHYSICS_HZ, v.physics_tick, batch=v.physics_ticks)
+        self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
         if self.vision is not None:
             self.scheduler.every("camera", self.vision.rate_hz, self.vision.tick)
-        self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
+        self.scheduler.every("closed loop", PHYSICS_HZ, v.physics_tick, batch=v.physics_ticks)
 
     def _param_changed(self, name: str) -> None:
         """A client set ``name``: the vehicle takes it, then the file (if any) is rewritten."""
