@@ -7,6 +7,10 @@ exception from deep inside a physics step), it removes the error paths that othe
 numba from pruning the reference counting of every array a kernel passes on: in the
 closed-loop step, where rows are handed per vehicle to small functions, that counting was
 a third of the run time.
+
+Kernels call each other rather than being inlined (``inline="always"``): each is then
+compiled once, not once per caller, which keeps a cold start's compilation to under a
+minute for about the same speed.
 """
 
 from __future__ import annotations

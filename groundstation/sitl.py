@@ -20,7 +20,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-READY_TIMEOUT_S = 60.0
+#: A first start after installing compiles the closed-loop kernels (about a minute on a
+#: busy 2-core machine) before the vehicle says it is ready; later starts load them.
+READY_TIMEOUT_S = 180.0
 INSTANCES = range(1, 10)
 
 

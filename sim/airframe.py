@@ -282,7 +282,7 @@ def _rk4_steps(x, wcmd, wind, fext, text, P, dt, n_steps, contact):  # pragma: n
             )
 
 
-@kernel(inline="always")
+@kernel
 def rk4_step(s, wcmd, wind, fext, text, P, dt, k1, k2, k3, k4, tmp):  # pragma: no cover
     """One RK4 step of one vehicle's state ``s`` in place, with ground contact.
 
@@ -343,7 +343,7 @@ def _speeds_from_fractions(u, max_speed, out):  # pragma: no cover - compiled
         out[i] = max_speed * np.sqrt(f)
 
 
-@kernel(inline="always")
+@kernel
 def rotor_commands_into(fractions, failed, P, out):  # pragma: no cover - compiled
     """One vehicle's rotor speed commands (rad/s, (4,)) for thrust ``fractions`` (4,) in
     [0, 1] (``Airframe.motor_command_to_speed``): a ``failed`` rotor gets none."""

@@ -196,7 +196,7 @@ def step_loads(dist_p):  # pragma: no cover - compiled
     )
 
 
-@kernel(inline="always")
+@kernel
 def loads_into(b, loads, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
     """Vehicle ``b``'s wind (m/s, NED) and disturbance torque (N m, FRD) of one step into
     ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; ``loads`` from

@@ -77,6 +77,17 @@ def _finite(v):  # pragma: no cover - compiled
 
 
 @kernel
+def _min_max4(a):  # pragma: no cover - compiled
+    """The smallest and the largest of ``a`` (4,) (a loop: ``a.min()`` and ``a.max()``
+    compile numba's general reductions, seconds of every cold start)."""
+    low = high = a[0]
+    for i in range(1, 4):
+        low = min(low, a[i])
+        high = max(high, a[i])
+    return low, high
+
+
+@kernel
 def forces_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     """``Mixer.forces`` of one vehicle: rotor forces (4,) in N into ``out``.
 
@@ -90,7 +101,8 @@ def forces_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
     # Roll and pitch, scaled down together if their spread exceeds F_max.
     for i in range(4):
         rp[i] = t0 * inv[i, 0] + t1 * inv[i, 1]
-    spread = rp.max() - rp.min()
+    low, high = _min_max4(rp)
+    spread = high - low
     if spread > f_max:
         scale = f_max / spread
         for i in range(4):
@@ -110,8 +122,9 @@ def forces_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
         rp[i] = rp[i] + s * yw[i]
     # Collective thrust last, shifted to fit.
     per_rotor = thrust / 4.0
-    lo = -rp.min()
-    hi = f_max - rp.max()
+    low, high = _min_max4(rp)
+    lo = -low
+    hi = f_max - high
     per_rotor = min(max(per_rotor, lo), hi)
     for i in range(4):
         out[i] = min(max(rp[i] + per_rotor, 0.0), f_max)
@@ -131,7 +144,7 @@ def mix_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
         out[i] = out[i] / f_max
 
 
-@kernel(inline="always")
+@kernel
 def limit_yaw(roll, pitch, yaw, thrust, arm, yaw_coefficient, f_max):  # pragma: no cover
     """The yaw torque (N m) cut to what the rotors can add on top of collective ``thrust``
     (N) and the ``roll``/``pitch`` torques (N m): ``4 c`` times the smaller headroom of the

@@ -419,7 +419,7 @@ def warm_start_rows(
     z[:, PACKED_TIME] = t
 
 
-@kernel(inline="always")
+@kernel
 def _clip(v, lim):  # pragma: no cover - compiled
     """``np.minimum(np.maximum(v, -lim), lim)`` of one float (NaN passes)."""
     if v < -lim:
@@ -429,14 +429,14 @@ def _clip(v, lim):  # pragma: no cover - compiled
     return v
 
 
-@kernel(inline="always")
+@kernel
 def _tilt_correction(z, gyro, r, t0, t1, t2, j, tilt_gain, dt, k_bias, clip):  # pragma: no cover
     """Body axis ``j``'s rotation and gyro-bias step from the NED tilt error ``t``."""
     err = t0 * r[j] + t1 * r[3 + j] + t2 * r[6 + j]
     return (gyro[j] - z[PACKED_GYRO_BIAS + j] + tilt_gain * err) * dt, k_bias * _clip(err, clip)
 
 
-@kernel(inline="always")
+@kernel
 def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     """The small NED rotation (rad) that would bring the tilt onto its reference: the
     GPS-aided one while fresh, else the accelerometer against gravity (see the module
@@ -458,7 +458,7 @@ def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     return -f1 * scale, f0 * scale, 0.0
 
 
-@kernel(inline="always")
+@kernel
 def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     """q <- normalise(q (x) [1, tan(|theta|/2) theta/|theta|]) for the body rotation theta
     (rad), with tan(h) ~ h + h^3/3; then the rotation matrix of the new q."""
@@ -478,7 +478,7 @@ def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     rotation_from_quat_into(q, r)
 
 
-@kernel(inline="always")
+@kernel
 def _predict_translation(z, r, accel, dt, P):  # pragma: no cover - compiled
     """Position and velocity predicted over ``dt`` (s) with the rotated accelerometer."""
     a0, a1, a2 = accel[0], accel[1], accel[2]
@@ -495,7 +495,7 @@ def _predict_translation(z, r, accel, dt, P):  # pragma: no cover - compiled
         z[PACKED_DV_PREDICTED + i] = z[PACKED_DV_PREDICTED + i] + dv
 
 
-@kernel(inline="always")
+@kernel
 def imu_update_row(z, gyro, accel, t, dt, pending, dt_mag, P):  # pragma: no cover - compiled
     """The IMU step of one initialised vehicle (``dt`` already limited): propagate and
     correct the attitude (and the heading with a pending magnetometer reading over
@@ -545,12 +545,12 @@ def imu_update_row(z, gyro, accel, t, dt, pending, dt_mag, P):  # pragma: no cov
     z[PACKED_EULER + 2] = np.arctan2(r[3], r[0])
 
 
-@kernel(inline="always")
+@kernel
 def _bump_accel_bias(z, step, P):  # pragma: no cover - compiled
     z[PACKED_ACCEL_BIAS_DOWN] = _clip(z[PACKED_ACCEL_BIAS_DOWN] + step, P[_EP_AB_LIMIT])
 
 
-@kernel(inline="always")
+@kernel
 def baro_update_row(z, alt_amsl_m, dt, P):  # pragma: no cover - compiled
     """The barometer step of one vehicle with its height already established."""
     down = P[_EP_HOME_ALT] - alt_amsl_m
@@ -569,7 +569,7 @@ def _sinc(x):  # pragma: no cover - compiled
     return np.sin(y) / y
 
 
-@kernel(inline="always")
+@kernel
 def gps_update_row(z, geo, vel, t, ok, altitude_init, P):  # pragma: no cover - compiled
     """The GPS step of one vehicle.
 
@@ -614,7 +614,7 @@ def gps_update_row(z, geo, vel, t, ok, altitude_init, P):  # pragma: no cover - 
         z[PACKED_T_GPS] = t
 
 
-@kernel(inline="always")
+@kernel
 def _update_tilt_reference_row(z, t, ok, vel, P):  # pragma: no cover - compiled
     """Fold one GPS interval into the vehicle's GPS-aided tilt reference."""
     g = P[_EP_G]
@@ -682,13 +682,22 @@ def _align_heading(z, mag, P):  # pragma: no cover - compiled
     z[PACKED_HEAD_INIT] = 1.0
 
 
-@kernel(inline="always")
+@kernel
+def _hold_mag(z, mag):  # pragma: no cover - compiled
+    """Keep a magnetometer reading (3,) for the next IMU tick."""
+    # Element by element: a slice assignment would compile numba's general broadcasting
+    # setitem, seconds of every cold start.
+    for j in range(3):
+        z[PACKED_PENDING_MAG + j] = mag[j]
+    z[PACKED_PENDING] = 1.0
+
+
+@kernel
 def _mag_step(z, t, mag, P):  # pragma: no cover - compiled
     """A magnetometer reading: held for the tilt before the attitude is initialised, the
     heading at the first one after, then fused at the next IMU tick."""
     if z[PACKED_ATT_INIT] == 0.0:
-        z[PACKED_PENDING_MAG : PACKED_PENDING_MAG + 3] = mag
-        z[PACKED_PENDING] = 1.0
+        _hold_mag(z, mag)
         z[PACKED_T_MAG] = t
         return
     if z[PACKED_HEAD_INIT] == 0.0:
@@ -700,12 +709,11 @@ def _mag_step(z, t, mag, P):  # pragma: no cover - compiled
     t_mag = z[PACKED_T_MAG]
     since = t - t_mag if not np.isnan(t_mag) else 0.0
     z[PACKED_PENDING_DT] = min(carried + since, 0.1)
-    z[PACKED_PENDING_MAG : PACKED_PENDING_MAG + 3] = mag
-    z[PACKED_PENDING] = 1.0
+    _hold_mag(z, mag)
     z[PACKED_T_MAG] = t
 
 
-@kernel(inline="always")
+@kernel
 def _imu_step(z, t, gyro, accel, P):  # pragma: no cover - compiled
     """An IMU reading: the first sets the tilt (and the heading, if a magnetometer reading
     waits), later ones run ``imu_update_row``."""
@@ -727,7 +735,7 @@ def _imu_step(z, t, gyro, accel, P):  # pragma: no cover - compiled
     z[PACKED_PENDING] = 0.0
 
 
-@kernel(inline="always")
+@kernel
 def _baro_step(z, t, alt_amsl_m, P):  # pragma: no cover - compiled
     """A barometer reading: the first sets the height, later ones correct it."""
     if z[PACKED_ALT_INIT] == 0.0:
@@ -741,7 +749,7 @@ def _baro_step(z, t, alt_amsl_m, P):  # pragma: no cover - compiled
     baro_update_row(z, alt_amsl_m, dt, P)
 
 
-@kernel(inline="always")
+@kernel
 def update_vehicle(z, t, due, gyro, accel, mag, baro_alt, gps_geo, gps_vel, gps_ok, P):
     """Fuse the readings of one physics step at time ``t`` (s) into the vehicle row ``z``.
 
