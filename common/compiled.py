@@ -8,9 +8,9 @@ numba from pruning the reference counting of every array a kernel passes on: in 
 closed-loop step, where rows are handed per vehicle to small functions, that counting was
 a third of the run time.
 
-Kernels call each other rather than being inlined (``inline="always"``): each is then
-compiled once, not once per caller, which keeps a cold start's compilation to under a
-minute for about the same speed.
+Kernels call each other rather than being inlined (``inline="always"``), except small
+leaves with one or two callers: each larger kernel is then compiled once, not once per
+caller, which keeps a cold start's compilation to under a minute for the same speed.
 """
 
 from __future__ import annotations

@@ -194,7 +194,7 @@ def _sense_and_estimate(t, options, world, sensing, estimation, noise):  # pragm
         update_vehicle(z[b], t, got, gyro, specific, mag, baro[1], geo, vel, gps_ok, est_params)
 
 
-@kernel
+@kernel(inline="always")
 def _keep_reading(readings, b, due, gyro, specific, mag, baro, geo, vel):  # pragma: no cover
     """Store vehicle ``b``'s ``due`` readings as its latest (``sim.sensors.READING_*``)."""
     for j in range(3):
@@ -210,7 +210,7 @@ def _keep_reading(readings, b, due, gyro, specific, mag, baro, geo, vel):  # pra
             readings[b, READING_GPS_VEL, j] = vel[j]
 
 
-@kernel
+@kernel(inline="always")
 def _load_reading(readings, b, gyro, specific, mag, baro, geo, vel):  # pragma: no cover
     """Vehicle ``b``'s latest readings into the arrays the estimator reads."""
     for j in range(3):

@@ -143,7 +143,7 @@ def control_vehicle(ctl, euler, altitude, pida_state, gains, cc, inv, u):  # pra
     ctl[CTL_COLLECTIVE] = (((out[0] + out[1]) + out[2]) + out[3]) * cc[CC_F_MAX]
 
 
-@kernel
+@kernel(inline="always")
 def _pida_channels(sp, sp_prev, euler, altitude, pida_state, gains, cc, u):  # pragma: no cover
     """The four PIDA channels on the errors of setpoint ``sp``; ``sp_prev`` becomes ``sp``.
 

@@ -76,7 +76,7 @@ def _finite(v):  # pragma: no cover - compiled
     return v
 
 
-@kernel
+@kernel(inline="always")
 def _min_max4(a):  # pragma: no cover - compiled
     """The smallest and the largest of ``a`` (4,) (a loop: ``a.min()`` and ``a.max()``
     compile numba's general reductions, seconds of every cold start)."""
@@ -144,7 +144,7 @@ def mix_into(torque, thrust, inv, f_max, out):  # pragma: no cover - compiled
         out[i] = out[i] / f_max
 
 
-@kernel
+@kernel(inline="always")
 def limit_yaw(roll, pitch, yaw, thrust, arm, yaw_coefficient, f_max):  # pragma: no cover
     """The yaw torque (N m) cut to what the rotors can add on top of collective ``thrust``
     (N) and the ``roll``/``pitch`` torques (N m): ``4 c`` times the smaller headroom of the

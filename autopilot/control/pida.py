@@ -168,7 +168,7 @@ class PIDA:
         return np.ascontiguousarray(g, dtype=float)
 
 
-@kernel
+@kernel(inline="always")
 def pida_update(error, setpoint_step, state, gains, dt):  # pragma: no cover - compiled
     """``PIDA.step`` for one channel of one vehicle, for compiled loops.
 

@@ -419,7 +419,7 @@ def warm_start_rows(
     z[:, PACKED_TIME] = t
 
 
-@kernel
+@kernel(inline="always")
 def _clip(v, lim):  # pragma: no cover - compiled
     """``np.minimum(np.maximum(v, -lim), lim)`` of one float (NaN passes)."""
     if v < -lim:
@@ -429,14 +429,14 @@ def _clip(v, lim):  # pragma: no cover - compiled
     return v
 
 
-@kernel
+@kernel(inline="always")
 def _tilt_correction(z, gyro, r, t0, t1, t2, j, tilt_gain, dt, k_bias, clip):  # pragma: no cover
     """Body axis ``j``'s rotation and gyro-bias step from the NED tilt error ``t``."""
     err = t0 * r[j] + t1 * r[3 + j] + t2 * r[6 + j]
     return (gyro[j] - z[PACKED_GYRO_BIAS + j] + tilt_gain * err) * dt, k_bias * _clip(err, clip)
 
 
-@kernel
+@kernel(inline="always")
 def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     """The small NED rotation (rad) that would bring the tilt onto its reference: the
     GPS-aided one while fresh, else the accelerometer against gravity (see the module
@@ -458,7 +458,7 @@ def _tilt_error_ned(z, r, accel, t, P):  # pragma: no cover - compiled
     return -f1 * scale, f0 * scale, 0.0
 
 
-@kernel
+@kernel(inline="always")
 def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     """q <- normalise(q (x) [1, tan(|theta|/2) theta/|theta|]) for the body rotation theta
     (rad), with tan(h) ~ h + h^3/3; then the rotation matrix of the new q."""
@@ -478,7 +478,7 @@ def _rotate_attitude(z, r, rot0, rot1, rot2):  # pragma: no cover - compiled
     rotation_from_quat_into(q, r)
 
 
-@kernel
+@kernel(inline="always")
 def _predict_translation(z, r, accel, dt, P):  # pragma: no cover - compiled
     """Position and velocity predicted over ``dt`` (s) with the rotated accelerometer."""
     a0, a1, a2 = accel[0], accel[1], accel[2]
@@ -545,7 +545,7 @@ def imu_update_row(z, gyro, accel, t, dt, pending, dt_mag, P):  # pragma: no cov
     z[PACKED_EULER + 2] = np.arctan2(r[3], r[0])
 
 
-@kernel
+@kernel(inline="always")
 def _bump_accel_bias(z, step, P):  # pragma: no cover - compiled
     z[PACKED_ACCEL_BIAS_DOWN] = _clip(z[PACKED_ACCEL_BIAS_DOWN] + step, P[_EP_AB_LIMIT])
 
@@ -614,7 +614,7 @@ def gps_update_row(z, geo, vel, t, ok, altitude_init, P):  # pragma: no cover - 
         z[PACKED_T_GPS] = t
 
 
-@kernel
+@kernel(inline="always")
 def _update_tilt_reference_row(z, t, ok, vel, P):  # pragma: no cover - compiled
     """Fold one GPS interval into the vehicle's GPS-aided tilt reference."""
     g = P[_EP_G]
@@ -682,7 +682,7 @@ def _align_heading(z, mag, P):  # pragma: no cover - compiled
     z[PACKED_HEAD_INIT] = 1.0
 
 
-@kernel
+@kernel(inline="always")
 def _hold_mag(z, mag):  # pragma: no cover - compiled
     """Keep a magnetometer reading (3,) for the next IMU tick."""
     # Element by element: a slice assignment would compile numba's general broadcasting
