@@ -132,7 +132,14 @@ class Disturbances:
         p = self.params
         torque_steps = 0
         if p.torque_enabled:
-            torque_steps = int(np.count_nonzero(np.arange(k0, k0 + n_steps) * dt >= p.start_time_s))
+            start = p.start_time_s
+            if k0 * dt >= start:  # the common cases without building the steps' times
+                torque_steps = n_steps
+            elif (k0 + n_steps - 1) * dt < start:
+                torque_steps = 0
+            else:
+                steps = np.arange(k0, k0 + n_steps)
+                torque_steps = int(np.count_nonzero(steps * dt >= start))
         gust_steps = n_steps if self._gusty else 0
         return self._draw_rows * (torque_steps + 3 * gust_steps)
 
