@@ -29,6 +29,10 @@ VIOLATIONS: dict[str, tuple[str, str]] = {
         "groundstation/architecture_violation.py",
         "from autopilot.params import registry\n",
     ),
+    "mavlink": (
+        "autopilot/mavlink/architecture_violation.py",
+        "from autopilot.vehicle import vehicle\n",
+    ),
 }
 
 CONTRACT_LINE = re.compile(r"^(?P<name>.+) (?P<status>KEPT|BROKEN)$", re.MULTILINE)
