@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,13 +132,19 @@ def _start(instance: int, speed_factor: float, extra: list[str]) -> SitlVehicle 
     raise RuntimeError(f"pida-sitl did not become ready: {err.strip() or 'timeout'}")
 
 
-def free_instance() -> int:
-    """A SITL instance among 1..9 whose vehicle and client ports are all free, tried from
-    a random start."""
+def _free_instances() -> Iterator[int]:
+    """The instances among 1..9 whose vehicle and client ports are all free, tried from a
+    random start (each checked when it is reached)."""
     start = random.randrange(len(INSTANCES))
     for instance in list(INSTANCES)[start:] + list(INSTANCES)[:start]:
         if all(udp_port_free(p) for p in instance_ports(instance)):
-            return instance
+            yield instance
+
+
+def free_instance() -> int:
+    """A SITL instance among 1..9 whose vehicle and client ports are all free."""
+    for instance in _free_instances():
+        return instance
     raise RuntimeError("no free SITL instance among 1..9")
 
 
@@ -151,11 +158,7 @@ def start_vehicle(
         if vehicle is None:
             raise RuntimeError(f"instance {instance}'s vehicle ports are in use")
         return vehicle
-    start = random.randrange(len(INSTANCES))
-    order = list(INSTANCES)[start:] + list(INSTANCES)[:start]
-    for instance in order:
-        if not all(udp_port_free(p) for p in instance_ports(instance)):
-            continue
+    for instance in _free_instances():
         vehicle = _start(instance, speed_factor, extra or [])
         if vehicle is not None:
             return vehicle

@@ -120,7 +120,6 @@ class SimulatedVehicles:
         self._fault_flags_version = -1
         self._garbage = np.zeros(len(SENSORS), dtype=bool)
         self._faulty = np.zeros(n, dtype=bool)
-        self._any_garbage = False
         #: Per vehicle: the time of its latest GPS fix (s), its record, the sensor
         #: parameters it was made with.
         self._last_gps: dict[int, tuple[float, GpsFix, SensorParams]] = {}
@@ -209,7 +208,7 @@ class SimulatedVehicles:
         sensor = self.sensors.rng.standard_normal(n_sensor) if n_sensor else _NO_NOISE
         garbage = self.garbage_sensors()
         n_fault = 0
-        if self._any_garbage:
+        if garbage.any():
             per_sample = self.n * GARBAGE_DRAWS * garbage
             n_fault = int(sum(counts[r] * per_sample[s] for s, r in enumerate((0, 0, 1, 2, 3))))
         fault = self.fault_rng.standard_normal(n_fault) if n_fault else _NO_NOISE
@@ -229,7 +228,6 @@ class SimulatedVehicles:
         if self._fault_flags_version != self.fault_version:
             self._garbage = (self.faults == _GARBAGE).any(axis=0)
             self._faulty = (self.faults != 0).any(axis=1)
-            self._any_garbage = bool(self._garbage.any())
             self._fault_flags_version = self.fault_version
 
     def packed(self) -> tuple[tuple, tuple]:

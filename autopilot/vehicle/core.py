@@ -18,7 +18,6 @@ estimator is given.
 
 from __future__ import annotations
 
-import math
 from enum import Enum
 
 import numpy as np
@@ -162,14 +161,6 @@ class FlightCore:
     @property
     def last_gps(self) -> GpsFix | None:
         return self.world.last_gps(0)
-
-    @property
-    def gps_quality(self) -> tuple[int, int] | None:
-        """(fix type, satellites visible) of the latest GPS fix; None before the first."""
-        if math.isnan(self.world.gps_time_s[0]):
-            return None
-        p = self.world.sensors.params
-        return p.gps_fix_type, p.gps_satellites
 
     @property
     def sensor_readings(self) -> SensorReadings:

@@ -272,8 +272,10 @@ class Vehicle(VehicleActions):
 
     def health(self) -> Health:
         est = self.core.estimate
-        gps = self.core.gps_quality
-        gps_ok = gps is not None and gps[0] >= 3 and gps[1] >= 6
+        gps = self.core.last_gps  # the same record until the next fix
+        gps_ok = (
+            gps is not None and int(gps.fix_type[0]) >= 3 and int(gps.satellites_visible[0]) >= 6
+        )
         return Health(
             gyro=bool(est.attitude_valid[0]),
             accel=bool(est.attitude_valid[0]),
