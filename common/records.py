@@ -182,6 +182,7 @@ class Result(IntEnum):
     DENIED = 2
     UNSUPPORTED = 3
     FAILED = 4
+    IN_PROGRESS = 5
 
 
 class Severity(IntEnum):
@@ -506,11 +507,14 @@ class VehicleCommand:
 class VehicleCommandAck:
     """``vehicle_command_ack``: the result of a ``VehicleCommand``, for its ``reply_to``;
     ``mission`` the mission's state right after the command, for a command the answer of
-    which is MISSION_CURRENT (None for the others)."""
+    which is MISSION_CURRENT (None for the others); ``progress`` percent done of a command
+    IN_PROGRESS."""
 
     command: VehicleCommand
     result: Result
     mission: MissionResult | None = None
+    #: Percent done of a command still IN_PROGRESS (COMMAND_ACK.progress).
+    progress: int = 0
 
 
 class LogMessage(NamedTuple):

@@ -19,6 +19,9 @@
                                   streamed setpoints (see groundstation/offboard_cli.py)
     approach start [--distance M] [--n N] [--wait] | approach stop | approach watch
                                   the vision approach (see groundstation/approach_cli.py)
+    autotune [--wait] | autotune stop
+                                  tune the PIDA gains in flight, as QGC's PID tuning
+                                  page (see groundstation/autotune_cli.py)
 
 By default it talks to the GCS link of instance N (it sends to UDP 18570+N, so the
 vehicle learns it as a peer and a QGC on 14550 keeps working). Refusals print the
@@ -34,7 +37,7 @@ import struct
 import sys
 import time
 
-from groundstation import approach_cli, mission_cli, offboard_cli
+from groundstation import approach_cli, autotune_cli, mission_cli, offboard_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
     float_as_int,
@@ -430,6 +433,13 @@ def cmd_offboard(client: MavlinkClient, args) -> None:
         raise GcsError(str(exc), exc.code) from None
 
 
+def cmd_autotune(client: MavlinkClient, args) -> None:
+    try:
+        autotune_cli.run(client, args)
+    except autotune_cli.AutotuneCommandError as exc:
+        raise GcsError(str(exc), exc.code) from None
+
+
 def cmd_approach(client: MavlinkClient, args) -> None:
     try:
         approach_cli.run(client, args)
@@ -496,6 +506,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("approach")
     approach_cli.add_arguments(s)
     s.set_defaults(fn=cmd_approach)
+    s = sub.add_parser("autotune", help="tune the PIDA gains in flight (DO_AUTOTUNE_ENABLE)")
+    autotune_cli.add_arguments(s)
+    s.set_defaults(fn=cmd_autotune)
     return p
 
 

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from autopilot.params.definitions import CHANNELS, default_registry
+from autopilot.params.airframe import vehicle_registry
+from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
 from autopilot.scenarios import paper_steps
 from autopilot.tuning.step_metrics import step_metrics
 
@@ -69,20 +70,45 @@ def test_scenario_text_output_and_bad_params_file(tmp_path):
     assert proc.stderr.count("\n") == 1 and "PIDA_ROLL_KP" in proc.stderr
 
 
+def _gain_lines(path) -> set[str]:
+    return {line.split()[0] for line in path.read_text().splitlines() if not line.startswith("#")}
+
+
+GAIN_PARAMS = {gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS} | {"PIDA_D_ON_EST"}
+
+
 def test_tune_smoke_run_writes_a_parameter_file_the_vehicle_loads(tmp_path):
     out = tmp_path / "gains.params"
     proc = _run(
-        "autopilot.tuning.cli", "--budget", "12", "--channels", "yaw", "--json", "--out", str(out)
-    )
+        "autopilot.tuning.cli", "--budget", "6", "--seeds", "1", "--channels", "yaw",
+        "--form", "setpoint-weighted", "--json", "--out", str(out),
+    )  # fmt: skip
     result = json.loads(proc.stdout)
     for ch in CHANNELS:
         assert set(result[ch]) >= KEYS
-    assert result["evaluations"] == {"yaw": 24}  # 12 in each of the two passes
-    reg = default_registry()
-    reg.load(out)
-    assert {n for n in reg if n.startswith("PIDA_")} <= set(
-        line.split()[0] for line in out.read_text().splitlines() if not line.startswith("#")
+    assert result["evaluations"] == {"yaw": 6}
+    # The comparison scores the start and the tuned gains on every term of the objective.
+    comparison = json.loads(out.with_suffix(".comparison.json").read_text())
+    assert set(comparison) == {"hand-design", "setpoint-weighted"}
+    tuned = comparison["setpoint-weighted"]
+    assert tuned["total"] <= comparison["hand-design"]["total"]
+    assert {"paper-steps/eq22", "motor-noise", "saturation", "leg-60m/tracking"} <= set(
+        tuned["terms"]
     )
+    assert result["flies"] == 7
+    vehicle_registry(out)  # loads
+    assert _gain_lines(out) == GAIN_PARAMS
+
+
+def test_tune_on_the_paper_steps_alone_runs_two_passes(tmp_path):
+    out = tmp_path / "gains.params"
+    proc = _run(
+        "autopilot.tuning.cli", "--objective", "paper-steps", "--budget", "12", "--channels",
+        "yaw", "--json", "--out", str(out),
+    )  # fmt: skip
+    result = json.loads(proc.stdout)
+    assert result["evaluations"] == {"yaw": 24}  # 12 in each of the two passes
+    assert _gain_lines(out) == GAIN_PARAMS
 
 
 def test_tune_refuses_bad_options_with_one_line():

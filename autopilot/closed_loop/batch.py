@@ -31,6 +31,7 @@ from autopilot.closed_loop.reference import ReferenceLoop
 from autopilot.closed_loop.step import (
     LOG_EULER,
     LOG_EULER_EST,
+    LOG_FRACTIONS,
     LOG_POS,
     LOG_RATES,
     LOG_ROTORS,
@@ -112,7 +113,7 @@ class FlightLog:
 
     ``euler``/``rates``/``position``/``velocity`` are true; ``euler_est`` is what the
     controllers saw; ``setpoint`` is ``[roll, pitch, yaw, altitude]`` (rad, m) the PIDA
-    loops flew; ``rotor_speed`` rad/s.
+    loops flew; ``rotor_speed`` rad/s; ``thrust_fraction`` the rotors' commands 0..1.
     """
 
     time_s: np.ndarray
@@ -123,6 +124,7 @@ class FlightLog:
     velocity: np.ndarray
     setpoint: np.ndarray
     rotor_speed: np.ndarray
+    thrust_fraction: np.ndarray
 
     @property
     def altitude(self) -> np.ndarray:
@@ -145,6 +147,7 @@ class FlightLog:
             velocity=cols(LOG_VEL, 3),
             setpoint=cols(LOG_SETPOINT, 4),
             rotor_speed=cols(LOG_ROTORS, 4),
+            thrust_fraction=cols(LOG_FRACTIONS, 4),
         )
 
 

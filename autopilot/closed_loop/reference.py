@@ -16,6 +16,7 @@ from autopilot.closed_loop.loop import FlightRecorder
 from autopilot.closed_loop.step import (
     LOG_EULER,
     LOG_EULER_EST,
+    LOG_FRACTIONS,
     LOG_POS,
     LOG_RATES,
     LOG_ROTORS,
@@ -169,4 +170,5 @@ class ReferenceLoop:
         rows[:, LOG_VEL : LOG_VEL + 3] = w.state.velocity
         rows[:, LOG_ROTORS : LOG_ROTORS + 4] = w.state.rotor_speeds
         rows[:, LOG_SETPOINT : LOG_SETPOINT + 4] = self.controllers.attitude_setpoint
+        rows[:, LOG_FRACTIONS : LOG_FRACTIONS + 4] = self.controllers.thrust_fractions
         log.count += 1

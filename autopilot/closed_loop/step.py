@@ -60,9 +60,10 @@ from sim.sensors import (
 )
 
 #: Columns of a log row: true Euler angles, estimated Euler angles, body rates, position,
-#: velocity, rotor speeds, the attitude/altitude setpoint the PIDA loops flew.
+#: velocity, rotor speeds, the attitude/altitude setpoint the PIDA loops flew, the rotors'
+#: commanded thrust fractions (``actuator_motors``, from the last control tick).
 LOG_EULER, LOG_EULER_EST, LOG_RATES, LOG_POS, LOG_VEL, LOG_ROTORS = 0, 3, 6, 9, 12, 15
-LOG_SETPOINT, LOG_WIDTH = 19, 23
+LOG_SETPOINT, LOG_FRACTIONS, LOG_WIDTH = 19, 23, 27
 #: Cursors into the noise arrays (sensor, disturbance, fault) and the next log row.
 CURSOR_SENSOR, CURSOR_DIST, CURSOR_FAULT, CURSOR_LOG = range(4)
 #: Options of the step: the control ticks' spacing (steps), the physics step (s), whether
@@ -241,3 +242,4 @@ def write_log_row(world, estimation, control, ideal, log_rows, index):  # pragma
         for j in range(4):
             row[LOG_ROTORS + j] = x[b, 13 + j]
             row[LOG_SETPOINT + j] = ctl[b, CTL_SETPOINT + j]
+            row[LOG_FRACTIONS + j] = ctl[b, CTL_FRACTIONS + j]

@@ -305,14 +305,18 @@ class MavlinkEndpoint:
                              ack_as=mavlink.MAVLINK_MSG_ID_SET_MODE)  # fmt: skip
         self._send_ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
 
-    def _send_ack(self, cmd: VehicleCommand, result: int) -> None:
+    def _send_ack(self, cmd: VehicleCommand, result: int, progress: int = 0) -> None:
         """COMMAND_ACK for ``cmd`` to its sender; then the status texts and a heartbeat, so
         that what the command said and a changed mode reach the client right after it."""
         name, addr, (sysid, compid) = cmd.reply_to
         link = self.links[name]
         link.send(
             link.mav.command_ack_encode(
-                cmd.ack_as, result, target_system=sysid, target_component=compid
+                cmd.ack_as,
+                result,
+                progress=progress,
+                target_system=sysid,
+                target_component=compid,
             ),
             addr,
         )
@@ -326,7 +330,7 @@ class MavlinkEndpoint:
             ack = acks.popleft()
             cmd = ack.command
             if cmd.ack_as is not None and cmd.reply_to is not None:
-                self._send_ack(cmd, int(ack.result))
+                self._send_ack(cmd, int(ack.result), ack.progress)
             if ack.mission is not None:
                 # The mission as the command left it (a DO_JUMP set current may already
                 # have jumped on by now).

@@ -1,7 +1,8 @@
 """Every parameter the vehicle has, with default, range, unit and meaning.
 
-The PIDA defaults are the gains ``pida-tune --seed 1`` found on this airframe (see the
-README); the MPC_* names and meanings are PX4's.
+The registry's PIDA defaults are the hand design the tuner starts from (``INITIAL_GAINS``);
+the gains the vehicle flies are the tuner's, in its airframe file
+(``autopilot.params.airframe``). The MPC_* and MC_AT_* names and meanings are PX4's.
 """
 
 from __future__ import annotations
@@ -27,39 +28,6 @@ INITIAL_GAINS: dict[str, tuple[float, float, float, float, float]] = {
     "pitch": (1.98, 0.4, 0.40, 0.007, 0.01),
     "yaw": (2.8, 0.5, 0.56, 0.01, 0.01),
     "altitude": (1.8, 0.3, 1.9, 0.05, 0.05),
-}
-
-#: Default gains per channel (kp, ki, kd, ka, Tf): the output of ``pida-tune --seed 1
-#: --budget 500``, which starts from INITIAL_GAINS.
-DEFAULT_GAINS: dict[str, tuple[float, float, float, float, float]] = {
-    "roll": (
-        19.229116439819336,
-        3.076350450515747,
-        1.454963207244873,
-        0.04071363806724548,
-        0.009812708012759686,
-    ),
-    "pitch": (
-        5.881332874298096,
-        5.012242794036865,
-        1.3018810749053955,
-        0.040602654218673706,
-        0.039608001708984375,
-    ),
-    "yaw": (
-        5.837115287780762,
-        4.857176303863525,
-        1.3523114919662476,
-        0.06756491214036942,
-        0.053152892738580704,
-    ),
-    "altitude": (
-        15.99350643157959,
-        1.3635311126708984,
-        10.136537551879883,
-        1.05203115940094,
-        0.47739648818969727,
-    ),
 }
 
 #: Table 3 of the paper (ki, kd, ka, Tf per channel); it gives no kp. These gains belong to
@@ -96,7 +64,7 @@ def _pida_definitions() -> list[ParamDef]:
             defs.append(
                 ParamDef(
                     gain_param_name(ch, term),
-                    DEFAULT_GAINS[ch][k],
+                    INITIAL_GAINS[ch][k],
                     lo,
                     hi,
                     f"PIDA {ch} channel: {what} (Eq 25)",
@@ -311,6 +279,31 @@ def _guidance_definitions() -> list[ParamDef]:
     ]
 
 
+def _autotune_definitions() -> list[ParamDef]:
+    """The in-flight autotune (``autopilot.vehicle.autotune``); MC_AT_* as PX4's."""
+    int32 = ParamType.INT32
+    return [
+        ParamDef("MC_AT_EN", 1, 0, 1, "Autotune: 1 allows MAV_CMD_DO_AUTOTUNE_ENABLE", "", int32),
+        ParamDef(
+            "MC_AT_APPLY", 2, 0, 2,
+            "Autotune result: 0 reported only, 1 applied and saved at disarm, 2 applied and "
+            "saved at once", "", int32,
+        ),
+        ParamDef("PIDA_AT_EVALS", 16, 6, 200, "Autotune: manoeuvres flown per channel", "", int32),
+        ParamDef("PIDA_AT_STEP_XY", 1.0, 0.2, 3.0, "Autotune: roll/pitch position step", "m"),
+        ParamDef("PIDA_AT_STEP_Z", 1.0, 0.2, 3.0, "Autotune: altitude step", "m"),
+        ParamDef("PIDA_AT_STEP_YAW", 30.0, 5.0, 90.0, "Autotune: heading step", "deg"),
+        ParamDef(
+            "PIDA_AT_ENVELOPE", 1.6, 0.5, 10.0,
+            "Autotune: distance from the hover point at which a candidate is reverted", "m",
+        ),
+        ParamDef(
+            "PIDA_AT_SPAN", 3.0, 1.1, 10.0,
+            "Autotune: gains searched within the start gains divided and multiplied by this", "-",
+        ),
+    ]  # fmt: skip
+
+
 def all_definitions() -> list[ParamDef]:
     """The full list, in the order the vehicle reports it."""
     return (
@@ -318,6 +311,7 @@ def all_definitions() -> list[ParamDef]:
         + _position_definitions()
         + _vehicle_definitions()
         + _guidance_definitions()
+        + _autotune_definitions()
     )
 
 

@@ -11,10 +11,10 @@ import numpy as np
 
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
+from autopilot.params.airframe import vehicle_registry
 from autopilot.params.definitions import (
     CHANNELS,
     PAPER_TABLE3,
-    default_registry,
     derivative_on_estimate,
 )
 from autopilot.params.registry import ParamError
@@ -48,9 +48,7 @@ def format_table(metrics: dict[str, dict]) -> str:
 def run_paper_steps(args: argparse.Namespace) -> int:
     from autopilot.scenarios import paper_steps
 
-    params = default_registry()
-    if args.params:
-        params.load(args.params)
+    params = vehicle_registry(args.params)
     gains = gains_from_params(params)
     scenario = paper_steps.StepScenario(
         noise_sigma=args.noise_sigma, ideal_sensors=args.ideal_sensors
@@ -144,9 +142,7 @@ def _stability_text(name: str, rep, rho: float) -> list[str]:
 
 
 def run_stability(args: argparse.Namespace) -> int:
-    params = default_registry()
-    if args.params:
-        params.load(args.params)
+    params = vehicle_registry(args.params)
     gains = gains_from_params(params)
     kp = gains.as_matrix()[0, :, 0]
     sets = {"project": gains, "paper_table3": table3_gains(kp)}
@@ -189,7 +185,11 @@ def main(argv: list[str] | None = None) -> int:
     steps.add_argument("--out", default="out/paper-steps", help="output folder")
     steps.add_argument("--json", action="store_true", help="print the metrics as JSON")
     steps.add_argument("--seed", type=int, default=1)
-    steps.add_argument("--params", help="parameter file with gains (e.g. from pida-tune)")
+    steps.add_argument(
+        "--params",
+        help="parameter file with gains over the vehicle's (e.g. from pida-tune; "
+        "hand-design: the hand-designed gains); default: the gains the vehicle flies",
+    )
     steps.add_argument(
         "--noise-sigma", type=float, default=1.0, help="roll disturbance sigma, rad/s^2 (default 1)"
     )
@@ -200,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     steps.add_argument("--no-plots", action="store_true")
     stab = sub.add_parser("stability", help="eigenvalues and Lyapunov certificate at hover")
-    stab.add_argument("--params", help="parameter file with gains (default: the registry's)")
+    stab.add_argument(
+        "--params", help="parameter file with gains (default: the gains the vehicle flies)"
+    )
     stab.add_argument("--json", action="store_true")
     approach = sub.add_parser(
         "paper-approach", help="scenario 2: vision approach to 2 m from the target, over MAVLink"

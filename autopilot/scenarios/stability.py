@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy import signal
 
 from autopilot.control.pida import PIDAGains, pida_transfer_function
 from autopilot.control.vehicle_model import VehicleModel
@@ -135,6 +134,8 @@ class HoverClosedLoop:
         """State matrix of the loop as flown: the airframe held over each control period
         (zero-order hold) and the Tustin PIDA of ``autopilot.control.pida`` at
         ``control_dt``. Stable when every eigenvalue lies inside the unit circle."""
+        from scipy import signal  # two seconds to import: only this analysis needs it
+
         A, B = self.plant_jacobians()
         Ad, Bd, *_ = signal.cont2discrete(
             (A, B, np.eye(12), np.zeros((12, 4))), control_dt, method="zoh"

@@ -1,7 +1,16 @@
-"""Tuning the four PIDA channels with SDSA on the closed-loop model (Sec. V, VIII).
+"""Tuning the four PIDA channels with SDSA (Sec. V, VIII) on one of two objectives.
 
 Each channel's five numbers ``(kp, ki, kd, ka, Tf)`` are tuned in turn (roll, pitch, yaw,
-altitude), the other channels holding their current gains, in two passes:
+altitude), the other channels holding their current gains.
+
+``objective="flight"`` (the default, what the shipped gains come from) scores every
+candidate on ``autopilot.tuning.objective.FlightObjective``: Eq 22 on scenario 1 plus the
+flights the vehicle meets, through the full stack with the position cascade, with
+saturation and motor-noise terms, a stability-margin rejection and common random numbers
+over several seeds. One pass over the channels, each channel's candidates flying as one
+batch per SDSA phase, for the derivative form asked (``PIDA_D_ON_EST``).
+
+``objective="paper-steps"`` is the paper's own objective alone, in two passes:
 
 1. ``isolated``: the candidate flies the paper's scenario 1 with only its own channel
    stepped (6 s for the angles, 12 s for altitude), which finds the basin quickly;
@@ -9,22 +18,14 @@ altitude), the other channels holding their current gains, in two passes:
    the full scenario 1, all four steps at once, so the cross-coupling the paper's claim is
    about is part of the objective.
 
-Every flight has the same start, the same roll disturbance and the same noisy sensors, with
-common random numbers (one seed for every candidate), so the objective is deterministic and
-candidates are compared on equal terms. All candidates of one SDSA phase fly together as one
-batched closed-loop run. Candidates whose closed loop linearised about hover (Sec. IV) is not
-asymptotically stable are rejected before they fly: a noisy, saturating 12 s flight can
-look acceptable while an unstable mode is still growing.
-
-Objective: Eq 22 as intended (its printed form subtracts a term from itself), a squared
-distance of the achieved overshoot ``M_s`` and settling time ``t_s`` from the design values
-``M_os = 5 %`` and ``t_s* = 2 s``, each normalised by its design value::
-
-    f = ((M_s - M_os) / M_os)^2 + ((t_s - t_s*) / t_s*)^2
-
-A response that has not settled by the end of the window is scored with the window length
-as its settling time plus a penalty of 10; a run that diverges, or a candidate that is
-linearly unstable, scores 1e6.
+There every flight has the same start, the same roll disturbance and the same noisy
+sensors, with common random numbers (one seed for every candidate), and candidates whose
+closed loop linearised about hover (Sec. IV) is not asymptotically stable are rejected
+before they fly. Eq 22 is read as intended (its printed form subtracts a term from
+itself): a squared distance of the achieved overshoot ``M_s`` and settling time ``t_s``
+from ``M_os = 5 %`` and ``t_s* = 2 s``, each normalised by its design value; a response
+that has not settled by the end of the window is scored with the window length as its
+settling time plus 10; a run that diverges, or an unstable candidate, scores 1e6.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from autopilot.control.pida import PIDAGains
 from autopilot.params.definitions import CHANNELS, GAIN_RANGES
 from autopilot.scenarios import paper_steps
 from autopilot.scenarios.stability import HoverClosedLoop
+from autopilot.tuning.objective import FlightObjective
 from autopilot.tuning.sdsa import minimize_sdsa
 from sim.airframe import AirframeParams
 
@@ -48,8 +50,10 @@ DIVERGED_SCORE = 1e6
 #: Flight length per channel in the isolated pass: long enough to see the channel settle.
 ISOLATED_DURATION_S = {"roll": 6.0, "pitch": 6.0, "yaw": 6.0, "altitude": 12.0}
 PASSES = ("isolated", "coupled")
-#: Simplexes searched side by side: each SDSA phase flies this many candidates as one batch.
-N_SIMPLEXES = 8
+#: Simplexes searched side by side: each SDSA phase flies this many candidates as one batch
+#: (fewer on the flight objective, whose evaluations cost 30 times more: more iterations).
+N_SIMPLEXES = {"paper-steps": 8, "flight": 4}
+OBJECTIVES = ("flight", "paper-steps")
 
 
 def objective_value(
@@ -116,6 +120,23 @@ class ChannelObjective:
         return np.where(stable, objective_value(overshoot, settling, settled), DIVERGED_SCORE)
 
 
+@dataclass
+class FlightChannelObjective:
+    """``FlightObjective`` seen by one channel: candidate rows ``(B, 5)`` -> totals ``(B,)``."""
+
+    objective: FlightObjective
+    channel: str
+    base_gains: np.ndarray  # (4, 5): the other channels' gains
+    evaluations: int = 0
+
+    def __call__(self, candidates: np.ndarray) -> np.ndarray:
+        candidates = np.atleast_2d(candidates)
+        self.evaluations += len(candidates)
+        g = np.repeat(self.base_gains[None, :, :], len(candidates), axis=0)
+        g[:, CHANNELS.index(self.channel), :] = candidates
+        return self.objective(g)
+
+
 def linearly_stable(gains: np.ndarray) -> bool:
     """Whether gains ``(4, 5)`` make the closed loop about hover asymptotically stable."""
     loop = HoverClosedLoop(PIDAGains.from_matrix(gains[None]), AirframeParams())
@@ -141,29 +162,37 @@ def tune(
     noise_sigma: float = 1.0,
     progress: Callable[[str], object] | None = None,
     passes: Sequence[str] = PASSES,
+    flight_objective: FlightObjective | None = None,
 ) -> tuple[np.ndarray, list[ChannelResult]]:
     """Tune ``channels`` in order, pass by pass, starting from ``initial_gains`` ``(4, 5)``.
 
-    ``budget_per_channel`` objective evaluations are spent on each channel in each pass.
-    ``progress(label)`` may return a tqdm-like bar (``update(n)``, ``close()``) that
-    advances with objective evaluations. Returns the new ``(4, 5)`` gains and one result per
-    pass and channel.
+    With ``flight_objective`` every channel is tuned once on it (``passes`` is ignored);
+    otherwise on the paper's scenario 1 in ``passes`` (``ideal_sensors`` and
+    ``noise_sigma`` set its conditions). ``budget_per_channel`` objective evaluations are
+    spent on each channel in each pass. ``progress(label)`` may return a tqdm-like bar
+    (``update(n)``, ``close()``) that advances with objective evaluations. Returns the new
+    ``(4, 5)`` gains and one result per pass and channel.
     """
     gains = np.array(initial_gains, dtype=float).reshape(4, 5)
+    if flight_objective is not None:
+        passes = ("flight",)
     results = []
     for p, pass_name in enumerate(passes):
-        if pass_name not in PASSES:
+        if pass_name not in (*PASSES, "flight"):
             raise ValueError(f"unknown tuning pass {pass_name!r}")
         for k, ch in enumerate(channels):
             c = CHANNELS.index(ch)
-            objective = ChannelObjective(
-                ch,
-                gains.copy(),
-                seed=seed,
-                ideal_sensors=ideal_sensors,
-                noise_sigma=noise_sigma,
-                coupled=pass_name == "coupled",
-            )
+            if flight_objective is not None:
+                objective = FlightChannelObjective(flight_objective, ch, gains.copy())
+            else:
+                objective = ChannelObjective(
+                    ch,
+                    gains.copy(),
+                    seed=seed,
+                    ideal_sensors=ideal_sensors,
+                    noise_sigma=noise_sigma,
+                    coupled=pass_name == "coupled",
+                )
             bar = progress(f"{pass_name} {ch}") if progress else None
             res = minimize_sdsa(
                 objective,
@@ -171,7 +200,7 @@ def tune(
                 x0=gains[c],
                 seed=seed + 1000 * k + 100 * p,
                 maxfev=budget_per_channel,
-                n_simplexes=N_SIMPLEXES,
+                n_simplexes=N_SIMPLEXES["flight" if flight_objective else "paper-steps"],
                 vectorized=True,
                 progress=bar,
             )

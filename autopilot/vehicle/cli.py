@@ -2,6 +2,7 @@
 
     pida-sitl [--instance N] [--speed-factor F] [--home LAT,LON,ALT] [--seed S]
               [--log-dir DIR] [--params FILE | --ephemeral-params] [--world NAME]
+              [--load-params FILE|NAME]
 
 Instance N binds UDP 14580+N (API link, sending to 14540+N) and 18570+N (GCS link, sending
 to 14550), with MAVLink system id N+1. One line on stdout says when it is ready; SIGINT or
@@ -11,7 +12,8 @@ options or a port in use end it at once with exit status 2 and a one-line messag
 Parameters persist as PX4 SITL's do: read at start from the instance's parameter file
 (``--params FILE``, or ``autopilot.params.persistence.default_param_file(N)``) and written
 back atomically after every change; ``--ephemeral-params`` starts from the defaults and
-saves nothing.
+saves nothing. ``--load-params`` applies a parameter file over the airframe's defaults
+first and never writes it (``hand-design``: the hand-designed gains the tuner starts from).
 
 ``--world NAME`` (``paper-room``, ``office``, ``empty-room``) puts the vehicle in that
 simulated room with a stereo camera and target perception (loaded at start, a few seconds),
@@ -93,6 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
     files.add_argument(
         "--ephemeral-params", action="store_true", help="start from defaults, save nothing"
     )
+    p.add_argument(
+        "--load-params",
+        default=None,
+        metavar="FILE|NAME",
+        help="apply this parameter file over the airframe defaults at start, before the "
+        "instance's file (never written; NAME: hand-design, the hand-designed gains)",
+    )
     p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to first")
     p.add_argument(
         "--world",
@@ -122,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.ephemeral_params
             else (args.params or default_param_file(args.instance)),
             world=args.world,
+            load_params=args.load_params,
         )
     except ParamError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")

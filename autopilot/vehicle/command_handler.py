@@ -170,6 +170,12 @@ def _inject_failure(v: Vehicle, cmd: VehicleCommand) -> Outcome:
     return v.inject_failure(int(unit), int(kind), instance)
 
 
+def _autotune(v: Vehicle, cmd: VehicleCommand) -> VehicleCommandAck:
+    """DO_AUTOTUNE_ENABLE: start the in-flight autotune, or say how far it is."""
+    result, progress = v.autotune.command(cmd.params[0])
+    return VehicleCommandAck(cmd, result, progress=progress)
+
+
 _HANDLERS: dict[int, Handler] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
     mavlink.MAV_CMD_NAV_TAKEOFF: _takeoff,
@@ -186,4 +192,5 @@ _HANDLERS: dict[int, Handler] = {
     mavlink.MAV_CMD_MISSION_START: _mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     PIDA_CMD_APPROACH: _approach,
+    mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE: _autotune,
 }

@@ -48,15 +48,17 @@ class SitlProcess:
         remote_host: str = "127.0.0.1",
         params_file: Path | None = None,
         world: str | None = None,
+        load_params: str | Path | None = None,
     ) -> None:
         self.instance = instance
-        params = vehicle_registry()
+        params = vehicle_registry(load_params)
         params.set("MAV_SYS_ID", instance + 1)
         self.param_file: ParamFile | None = None
         if params_file is not None:
             self.param_file = ParamFile(params, Path(params_file))
             self.param_file.load()
         self.vehicle = Vehicle(origin=home, seed=seed, params=params)
+        self.vehicle.save_params = self._save_params
         self.unix_start_s = time.time()
         self.tlog: TlogWriter | None = None
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
@@ -107,6 +109,10 @@ class SitlProcess:
     def _param_changed(self, name: str) -> None:
         """A client set ``name``: the vehicle takes it, then the file (if any) is rewritten."""
         self.vehicle.on_param_changed(name)
+        self._save_params()
+
+    def _save_params(self) -> None:
+        """Rewrite the parameter file (if any) with the changed parameters."""
         if self.param_file is None:
             return
         try:

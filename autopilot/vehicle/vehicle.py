@@ -21,7 +21,7 @@ position estimate when it first becomes valid and again at every arming, as PX4 
 
 from __future__ import annotations
 
-from pathlib import Path
+from collections.abc import Callable
 
 import numpy as np
 
@@ -44,11 +44,12 @@ from autopilot.flight_tasks.rtl import RtlTask
 from autopilot.flight_tasks.takeoff import TakeoffTask
 from autopilot.navigator.mission import MissionExecutor
 from autopilot.navigator.navigator import Navigator, Phase
-from autopilot.params.definitions import default_registry
+from autopilot.params.airframe import vehicle_registry
 from autopilot.params.registry import ParamRegistry
 from autopilot.services.mission_store import MissionStore
 from autopilot.services.vehicle_link import VehicleInbox, VehicleOutbox
 from autopilot.vehicle.actions import VehicleActions
+from autopilot.vehicle.autotune import AUTOTUNE_COMMAND, Autotune
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, FlightCore, Motors
@@ -70,21 +71,6 @@ __all__ = ["OffboardSetpoint", "Vehicle", "vehicle_registry"]
 
 #: Sticks older than this (s of wall clock, scaled like offboard) count as released.
 MANUAL_TIMEOUT_S = 0.5
-
-#: Airframe defaults applied over the registry's (see the file's header).
-AIRFRAME_PARAMS = Path(__file__).with_name("airframes") / "pida_quad.params"
-
-
-def vehicle_registry(params_file: Path | None = None) -> ParamRegistry:
-    """Registry defaults, then the airframe file, then ``params_file`` if given.
-
-    Raises ``ParamError`` (with a one-line reason) for an unreadable or invalid file.
-    """
-    params = default_registry()
-    params.load(AIRFRAME_PARAMS)
-    if params_file is not None:
-        params.load(params_file)
-    return params
 
 
 class Vehicle(VehicleActions):
@@ -128,6 +114,10 @@ class Vehicle(VehicleActions):
         #: Simulated seconds per wall second the process achieves (set by the process):
         #: offboard setpoints arrive at a wall-clock rate, so their timeout scales with it.
         self.time_scale = 1.0
+        #: Writes the parameters to the vehicle's file (set by the process that has one).
+        self.save_params: Callable[[], None] = lambda: None
+        #: The in-flight autotune (MAV_CMD_DO_AUTOTUNE_ENABLE).
+        self.autotune = Autotune(self)
         self._geodetic_of: object = None  # the estimate _geodetic was computed from
         self._geodetic = (origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
         self._build_tasks()
@@ -303,6 +293,7 @@ class Vehicle(VehicleActions):
         self.take_inbox()
         landed = self._update_state()
         self._run_commander(landed)
+        self.autotune.tick()
         core = self.core
         out = None
         if self.commander.armed:
@@ -318,7 +309,10 @@ class Vehicle(VehicleActions):
         manual setpoints are read from the inbox where they are used."""
         inbox = self.inbox
         while inbox.commands:
-            self.outbox.acks.append(handle_command(self, inbox.commands.popleft()))
+            cmd = inbox.commands.popleft()
+            if cmd.command != AUTOTUNE_COMMAND:
+                self.autotune.operator_command()
+            self.outbox.acks.append(handle_command(self, cmd))
         if inbox.gcs_heartbeats:
             inbox.gcs_heartbeats = 0
             self.gcs_heartbeat()
