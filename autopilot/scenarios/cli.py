@@ -155,7 +155,7 @@ def run_stability(args: argparse.Namespace) -> int:
     print("Closed loop linearised about hover at 50 m (24 states: attitude, rates, altitude,")
     print("vertical speed, 4 rotor speeds, 3 PIDA states per channel).\n")
     lines = _stability_text(
-        "Project gains (parameter registry)", reports["project"], radius["project"]
+        "The gains the vehicle flies (airframe file)", reports["project"], radius["project"]
     )
     kp_text = ", ".join(f"{ch} {v:.3g}" for ch, v in zip(CHANNELS, kp, strict=True))
     lines += [
@@ -167,6 +167,26 @@ def run_stability(args: argparse.Namespace) -> int:
         ),
     ]
     print("\n".join(lines))
+    return 0
+
+
+def run_flight_cases(args: argparse.Namespace) -> int:
+    """The tuner's flight objective, term by term, for each gain set asked (default: the
+    gains the vehicle flies), each in its own derivative form (``PIDA_D_ON_EST``)."""
+    from autopilot.tuning.objective import format_terms, score_gains
+
+    names = args.params or ["vehicle"]
+    vehicle = vehicle_registry()
+    scores = {}
+    for name in names:
+        params = vehicle_registry(None if name == "vehicle" else name)
+        gains = gains_from_params(params).as_matrix()[0]
+        seeds = tuple(range(args.seed, args.seed + args.seeds))
+        scores[name] = score_gains(vehicle, gains, int(params["PIDA_D_ON_EST"]), seeds)
+    if args.json:
+        print(json.dumps(scores))
+    else:
+        print(format_terms(scores))
     return 0
 
 
@@ -204,6 +224,17 @@ def main(argv: list[str] | None = None) -> int:
         "--params", help="parameter file with gains (default: the gains the vehicle flies)"
     )
     stab.add_argument("--json", action="store_true")
+    cases = sub.add_parser(
+        "flight-cases", help="the tuner's objective term by term: scenario 1 and flight cases"
+    )
+    cases.add_argument(
+        "--params",
+        action="append",
+        help="parameter file or hand-design (repeat to compare; default: the vehicle's gains)",
+    )
+    cases.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
+    cases.add_argument("--seeds", type=int, default=3, help="seeds flown (default 3)")
+    cases.add_argument("--json", action="store_true")
     approach = sub.add_parser(
         "paper-approach", help="scenario 2: vision approach to 2 m from the target, over MAVLink"
     )
@@ -212,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.scenario == "stability":
             return run_stability(args)
+        if args.scenario == "flight-cases":
+            return run_flight_cases(args)
         if args.scenario == "paper-approach":
             from groundstation.paper_approach import run
 

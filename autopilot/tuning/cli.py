@@ -25,7 +25,6 @@ from autopilot.control.pida import PIDAGains
 from autopilot.params.airframe import vehicle_registry
 from autopilot.params.definitions import (
     CHANNELS,
-    D_ON_EST_BITS,
     GAIN_TERMS,
     default_registry,
     derivative_on_estimate,
@@ -35,7 +34,13 @@ from autopilot.params.registry import ParamError, ParamRegistry
 from autopilot.scenarios import paper_steps
 from autopilot.scenarios.cli import format_table
 from autopilot.scenarios.stability import StabilityReport, analyse
-from autopilot.tuning.objective import DEFAULT_SEEDS, FlightObjective
+from autopilot.tuning.objective import (
+    DEFAULT_SEEDS,
+    FlightObjective,
+    form_of,
+    format_terms,
+    score_gains,
+)
 from autopilot.tuning.pida_tuning import OBJECTIVES, ChannelResult, tune
 
 
@@ -91,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
     else:
         if comparison is not None:
-            print(format_comparison(comparison) + "\n")
+            print(format_terms(comparison) + "\n")
         _print_report(args.out, final, metrics, stability)
     return 0
 
@@ -176,8 +181,12 @@ def _tune_flight(
     start, start_form = _start_gains(args)
     seeds = tuple(range(args.seed, args.seed + args.seeds))
     forms = FORMS if args.form == "both" else {args.form: FORMS[args.form]}
+    # No tuned form may pass more motor noise or saturate more than the start as it flies.
+    limited = FlightObjective(params, form_of(start_form), seeds=seeds)
+    limited.limit_to(start)
     jobs = [
-        (form, bits, start, channels, args.budget, args.seed, seeds) for form, bits in forms.items()
+        (form, bits, start, channels, args.budget, args.seed, seeds, limited.limits)
+        for form, bits in forms.items()
     ]
     if len(jobs) > 1:
         # The forms are independent runs: one process each, the same results as in turn.
@@ -188,11 +197,14 @@ def _tune_flight(
         done = [_tune_form(*jobs[0], progress=progress)]
     tuned = {form: (gains, bits) for (form, bits, *_), (gains, _) in zip(jobs, done, strict=True)}
     results = [r for _, res in done for r in res]
-    comparison = {(args.params or HAND_DESIGN): _scored(params, start, start_form, seeds)}
+    lim = limited.limits
+    comparison = {(args.params or HAND_DESIGN): score_gains(params, start, start_form, seeds, lim)}
     for form, (gains, bits) in tuned.items():
-        comparison[form] = _scored(params, gains, bits, seeds)
+        comparison[form] = score_gains(params, gains, bits, seeds, lim)
     best = min(tuned, key=lambda f: comparison[f]["total"])
     gains, bits = tuned[best]
+    if comparison[best]["total"] > comparison[args.params or HAND_DESIGN]["total"]:
+        best, gains, bits = "none (the start kept)", start, start_form
     _set_gains(params, gains, bits)
     header = (
         f"PIDA gains tuned by SDSA on the flight objective, derivative form {best}: "
@@ -211,43 +223,15 @@ def _tune_form(
     budget: int,
     seed: int,
     seeds: tuple[int, ...],
+    limits: dict[str, float] | None,
     progress=None,
 ) -> tuple[np.ndarray, list[ChannelResult]]:
-    """One derivative form tuned on the flight objective (runs in a worker process)."""
-    objective = FlightObjective(vehicle_registry(), _bits(bits), seeds=seeds)
+    """One derivative form tuned on the flight objective within ``limits`` (runs in a
+    worker process)."""
+    objective = FlightObjective(vehicle_registry(), form_of(bits), seeds=seeds, limits=limits)
     bar = (lambda label: progress(f"{form} {label}")) if progress else None
     gains, res = tune(start, channels, budget, seed, progress=bar, flight_objective=objective)
     return gains, [replace(r, pass_name=form) for r in res]
-
-
-def _bits(bits: int) -> tuple[bool, bool, bool, bool]:
-    return tuple(bool(bits & D_ON_EST_BITS[ch]) for ch in CHANNELS)
-
-
-def _scored(params: ParamRegistry, gains: np.ndarray, bits: int, seeds: tuple[int, ...]) -> dict:
-    """One gain set on the flight objective: total, each term and the raw quantities."""
-    ev = FlightObjective(params, _bits(bits), seeds=seeds).evaluate(gains[None])
-    return {
-        "PIDA_D_ON_EST": bits,
-        "total": float(ev.total[0]),
-        "terms": {k: float(v[0]) for k, v in ev.terms.items()},
-        "raw": {k: float(v[0]) for k, v in ev.raw.items()},
-        "gains": np.asarray(gains).tolist(),
-    }
-
-
-def format_comparison(comparison: dict) -> str:
-    """The flight objective's terms per gain set, as an aligned text table."""
-    names = list(comparison)
-    keys = list(next(iter(comparison.values()))["terms"])
-    head = f"{'term':<26}" + "".join(f"{n:>19}" for n in names)
-    lines = [head, "-" * len(head)]
-    for k in [*keys, "total"]:
-        cells = [
-            comparison[n]["total"] if k == "total" else comparison[n]["terms"][k] for n in names
-        ]
-        lines.append(f"{k:<26}" + "".join(f"{v:>19.3f}" for v in cells))
-    return "\n".join(lines)
 
 
 def _set_gains(params: ParamRegistry, gains: np.ndarray, bits: int) -> None:

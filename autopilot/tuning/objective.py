@@ -35,6 +35,13 @@ eigenvalue with real part above ``-STABILITY_MARGIN`` (1/s) is rejected (``REJEC
 before it flies: a noisy 12 s flight can look acceptable while a slow unstable or barely
 damped mode is still growing. The derivative form does not change the linearised loop's
 eigenvalues (setpoint weighting moves only its zeros), so the check is the same for both.
+
+``limits`` turn motor noise and saturation into constraints as well: ``pida-tune`` sets them
+to what the gains it starts from (the hand design) pass, so that a tuned controller may
+follow better but never put more sensor noise on the motors or saturate them more often
+than the design it replaces. The quadratic terms alone let the search buy a few units of
+Eq 22 (whose unsettled penalties dominate the sum) with more than twice the hand
+design's motor noise (0.084 against 0.034, seed 1, budget 120).
 """
 
 from __future__ import annotations
@@ -46,7 +53,7 @@ import numpy as np
 
 from autopilot.control.pida import PIDAGains
 from autopilot.control.position import PositionGains
-from autopilot.params.definitions import CHANNELS
+from autopilot.params.definitions import CHANNELS, D_ON_EST_BITS
 from autopilot.params.registry import ParamRegistry
 from autopilot.scenarios import paper_steps
 from autopilot.scenarios.stability import HoverClosedLoop
@@ -69,6 +76,10 @@ SATURATION_SHARE = 0.01
 #: The calm hover whose thrust fractions measure motor-output noise.
 HOVER = FlightCase("hover", 8.0)
 DEFAULT_SEEDS = (1, 2, 3)
+#: Added to the score of a candidate over a limit, plus as much again per unit of relative
+#: excess: every candidate within the limits ranks before every one over them, and among
+#: those over them the search is led back towards them.
+OVER_LIMIT_STEP = 1000.0
 
 
 def eq22(overshoot_pct: np.ndarray, settling_s: np.ndarray, settled: np.ndarray) -> np.ndarray:
@@ -112,6 +123,9 @@ class FlightObjective:
     seeds: Sequence[int] = DEFAULT_SEEDS
     cases: Sequence[FlightCase] = CASES
     airframe: AirframeParams = field(default_factory=AirframeParams)
+    #: Most motor-output noise and saturation share a candidate may have (``raw`` names);
+    #: None: no limits. See ``OVER_LIMIT_STEP``.
+    limits: dict[str, float] | None = None
     evaluations: int = 0
 
     def __post_init__(self) -> None:
@@ -133,7 +147,20 @@ class FlightObjective:
             for seed in self.seeds:
                 with np.errstate(all="ignore"):
                     self._fly_all(flown, int(ok.sum()), seed, raw, terms)
-        return _evaluation(ok, raw, terms)
+        ev = _evaluation(ok, raw, terms)
+        for name, limit in (self.limits or {}).items():
+            if name not in ev.raw:  # nothing flew: every candidate was rejected
+                continue
+            excess = np.nan_to_num(ev.raw[name] / limit - 1.0, nan=0.0)
+            over = excess > 0.0
+            ev.total[over] += OVER_LIMIT_STEP * (1.0 + excess[over])
+        return ev
+
+    def limit_to(self, gains: np.ndarray) -> None:
+        """Let no candidate pass more motor noise to the rotors, or saturate them more
+        often, than ``gains`` ``(4, 5)`` do (``limits``)."""
+        ev = self.evaluate(np.asarray(gains)[None])
+        self.limits = {name: float(ev.raw[name][0]) for name in ("motor-noise", "saturation")}
 
     def _fly_all(self, gains: PIDAGains, n: int, seed: int, raw: dict, terms: dict) -> None:
         def add(store: dict, key: str, value: np.ndarray) -> None:
@@ -249,3 +276,47 @@ def _evaluation(ok: np.ndarray, raw: dict, terms: dict) -> Evaluation:
         raw={k: spread(v, np.nan) for k, v in raw.items()},
         rejected=~ok,
     )
+
+
+def form_of(bits: int) -> tuple[bool, bool, bool, bool]:
+    """Per channel, whether ``PIDA_D_ON_EST`` = ``bits`` takes its derivative on the estimate."""
+    return tuple(bool(bits & D_ON_EST_BITS[ch]) for ch in CHANNELS)
+
+
+def score_gains(
+    params: ParamRegistry,
+    gains: np.ndarray,
+    bits: int,
+    seeds: Sequence[int] = DEFAULT_SEEDS,
+    limits: dict[str, float] | None = None,
+) -> dict:
+    """Gains ``(4, 5)`` flown in derivative form ``bits`` (``PIDA_D_ON_EST``) on the
+    objective (within ``limits``, if given): its total, each term and the raw quantities,
+    as plain numbers."""
+    ev = FlightObjective(params, form_of(bits), seeds=seeds, limits=limits).evaluate(gains[None])
+    return {
+        "PIDA_D_ON_EST": bits,
+        "total": float(ev.total[0]),
+        "within_limits": bool(ev.total[0] < OVER_LIMIT_STEP),
+        "terms": {k: float(v[0]) for k, v in ev.terms.items()},
+        "raw": {k: float(v[0]) for k, v in ev.raw.items()},
+        "gains": np.asarray(gains).tolist(),
+    }
+
+
+def format_terms(comparison: dict) -> str:
+    """``score_gains`` results by name, term by term (and the raw motor noise and
+    saturation share), as an aligned text table."""
+    names = list(comparison)
+    keys = list(next(iter(comparison.values()))["terms"])
+    head = f"{'term':<26}" + "".join(f"{n:>19}" for n in names)
+    lines = [head, "-" * len(head)]
+    for k in [*keys, "total"]:
+        cells = [
+            comparison[n]["total"] if k == "total" else comparison[n]["terms"][k] for n in names
+        ]
+        lines.append(f"{k:<26}" + "".join(f"{v:>19.3f}" for v in cells))
+    for k, label in (("motor-noise", "motor noise (std)"), ("saturation", "saturated share")):
+        cells = [comparison[n]["raw"].get(k, np.nan) for n in names]
+        lines.append(f"{label:<26}" + "".join(f"{v:>19.4f}" for v in cells))
+    return "\n".join(lines)

@@ -90,6 +90,8 @@ class Manoeuvre:
     start_s: float
     gains: np.ndarray
     rows: list[np.ndarray] = field(default_factory=list)
+    #: Legs begun: 0 holding, 1 stepped out, 2 stepped back.
+    legs: int = 0
 
 
 @dataclass
@@ -274,17 +276,16 @@ class Autotune:
             self._next_candidate()
 
     def _leg_target(self, t: float) -> tuple[np.ndarray | None, float]:
-        """Where the manoeuvre sends the vehicle on the tick at ``t`` s into it (None: on
-        no tick but the legs' first)."""
-        dt = self.v.core.position_dt
-        out_tick = HOLD_S <= t < HOLD_S + dt
-        back_tick = HOLD_S + LEG_S <= t < HOLD_S + LEG_S + dt
-        if not (out_tick or back_tick):
-            return None, self._yaw0
-        if back_tick:
+        """Where the manoeuvre sends the vehicle when ``t`` s into it (None: nowhere new)."""
+        m = self._manoeuvre
+        if m.legs == 0 and t >= HOLD_S:
+            m.legs = 1
+            offset, turn = self._step()
+            return self._hover + offset, _wrap(self._yaw0 + turn)
+        if m.legs == 1 and t >= HOLD_S + LEG_S:
+            m.legs = 2
             return self._hover, self._yaw0
-        offset, turn = self._step()
-        return self._hover + offset, _wrap(self._yaw0 + turn)
+        return None, self._yaw0
 
     def _step(self) -> tuple[np.ndarray, float]:
         """The manoeuvre's step of the channel being tuned: offset (m, NED), turn (rad)."""
