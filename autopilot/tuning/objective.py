@@ -80,6 +80,7 @@ DEFAULT_SEEDS = (1, 2, 3)
 #: excess: every candidate within the limits ranks before every one over them, and among
 #: those over them the search is led back towards them.
 OVER_LIMIT_STEP = 1000.0
+LIMIT_TOLERANCE = 1e-6
 
 
 def eq22(overshoot_pct: np.ndarray, settling_s: np.ndarray, settled: np.ndarray) -> np.ndarray:
@@ -152,7 +153,8 @@ class FlightObjective:
             if name not in ev.raw:  # nothing flew: every candidate was rejected
                 continue
             excess = np.nan_to_num(ev.raw[name] / limit - 1.0, nan=0.0)
-            over = excess > 0.0
+            # A hair above: the same gains in another batch differ in the last bits.
+            over = excess > LIMIT_TOLERANCE
             ev.total[over] += OVER_LIMIT_STEP * (1.0 + excess[over])
         return ev
 
@@ -184,7 +186,8 @@ class FlightObjective:
         saturated = []
         for case in (*self.cases, HOVER):
             log = self._fly(case, gains, n, seed)
-            saturated.append(saturated_share(log.thrust_fraction))
+            # The first log row comes before the first control tick: no command yet.
+            saturated.append(saturated_share(log.thrust_fraction[:, log.time_s > 0.0]))
             if case is HOVER:
                 noise = log.thrust_fraction[:, log.time_s >= 1.0].std(axis=1).mean(axis=1)
                 add(raw, "motor-noise", noise)

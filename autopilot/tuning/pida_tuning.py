@@ -54,6 +54,11 @@ PASSES = ("isolated", "coupled")
 #: (fewer on the flight objective, whose evaluations cost 30 times more: more iterations).
 N_SIMPLEXES = {"paper-steps": 8, "flight": 4}
 OBJECTIVES = ("flight", "paper-steps")
+#: On the flight objective each gain is searched within its starting value divided and
+#: multiplied by this (inside GAIN_RANGES): the start sets each gain's scale, where the
+#: registry's ranges span up to three decades and a simplex edge of a tenth of them
+#: (Table 1's a_max) would throw the search far from any gain that flies.
+SEARCH_SPAN = 3.0
 
 
 def objective_value(
@@ -137,6 +142,19 @@ class FlightChannelObjective:
         return self.objective(g)
 
 
+def search_box(
+    start: np.ndarray, allowed: Sequence[tuple[float, float]], span: float
+) -> list[tuple[float, float]]:
+    """Per gain, ``[g / span, g * span]`` inside its ``allowed`` range (a gain at 0 gets
+    the lowest tenth of its range)."""
+    box = []
+    for g, (lo, hi) in zip(start, allowed, strict=True):
+        box.append(
+            (lo, lo + 0.1 * (hi - lo)) if g <= 0.0 else (max(lo, g / span), min(hi, g * span))
+        )
+    return box
+
+
 def linearly_stable(gains: np.ndarray) -> bool:
     """Whether gains ``(4, 5)`` make the closed loop about hover asymptotically stable."""
     loop = HoverClosedLoop(PIDAGains.from_matrix(gains[None]), AirframeParams())
@@ -194,9 +212,14 @@ def tune(
                     coupled=pass_name == "coupled",
                 )
             bar = progress(f"{pass_name} {ch}") if progress else None
+            bounds = (
+                search_box(gains[c], GAIN_RANGES[ch], SEARCH_SPAN)
+                if flight_objective is not None
+                else GAIN_RANGES[ch]
+            )
             res = minimize_sdsa(
                 objective,
-                GAIN_RANGES[ch],
+                bounds,
                 x0=gains[c],
                 seed=seed + 1000 * k + 100 * p,
                 maxfev=budget_per_channel,

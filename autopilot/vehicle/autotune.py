@@ -163,6 +163,7 @@ class Autotune:
             return self._refuse("Autotune denied: hover in Hold to tune")
         # The tuner's modules load here, once, so that the first channel does not stall the
         # loop: its first stability check also loads the airframe's compiled derivative.
+        from autopilot.tuning import live_sdsa, pida_tuning  # noqa: F401
         from autopilot.tuning.objective import stability_margin
 
         self._before = gains_from_params(v.params).as_matrix()[0]
@@ -206,6 +207,7 @@ class Autotune:
 
     def _next_channel(self) -> None:
         from autopilot.tuning.live_sdsa import LiveSdsa
+        from autopilot.tuning.pida_tuning import search_box
 
         self._close_channel()
         if not self._channels:
@@ -215,10 +217,7 @@ class Autotune:
         c = CHANNELS.index(ch)
         start = self._good[c, list(TUNED_TERMS)].copy()
         span = float(self.v.params["PIDA_AT_SPAN"])
-        bounds = [
-            _bounds(float(g), GAIN_RANGES[ch][t], span)
-            for g, t in zip(start, TUNED_TERMS, strict=True)
-        ]
+        bounds = search_box(start, [GAIN_RANGES[ch][t] for t in TUNED_TERMS], span)
         budget = int(self.v.params["PIDA_AT_EVALS"])
         self._tune = ChannelTune(ch, LiveSdsa(bounds, start, budget, seed=1 + c), start)
         self.progress = PROGRESS_BANDS[ch][0]
@@ -445,14 +444,6 @@ def _leg_terms(
         settle = float(obj.settling_time(t, (np.abs(err) > obj.YAW_BAND_DEG)[None], arrival)[0])
         terms.append((settle / obj.DESIRED_SETTLING_S) ** 2)
     return terms
-
-
-def _bounds(g: float, allowed: tuple[float, float], span: float) -> tuple[float, float]:
-    """The search interval of a gain ``g``: within ``span`` of it and the allowed range."""
-    lo, hi = allowed
-    if g <= 0.0:
-        return lo, lo + 0.1 * (hi - lo)
-    return max(lo, g / span), min(hi, g * span)
 
 
 def _wrap(angle: float) -> float:
