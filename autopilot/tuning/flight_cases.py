@@ -41,6 +41,11 @@ from sim.disturbance import DisturbanceParams
 START_DOWN_M = -10.0
 #: Navigation ticks of the vehicle (its navigator's rate), Hz.
 NAVIGATION_HZ = 50.0
+#: The flights are logged at the control rate: every motor command is seen. (The position
+#: loop's setpoint steps at 50 Hz, and the thrust fractions of the control ticks right
+#: after a step differ from the others: sampled at 100 Hz, the hover's thrust-fraction
+#: standard deviation reads 0.034 instead of 0.073.)
+CONTROL_LOG_HZ = 250.0
 
 
 @dataclass(frozen=True)
@@ -147,6 +152,7 @@ def fly(
     sensor noise and gusts (common random numbers): they differ only by their gains."""
     params = airframe or AirframeParams()
     config = LoopConfig(
+        log_hz=CONTROL_LOG_HZ,
         warm_start_estimator=True,
         common_random_numbers=True,
         disturbance=case.disturbance(),

@@ -17,8 +17,9 @@ another, and the README's table reads in the same units throughout. The terms:
   (within 2.5 deg, d = 2 s);
 - ``hover-gusts``: ``tracking`` about the hover point (d = 0.3 m);
 - ``motor-noise``: the standard deviation of the rotors' thrust fractions over a calm
-  hover on the noisy sensors, mean over the four rotors (d = 0.05: a tenth of the hover
-  thrust's 0.5; sensor noise that reaches the motors heats them and wastes battery);
+  hover on the noisy sensors, every control tick, mean over the four rotors (d = 0.05: a
+  tenth of the hover thrust's 0.5; sensor noise that reaches the motors heats them and
+  wastes battery);
 - ``saturation``: the share of motor outputs at 0 or full over every flight case
   (d = 1 %: at a saturated rotor the mixer trades thrust for attitude, and the vehicle sinks).
 
@@ -40,8 +41,8 @@ eigenvalues (setpoint weighting moves only its zeros), so the check is the same 
 to what the gains it starts from (the hand design) pass, so that a tuned controller may
 follow better but never put more sensor noise on the motors or saturate them more often
 than the design it replaces. The quadratic terms alone let the search buy a few units of
-Eq 22 (whose unsettled penalties dominate the sum) with more than twice the hand
-design's motor noise (0.084 against 0.034, seed 1, budget 120).
+Eq 22 (whose unsettled penalties dominate the sum) with two and a half times the hand
+design's motor noise (seed 1, budget 120).
 """
 
 from __future__ import annotations
