@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import sys
 
-from bench import approach_speed, closed_loop_speed, sdsa_validation, vehicle_speed, vision
+from bench import (
+    approach_speed,
+    closed_loop_speed,
+    motor_noise,
+    sdsa_validation,
+    vehicle_speed,
+    vision,
+)
 
 
 def main() -> int:
@@ -17,6 +24,8 @@ def main() -> int:
     vision.main([])
     print()
     approach_speed.main()
+    print()
+    motor_noise.main([])
     return 0
 
 

@@ -6,7 +6,7 @@ hand design, flown in-process through the whole flight stack.
 Per gain set and seed: take off to 10 m, settle 15 s, hover 30 s (the standard deviation of
 each rotor's commanded thrust fraction, mean over the four, and the share of outputs at 0
 or full), then fly a 60 m reposition at 12 m/s and back (the share saturated). Every
-navigation tick (50 Hz of simulated time) is sampled. The figures print as ranges over the
+control tick (250 Hz of simulated time) is sampled. The figures print as ranges over the
 seeds.
 """
 
