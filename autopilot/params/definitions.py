@@ -290,11 +290,11 @@ def _autotune_definitions() -> list[ParamDef]:
             "saved at once", "", int32,
         ),
         ParamDef("PIDA_AT_EVALS", 16, 6, 200, "Autotune: manoeuvres flown per channel", "", int32),
-        ParamDef("PIDA_AT_STEP_XY", 1.0, 0.2, 3.0, "Autotune: roll/pitch position step", "m"),
-        ParamDef("PIDA_AT_STEP_Z", 1.0, 0.2, 3.0, "Autotune: altitude step", "m"),
+        ParamDef("PIDA_AT_STEP_XY", 0.5, 0.2, 3.0, "Autotune: roll/pitch position step", "m"),
+        ParamDef("PIDA_AT_STEP_Z", 0.5, 0.2, 3.0, "Autotune: altitude step", "m"),
         ParamDef("PIDA_AT_STEP_YAW", 30.0, 5.0, 90.0, "Autotune: heading step", "deg"),
         ParamDef(
-            "PIDA_AT_ENVELOPE", 1.6, 0.5, 10.0,
+            "PIDA_AT_ENVELOPE", 1.2, 0.5, 10.0,
             "Autotune: distance from the hover point at which a candidate is reverted", "m",
         ),
         ParamDef(

@@ -4,8 +4,8 @@
 PX4's ``mc_autotune_attitude_control``, once a second while it waits) starts a tune in a
 vehicle hovering in Hold. Each channel in turn (roll, pitch, yaw, altitude) flies small,
 bounded step manoeuvres about the hover point: a hold (1 s, the window in which the
-motor-output noise is measured), a step out and a step back (4 s each): 1 m east for
-roll, 1 m north for pitch, 30 deg of heading for yaw, 1 m up for altitude
+motor-output noise is measured), a step out and a step back (4 s each): 0.5 m east for
+roll, 0.5 m north for pitch, 30 deg of heading for yaw, 0.5 m up for altitude
 (``PIDA_AT_STEP_*``). One manoeuvre is one evaluation of SDSA (``autopilot.tuning.
 live_sdsa``: two simplexes, as the paper's dual simplex) over the channel's kp, ki and kd
 within ``PIDA_AT_SPAN`` of the gains it started with and the registry's ranges; ka and Tf
@@ -16,8 +16,9 @@ the navigator's setpoint, overshoot and settling of each leg, motor-output noise
 hold, saturation share.
 
 Safety envelope: a candidate whose linearised loop misses the stability margin is never
-flown; one that takes the vehicle further than ``PIDA_AT_ENVELOPE`` from the hover point,
-or tilts it beyond 35 deg, is reverted at once to the last good gains (the best so far)
+flown; one that would take the vehicle further than ``PIDA_AT_ENVELOPE`` from the hover
+point (where it would stop, braking at 2 m/s^2 from its velocity), or tilts it beyond
+35 deg, is reverted at once to the last good gains (the best so far)
 and scored as rejected, and the vehicle flies back to the hover point before the next
 candidate. Any operator command, a mode change (a failsafe's included), landing or
 disarming aborts the tune and puts back the gains the vehicle flew before it.
@@ -43,6 +44,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from autopilot.closed_loop.loop import FlightRecorder
+from autopilot.closed_loop.step import LOG_FRACTIONS
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
 from autopilot.params.definitions import CHANNELS, GAIN_RANGES, GAIN_TERMS, gain_param_name
@@ -69,6 +72,12 @@ RECOVERED_M = 0.3
 RECOVER_S = 2.0
 RECOVER_TIMEOUT_S = 20.0
 TILT_LIMIT_RAD = math.radians(35.0)
+#: The manoeuvres' motor commands are logged at every control tick (two physics steps),
+#: with room for the whole manoeuvre and a second more.
+MOTOR_LOG_EVERY = 2
+MOTOR_LOG_ROWS = round((HOLD_S + 2 * LEG_S + 1.0) * 250)
+#: Deceleration assumed for where a swinging vehicle would stop, m/s^2 (the navigator's).
+BRAKE_ACCEL = 2.0
 
 
 class Stage(Enum):
@@ -84,8 +93,8 @@ class Stage(Enum):
 @dataclass
 class Manoeuvre:
     """One candidate's flight: when it began (s), its gains ``(4, 5)`` and what was seen on
-    each navigation tick (time, estimated position and heading, the setpoint's, thrust
-    fractions)."""
+    each navigation tick (time, estimated position and heading, the setpoint's); the
+    motor commands come from the core's recorder."""
 
     start_s: float
     gains: np.ndarray
@@ -244,6 +253,7 @@ class Autotune:
             self._scored(x, REJECTED)  # never flown: its linearised loop is not stable enough
         self._fly_gains(gains)
         self._manoeuvre = Manoeuvre(self.v.time_s, gains)
+        self.v.core.recorder = FlightRecorder(1, MOTOR_LOG_ROWS, MOTOR_LOG_EVERY)
         self.stage = Stage.FLYING
 
     def _fly_manoeuvre(self, now: float) -> None:
@@ -251,15 +261,12 @@ class Autotune:
         est = v.core.estimate
         pos, euler = est.position_ned[0], est.euler[0]
         sp = v.navigator.setpoint
-        m.rows.append(
-            np.concatenate(
-                ([now], pos, [euler[2]], sp.position_ned, [sp.yaw], v.core.thrust_fraction)
-            )
-        )
-        if self._diverged(pos, euler):
+        m.rows.append(np.concatenate(([now], pos, [euler[2]], sp.position_ned, [sp.yaw])))
+        if self._diverged(pos, est.velocity_ned[0], euler):
             from autopilot.tuning.objective import REJECTED
 
             self._fly_gains(self._good)
+            v.core.recorder = None
             self._scored(m.gains[CHANNELS.index(self._tune.channel), list(TUNED_TERMS)], REJECTED)
             v.commander.say(Severity.WARNING, f"Autotune {self._tune.channel}: candidate reverted")
             v.hold_task.goto(est, self._hover, self._yaw0)
@@ -270,7 +277,9 @@ class Autotune:
         if target is not None:
             v.hold_task.goto(est, target, yaw)
         if t >= HOLD_S + 2 * LEG_S:
-            score = self._score(np.array(m.rows))
+            log, v.core.recorder = v.core.recorder, None
+            fractions = log.rows[0, : log.count, LOG_FRACTIONS : LOG_FRACTIONS + 4]
+            score = self._score(np.array(m.rows), fractions)
             self._scored(m.gains[CHANNELS.index(self._tune.channel), list(TUNED_TERMS)], score)
             self._next_candidate()
 
@@ -297,10 +306,15 @@ class Autotune:
             "altitude": (np.array([0.0, 0.0, -z]), 0.0),
         }[self._tune.channel]
 
-    def _diverged(self, pos: np.ndarray, euler: np.ndarray) -> bool:
-        far = float(np.linalg.norm(pos - self._hover)) > float(self.v.params["PIDA_AT_ENVELOPE"])
+    def _diverged(self, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray) -> bool:
+        """Whether the candidate must go: the point where the vehicle would stop, braking
+        at ``BRAKE_ACCEL`` from its velocity, lies outside the envelope (so that a fast
+        swing is caught while the good gains can still stop it inside), or it tilts too
+        far, or the estimate is not finite."""
+        stop = pos + vel * float(np.linalg.norm(vel)) / (2.0 * BRAKE_ACCEL)
+        far = float(np.linalg.norm(stop - self._hover)) > float(self.v.params["PIDA_AT_ENVELOPE"])
         tilted = max(abs(float(euler[0])), abs(float(euler[1]))) > TILT_LIMIT_RAD
-        return far or tilted or not np.all(np.isfinite(pos))
+        return far or tilted or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)))
 
     def _recover(self, now: float) -> None:
         pos = self.v.core.estimate.position_ned[0]
@@ -313,15 +327,17 @@ class Autotune:
         elif now - self._since > RECOVER_TIMEOUT_S:
             self.abort("Autotune aborted: the vehicle did not return to its hover point")
 
-    def _score(self, rows: np.ndarray) -> float:
-        """The manoeuvre's score on the offline objective's terms (module docstring)."""
+    def _score(self, rows: np.ndarray, fractions: np.ndarray) -> float:
+        """The manoeuvre's score on the offline objective's terms (module docstring):
+        ``rows`` one per navigation tick, ``fractions`` the motor commands of every
+        control tick ``(T, 4)``."""
         from autopilot.tuning import objective as obj
 
         t, pos, yaw = rows[:, 0] - rows[0, 0], rows[:, 1:4], rows[:, 4]
-        sp_pos, sp_yaw, fractions = rows[:, 5:8], rows[:, 8], rows[:, 9:13]
+        sp_pos, sp_yaw = rows[:, 5:8], rows[:, 8]
         offset, turn = self._step()
         terms = [(np.sqrt(np.mean(np.sum((pos - sp_pos) ** 2, axis=1))) / obj.TRACKING_M) ** 2]
-        hold = t < HOLD_S
+        hold = np.arange(len(fractions)) * MOTOR_LOG_EVERY * self.v.core.physics_dt < HOLD_S
         noise = float(fractions[hold].std(axis=0).mean())
         terms.append((noise / obj.MOTOR_NOISE) ** 2)
         share = float(obj.saturated_share(fractions[None])[0].mean())
@@ -404,6 +420,7 @@ class Autotune:
         if self._before is not None:
             self._fly_gains(self._before)
         self._manoeuvre = None
+        self.v.core.recorder = None
         self.stage, self.progress = Stage.FAILED, 0
         self.v.commander.say(Severity.WARNING, why)
 

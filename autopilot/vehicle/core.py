@@ -22,7 +22,7 @@ from enum import Enum
 
 import numpy as np
 
-from autopilot.closed_loop.loop import ClosedLoop
+from autopilot.closed_loop.loop import ClosedLoop, FlightRecorder
 from autopilot.control.attitude_altitude import (
     CTL_COLLECTIVE,
     MODE_ALTITUDE,
@@ -123,6 +123,9 @@ class FlightCore:
         #: Offboard attitude or rate setpoint; None while the position stack flies.
         self.attitude_target: VehicleAttitudeSetpoint | VehicleRatesSetpoint | None = None
         self.setpoint = TrajectorySetpoint(np.zeros(3), 0.0)
+        #: A log of the closed loop's steps while set (the autotune reads every motor
+        #: command of its manoeuvres from it); None: nothing logged.
+        self.recorder: FlightRecorder | None = None
 
     # -- state ----------------------------------------------------------------------------
 
@@ -231,5 +234,6 @@ class FlightCore:
         c.track_trajectories(self.estimate, TrajectorySetpoints.of(self.setpoint))
 
     def advance(self, n_steps: int = 1) -> None:
-        """``n_steps`` physics steps (500 Hz), the PIDA loops and mixer on their ticks."""
-        self.loop.advance(n_steps)
+        """``n_steps`` physics steps (500 Hz), the PIDA loops and mixer on their ticks
+        (logged into ``recorder`` while one is set)."""
+        self.loop.advance(n_steps, self.recorder)
