@@ -84,15 +84,13 @@ def test_poor_gains_are_autotuned_in_flight_and_the_result_persists(tmp_path, si
     ack = _poll_until_done(c, truth)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.progress == 100
     assert "Autotune done: gains applied and saved" in c.texts
-    # Its objective (the offline objective's terms on the four live manoeuvres, flown with
-    # the gains before and after): better; and channel by channel never worse.
-    (objective,) = [t for t in c.texts if t.startswith("Autotune objective: ")]
-    before, after = (float(v) for v in objective.split(": ")[1].split(" -> "))
-    assert after < before
+    # Its objective (the offline objective's terms on the live manoeuvres, channel by
+    # channel): "Autotune roll: score 12.3 -> 8.1", never worse, better in all.
     scores = [t for t in c.texts if t.startswith("Autotune ") and " score " in t]
     assert len(scores) == 4
     pairs = [tuple(float(v) for v in t.split("score ")[1].split(" -> ")) for t in scores]
     assert all(end <= start for start, end in pairs)
+    assert sum(end for _, end in pairs) < sum(start for start, _ in pairs)
 
     # Inside a 2 m box round the hover point all along (true position, as streamed).
     origin = _true_position(hover)
@@ -172,7 +170,7 @@ def test_an_abort_puts_back_the_gains_that_flew_before():
     before = sim.flown_gains()
     ack = sim.command(AUTOTUNE, 1)
     assert ack.result is Result.IN_PROGRESS
-    sim.fly(52.0)  # past the check (2 s + 4 x 9 s) and the first candidate (the start)
+    sim.fly(15.0)  # into the roll channel: candidates fly
     assert sim.v.autotune.stage is Stage.FLYING
     assert not np.array_equal(sim.flown_gains(), before)
     sim.command(mavlink.MAV_CMD_DO_REPOSITION, *[math.nan] * 4)

@@ -98,25 +98,9 @@ class Manoeuvre:
 
     start_s: float
     gains: np.ndarray
-    channel: str
     rows: list[np.ndarray] = field(default_factory=list)
     #: Legs begun: 0 holding, 1 stepped out, 2 stepped back.
     legs: int = 0
-
-
-@dataclass
-class CheckPass:
-    """The four manoeuvres flown with one gain set, before the tune (the gains it started
-    with) or after it (the tuned ones): their scores by channel."""
-
-    name: str
-    gains: np.ndarray
-    channels: list[str]
-    scores: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def total(self) -> float:
-        return float(sum(self.scores.values()))
 
 
 @dataclass
@@ -144,8 +128,6 @@ class Autotune:
         self._good: np.ndarray | None = None  # the last good gains, (4, 5)
         self._channels: list[str] = []
         self._tune: ChannelTune | None = None
-        self._check: CheckPass | None = None
-        self._baseline = math.inf
         self._manoeuvre: Manoeuvre | None = None
         self._hover = np.zeros(3)
         self._yaw0 = 0.0
@@ -226,7 +208,7 @@ class Autotune:
         now = v.time_s
         if self.stage is Stage.SETTLING:
             if now - self._since >= SETTLE_S:
-                self._start_check("before", self._before)
+                self._next_channel()
         elif self.stage is Stage.RECOVERING:
             self._recover(now)
         else:
@@ -238,7 +220,7 @@ class Autotune:
 
         self._close_channel()
         if not self._channels:
-            self._start_check("after", self._good)
+            self._finish()
             return
         ch = self._channels.pop(0)
         c = CHANNELS.index(ch)
@@ -269,53 +251,10 @@ class Autotune:
             if stability_margin(gains, self.v.core.airframe_params) >= STABILITY_MARGIN:
                 break
             self._scored(x, REJECTED)  # never flown: its linearised loop is not stable enough
-        self._begin_manoeuvre(gains, tune.channel)
-
-    def _begin_manoeuvre(self, gains: np.ndarray, channel: str) -> None:
         self._fly_gains(gains)
-        self._manoeuvre = Manoeuvre(self.v.time_s, gains, channel)
+        self._manoeuvre = Manoeuvre(self.v.time_s, gains)
         self.v.core.recorder = FlightRecorder(1, MOTOR_LOG_ROWS, MOTOR_LOG_EVERY)
         self.stage = Stage.FLYING
-
-    def _start_check(self, name: str, gains: np.ndarray) -> None:
-        """Fly the four manoeuvres with ``gains``: the tune's objective before or after."""
-        self._check = CheckPass(name, np.array(gains, float), list(CHANNELS))
-        self.v.commander.say(Severity.INFO, f"Autotune: manoeuvres with the gains {name}")
-        self._next_check()
-
-    def _next_check(self) -> None:
-        check = self._check
-        if check.channels:
-            self.progress = 10 + 2 * len(check.scores) if check.name == "before" else 94
-            self._begin_manoeuvre(check.gains, check.channels.pop(0))
-            return
-        self._check = None
-        if check.name == "before":
-            self._baseline = check.total
-            self._next_channel()
-            return
-        before, after = self._baseline, check.total
-        self.scores["objective"] = (before, after)
-        self.v.commander.say(Severity.INFO, f"Autotune objective: {before:.2f} -> {after:.2f}")
-        if after < before:
-            self._finish()
-        else:
-            self.abort("Autotune: the tuned gains flew no better; the previous gains stay")
-
-    def _manoeuvre_done(self, score: float) -> None:
-        """A manoeuvre ended with ``score`` (REJECTED if reverted): tell whoever flew it."""
-        m = self._manoeuvre
-        if self._check is not None:
-            self._check.scores[m.channel] = score
-        else:
-            self._scored(m.gains[CHANNELS.index(m.channel), list(TUNED_TERMS)], score)
-
-    def _resume(self) -> None:
-        """Fly whatever comes next: the check's next manoeuvre or the next candidate."""
-        if self._check is not None:
-            self._next_check()
-        else:
-            self._next_candidate()
 
     def _fly_manoeuvre(self, now: float) -> None:
         m, v = self._manoeuvre, self.v
@@ -326,10 +265,10 @@ class Autotune:
         if self._diverged(pos, est.velocity_ned[0], euler):
             from autopilot.tuning.objective import REJECTED
 
-            self._fly_gains(self._good if self._check is None else self._before)
+            self._fly_gains(self._good)
             v.core.recorder = None
-            self._manoeuvre_done(REJECTED)
-            v.commander.say(Severity.WARNING, f"Autotune {m.channel}: candidate reverted")
+            self._scored(m.gains[CHANNELS.index(self._tune.channel), list(TUNED_TERMS)], REJECTED)
+            v.commander.say(Severity.WARNING, f"Autotune {self._tune.channel}: candidate reverted")
             v.hold_task.goto(est, self._hover, self._yaw0)
             self.stage, self._since, self._recovered_since = Stage.RECOVERING, now, None
             return
@@ -340,8 +279,9 @@ class Autotune:
         if t >= HOLD_S + 2 * LEG_S:
             log, v.core.recorder = v.core.recorder, None
             fractions = log.rows[0, : log.count, LOG_FRACTIONS : LOG_FRACTIONS + 4]
-            self._manoeuvre_done(self._score(np.array(m.rows), fractions))
-            self._resume()
+            score = self._score(np.array(m.rows), fractions)
+            self._scored(m.gains[CHANNELS.index(self._tune.channel), list(TUNED_TERMS)], score)
+            self._next_candidate()
 
     def _leg_target(self, t: float) -> tuple[np.ndarray | None, float]:
         """Where the manoeuvre sends the vehicle when ``t`` s into it (None: nowhere new)."""
@@ -356,7 +296,7 @@ class Autotune:
         return None, self._yaw0
 
     def _step(self) -> tuple[np.ndarray, float]:
-        """The manoeuvre's step of its channel: offset (m, NED), turn (rad)."""
+        """The manoeuvre's step of the channel being tuned: offset (m, NED), turn (rad)."""
         p = self.v.params
         xy, z = float(p["PIDA_AT_STEP_XY"]), float(p["PIDA_AT_STEP_Z"])
         return {
@@ -364,7 +304,7 @@ class Autotune:
             "pitch": (np.array([xy, 0.0, 0.0]), 0.0),
             "yaw": (np.zeros(3), math.radians(float(p["PIDA_AT_STEP_YAW"]))),
             "altitude": (np.array([0.0, 0.0, -z]), 0.0),
-        }[self._manoeuvre.channel]
+        }[self._tune.channel]
 
     def _diverged(self, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray) -> bool:
         """Whether the candidate must go: the point where the vehicle would stop, braking
@@ -383,7 +323,7 @@ class Autotune:
         elif self._recovered_since is None:
             self._recovered_since = now
         if self._recovered_since is not None and now - self._recovered_since >= RECOVER_S:
-            self._resume()
+            self._next_candidate()
         elif now - self._since > RECOVER_TIMEOUT_S:
             self.abort("Autotune aborted: the vehicle did not return to its hover point")
 
@@ -480,7 +420,6 @@ class Autotune:
         if self._before is not None:
             self._fly_gains(self._before)
         self._manoeuvre = None
-        self._check = None
         self.v.core.recorder = None
         self.stage, self.progress = Stage.FAILED, 0
         self.v.commander.say(Severity.WARNING, why)
