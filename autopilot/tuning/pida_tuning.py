@@ -38,10 +38,8 @@ import numpy as np
 from autopilot.control.pida import PIDAGains
 from autopilot.params.definitions import CHANNELS, GAIN_RANGES
 from autopilot.scenarios import paper_steps
-from autopilot.scenarios.stability import HoverClosedLoop
-from autopilot.tuning.objective import FlightObjective
+from autopilot.tuning.objective import FlightObjective, stability_margin
 from autopilot.tuning.sdsa import minimize_sdsa
-from sim.airframe import AirframeParams
 
 DESIRED_OVERSHOOT_PCT = 5.0
 DESIRED_SETTLING_S = 2.0
@@ -157,8 +155,7 @@ def search_box(
 
 def linearly_stable(gains: np.ndarray) -> bool:
     """Whether gains ``(4, 5)`` make the closed loop about hover asymptotically stable."""
-    loop = HoverClosedLoop(PIDAGains.from_matrix(gains[None]), AirframeParams())
-    return bool(np.linalg.eigvals(loop.jacobian()).real.max() < 0.0)
+    return stability_margin(gains) > 0.0
 
 
 @dataclass

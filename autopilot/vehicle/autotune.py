@@ -48,6 +48,7 @@ from autopilot.closed_loop.loop import FlightRecorder
 from autopilot.closed_loop.step import LOG_FRACTIONS
 from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
+from autopilot.flight_tasks import wrap_heading
 from autopilot.params.definitions import CHANNELS, GAIN_RANGES, GAIN_TERMS, gain_param_name
 from common.flight_mode import FlightMode
 from common.records import Result, Severity
@@ -289,7 +290,7 @@ class Autotune:
         if m.legs == 0 and t >= HOLD_S:
             m.legs = 1
             offset, turn = self._step()
-            return self._hover + offset, _wrap(self._yaw0 + turn)
+            return self._hover + offset, wrap_heading(self._yaw0 + turn)
         if m.legs == 1 and t >= HOLD_S + LEG_S:
             m.legs = 2
             return self._hover, self._yaw0
@@ -461,10 +462,6 @@ def _leg_terms(
         settle = float(obj.settling_time(t, (np.abs(err) > obj.YAW_BAND_DEG)[None], arrival)[0])
         terms.append((settle / obj.DESIRED_SETTLING_S) ** 2)
     return terms
-
-
-def _wrap(angle: float) -> float:
-    return float((angle + math.pi) % (2 * math.pi) - math.pi)
 
 
 def _wrap_array(angle: np.ndarray) -> np.ndarray:
