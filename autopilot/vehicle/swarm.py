@@ -1,32 +1,31 @@
-"""``pida-swarm``: start N vehicles in one command, as PX4's multi-vehicle SITL does.
+"""``pida-swarm``: N vehicles in one process, as PX4's multi-vehicle SITL gives N px4s.
 
     pida-swarm N [--first-instance I] [--spacing M] [--speed-factor F] [--home LAT,LON,ALT]
                  [--seed S] [--log-dir DIR] [--ephemeral-params]
 
-Vehicle k (0..N-1) is a ``pida-sitl`` process on instance I+k, so it has its own ports
-and system id (I+k+1, API link 14580+I+k -> 14540+I+k, GCS link 18570+I+k -> 14550: one
-QGC on 14550 sees them all). Vehicle k's home is M metres east of the first's (default
-3 m), and its seed is S+k. Each vehicle keeps its own parameter file. One line per vehicle
-is printed as it becomes ready, then one line once all are; SIGINT or SIGTERM stops them
-all. If any vehicle cannot start (a port in use, a bad option) the others are stopped and
-the exit status is 2; a vehicle that dies later stops the swarm with status 1.
+Vehicle k (0..N-1) is instance I+k, so it has its own ports and system id (I+k+1, API link
+14580+I+k -> 14540+I+k, GCS link 18570+I+k -> 14550: one QGC on 14550 sees them all), its
+own parameters and parameter file, home and seed. All of them run in this one process on
+one scheduler (``autopilot.vehicle.swarm_process``), paced to ``--speed-factor``. Vehicle
+k's home is M metres east of the first's (default 3 m), and its seed is S+k. One ready line
+per vehicle is printed (as ``pida-sitl`` prints it) once all are up, then one line saying
+all are; SIGINT or SIGTERM stops them all. If any vehicle cannot start (a port in use, a
+bad parameter file) nothing runs and the exit status is 2; a vehicle that fails later is
+stopped alone (one line on stderr), the others fly on, and the exit status is 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import math
-import select
 import signal
-import subprocess
 import sys
-import time
 
 from autopilot.vehicle.cli import _home, _instance, _speed
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 PROG = "pida-swarm"
-READY_TIMEOUT_S = 60.0
 EARTH_RADIUS_M = 6371000.0
 
 
@@ -65,49 +64,57 @@ def home_of(first: GeoPoint, k: int, spacing_m: float) -> GeoPoint:
     return GeoPoint(first.lat_deg, first.lon_deg + d_lon, first.alt_amsl_m)
 
 
-def _command(args, k: int) -> list[str]:
-    home = home_of(args.home, k, args.spacing)
-    cmd = [
-        sys.executable, "-m", "autopilot.vehicle.cli",
-        "--instance", str(args.first_instance + k),
-        "--speed-factor", f"{args.speed_factor:g}",
-        "--home", f"{home.lat_deg:.8f},{home.lon_deg:.8f},{home.alt_amsl_m:.3f}",
-        "--seed", str(args.seed + k),
-    ]  # fmt: skip
-    if args.log_dir:
-        cmd += ["--log-dir", args.log_dir]
-    if args.ephemeral_params:
-        cmd.append("--ephemeral-params")
-    return cmd
+def _ready_line(instance: int, speed_factor: float) -> str:
+    from autopilot.mavlink.endpoint import link_ports
+
+    (api_local, api_remote), (gcs_local, gcs_remote) = link_ports(instance).values()
+    return (
+        f"pida-sitl: ready: instance {instance}, sysid {instance + 1}, "
+        f"API udp {api_local}->{api_remote} (MAVSDK: udpin://0.0.0.0:{api_remote}), "
+        f"GCS udp {gcs_local}->{gcs_remote}, speed factor {speed_factor:g}"
+    )
 
 
-def _stop_all(procs: list[subprocess.Popen], timeout_s: float = 10.0) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + timeout_s
-    for p in procs:
-        try:
-            p.wait(max(deadline - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+def _start_error(exc: BaseException, instance: int) -> str:
+    from autopilot.mavlink.endpoint import link_ports
+
+    if isinstance(exc, OSError):
+        ports = ", ".join(str(local) for local, _ in link_ports(instance).values())
+        if exc.errno == errno.EADDRINUSE:
+            return f"UDP port in use (ports {ports}); is instance {instance} already running?"
+        return f"cannot open UDP ports {ports}: {exc.strerror or exc}"
+    return str(exc)
 
 
-def _wait_ready(proc: subprocess.Popen) -> str | None:
-    """The vehicle's ready line, or None if it exited or timed out first."""
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
-        if ready:
-            line = proc.stdout.readline()
-            if "ready" in line:
-                return line.strip()
-            if not line:
-                return None
-        elif proc.poll() is not None:
-            return None
-    return None
+def build_hosts(args) -> list:
+    """The swarm's vehicles (``VehicleHost``), or SystemExit(2) naming the one that failed."""
+    from autopilot.params.persistence import default_param_file
+    from autopilot.params.registry import ParamError
+    from autopilot.vehicle.host import VehicleHost
+
+    hosts = []
+    try:
+        for k in range(args.count):
+            instance = args.first_instance + k
+            params_file = None if args.ephemeral_params else default_param_file(instance)
+            try:
+                hosts.append(
+                    VehicleHost(
+                        instance=instance,
+                        home=home_of(args.home, k, args.spacing),
+                        seed=args.seed + k,
+                        log_dir=args.log_dir,
+                        params_file=params_file,
+                    )
+                )
+            except (OSError, ParamError) as exc:
+                sys.stderr.write(f"{PROG}: error: vehicle {k}: {_start_error(exc, instance)}\n")
+                raise SystemExit(2) from None
+    except BaseException:
+        for host in hosts:
+            host.close()
+        raise
+    return hosts
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,56 +123,30 @@ def main(argv: list[str] | None = None) -> int:
     if last > 99:
         sys.stderr.write(f"{PROG}: error: instances {args.first_instance}..{last} exceed 99\n")
         return 2
-    stopping = False
+    from autopilot.vehicle.swarm_process import SwarmProcess
+
+    hosts = build_hosts(args)
+    swarm = SwarmProcess(hosts, args.speed_factor, prog=PROG)
 
     def _on_signal(_signum, _frame) -> None:
-        nonlocal stopping
-        stopping = True
+        swarm.stop()
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
-    procs: list[subprocess.Popen] = []
-    try:
-        for k in range(args.count):
-            proc = subprocess.Popen(
-                _command(args, k), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-            )
-            procs.append(proc)
-            line = _wait_ready(proc)
-            if line is None:
-                if proc.poll() is None:
-                    proc.kill()
-                err = proc.communicate()[1].strip().splitlines()
-                why = err[-1] if err else "did not become ready"
-                sys.stderr.write(f"{PROG}: error: vehicle {k}: {why}\n")
-                return 2
-            print(line, flush=True)
-            if stopping:
-                return 0
-        print(
-            f"{PROG}: ready: {args.count} vehicles, instances {args.first_instance}..{last}",
-            flush=True,
-        )
-        while not stopping:
-            for k, proc in enumerate(procs):
-                if proc.poll() is not None:
-                    sys.stderr.write(
-                        f"{PROG}: error: vehicle {k} (instance {args.first_instance + k}) "
-                        f"exited with status {proc.returncode}\n"
-                    )
-                    return 1
-            time.sleep(0.2)
-        return 0
-    finally:
-        _stop_all(procs)
-        for proc in procs:
-            live = proc.stderr is not None and not proc.stderr.closed
-            for line in (proc.stderr.read() if live else "").splitlines():
-                if "achieved" in line:
-                    sys.stderr.write(line + "\n")
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None and not pipe.closed:
-                    pipe.close()
+    swarm.warm_up()
+    for host in hosts:
+        print(_ready_line(host.instance, args.speed_factor))
+    print(
+        f"{PROG}: ready: {args.count} vehicles, instances {args.first_instance}..{last}",
+        flush=True,
+    )
+    swarm.run()
+    sched = swarm.scheduler
+    sys.stderr.write(
+        f"{PROG}: stopped at {sched.sim_time_s:.1f} s simulated, "
+        f"achieved speed factor {sched.achieved_speed_factor:.2f}\n"
+    )
+    return 1 if swarm.failed else 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,140 @@
+"""One hosted vehicle: its flight stack, MAVLink endpoint, parameter file and logs.
+
+``VehicleHost`` is everything of one SITL instance but the pacing: the ``Vehicle``, its
+``MavlinkEndpoint`` on the instance's two UDP links (binding raises ``OSError`` if a port is
+taken), the parameter file it persists to, its ``.tlog`` and, with a ``world``, its camera
+and perception (``autopilot.vehicle.vision_task``). A ``pida-sitl`` process hosts one
+(``autopilot.vehicle.process.SitlProcess``); a ``pida-swarm`` process hosts many on one
+scheduler (``autopilot.vehicle.swarm_process``). The scheduler calls its ticks in
+simulated time; ``poll`` answers what waits on its sockets.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from autopilot.mavlink.endpoint import MavlinkEndpoint
+from autopilot.mavlink.tlog import TlogWriter
+from autopilot.params.persistence import ParamFile
+from autopilot.services.vehicle_link import VehicleServices
+from autopilot.vehicle.core import HOVER_THRUST
+from autopilot.vehicle.topics import PublishedTopics
+from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
+from common.geodesy import PX4_SITL_HOME, GeoPoint
+from common.records import Severity
+
+
+class VehicleHost:
+    """One SITL instance's vehicle and MAVLink side (see module docstring)."""
+
+    def __init__(
+        self,
+        instance: int = 0,
+        home: GeoPoint = PX4_SITL_HOME,
+        seed: int = 0,
+        log_dir: Path | None = None,
+        remote_host: str = "127.0.0.1",
+        params_file: Path | None = None,
+        world: str | None = None,
+        load_params: str | Path | None = None,
+    ) -> None:
+        self.instance = instance
+        params = vehicle_registry(load_params)
+        params.set("MAV_SYS_ID", instance + 1)
+        self.param_file: ParamFile | None = None
+        if params_file is not None:
+            self.param_file = ParamFile(params, Path(params_file))
+            self.param_file.load()
+        self.vehicle = Vehicle(origin=home, seed=seed, params=params)
+        self.vehicle.save_params = self.save_params
+        self.unix_start_s = time.time()
+        self.tlog: TlogWriter | None = None
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
+        self.vision = None
+        if world is not None:
+            from autopilot.vehicle.vision_task import VisionTask
+
+            vision_log = None
+            if log_dir is not None:
+                vision_log = Path(log_dir) / f"{stamp}-instance{instance}-vision.npz"
+            self.vision = VisionTask(self.vehicle, world, seed=seed, log_path=vision_log)
+        if log_dir is not None:
+            self.tlog = TlogWriter(
+                Path(log_dir) / f"{stamp}-instance{instance}.tlog",
+                lambda: self.unix_start_s + self.vehicle.time_s,
+            )
+        v = self.vehicle
+        services = VehicleServices(
+            topics=PublishedTopics(v),
+            inbox=v.inbox,
+            outbox=v.outbox,
+            params=v.params,
+            missions=v.missions,
+            on_param_change=self.param_changed,
+            hover_thrust=HOVER_THRUST,
+        )
+        try:
+            self.endpoint = MavlinkEndpoint(
+                services,
+                instance,
+                remote_host,
+                on_packet=self.tlog.write if self.tlog is not None else None,
+            )
+        except OSError:
+            self._close_logs()
+            raise
+        self.endpoint.unix_start_s = self.unix_start_s
+
+    @property
+    def sysid(self) -> int:
+        return self.instance + 1
+
+    def param_changed(self, name: str) -> None:
+        """A client set ``name``: the vehicle takes it, then the file (if any) is rewritten."""
+        self.vehicle.on_param_changed(name)
+        self.save_params()
+
+    def save_params(self) -> None:
+        """Rewrite the parameter file (if any) with the changed parameters."""
+        if self.param_file is None:
+            return
+        try:
+            self.param_file.save()
+        except OSError as exc:
+            self.vehicle.commander.say(
+                Severity.ERROR, f"Parameters not saved to {self.param_file.path}: {exc.strerror}"
+            )
+
+    # -- what the scheduler calls ---------------------------------------------------------
+
+    def navigation_tick(self) -> None:
+        self.vehicle.navigation_tick()
+
+    def mavlink_tick(self, speed_factor: float) -> None:
+        """Send what is due; ``speed_factor`` (simulated s per wall s lately) scales the
+        timeouts of inputs that arrive at a wall-clock rate."""
+        self.vehicle.time_scale = speed_factor
+        self.endpoint.tick()
+
+    def physics_ticks(self, n: int) -> None:
+        self.vehicle.physics_ticks(n)
+
+    def fileno_list(self) -> list[int]:
+        return self.endpoint.fileno_list()
+
+    def poll(self) -> int:
+        """Answer what waits on the links; the messages handled."""
+        return self.endpoint.poll()
+
+    def close(self) -> None:
+        self.endpoint.close()
+        if self.vision is not None:
+            self.vision.close()
+            self.vision = None
+        self._close_logs()
+
+    def _close_logs(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
