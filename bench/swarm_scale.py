@@ -1,15 +1,15 @@
 """Swarm benchmarks: ``pida-swarm N`` for N = 1, 10, 100, measured in one run.
 
 For each N, a ``pida-swarm N`` (real time, default streams, fresh parameters) is started
-on instances 10..10+N-1 and measured from outside, as a user sees it:
+on instances 0..N-1 and measured from outside, as a user sees it:
 
 - wall seconds from the command's start until it prints that all N vehicles are ready;
 - resident memory of the swarm (its process and any children, from ``/proc``), and per
   vehicle beyond the first: ``(RSS(N) - RSS(1)) / (N - 1)``;
 - the real-time factor: for a window of ``WINDOW_S`` wall seconds after all are ready,
   the simulated time each vehicle's ``ATTITUDE`` stream advances (its ``time_boot_ms``)
-  over the wall time, read off the API links (instances above 9 all send theirs to
-  14549, as PX4 SITL); the slowest vehicle's and the median are printed.
+  over the wall time, read off the API links (14540+k; instances above 9 all send theirs
+  to 14549, as PX4 SITL); the slowest vehicle's and the median are printed.
 
 The frames are read by their MAVLink v2 header alone, so that listening to a hundred
 vehicles costs the swarm's two cores little.
@@ -29,8 +29,9 @@ import sys
 import time
 from pathlib import Path
 
-FIRST_INSTANCE = 10
-API_PORT = 14549  # instances above 9 send their API link here, as PX4 SITL
+FIRST_INSTANCE = 0
+#: The API links' client ports (instances above 9 all send to 14549, as PX4 SITL).
+API_PORTS = range(14540, 14550)
 WINDOW_S = 10.0
 ATTITUDE = 30
 MAGIC_V2 = 0xFD
@@ -68,12 +69,25 @@ def _attitude_times(data: bytes, out: dict[int, int]) -> None:
         i += 12 + length + (13 if data[i + 2] & 1 else 0)
 
 
+def _drain(sock: socket.socket) -> list[bytes]:
+    """Every datagram waiting on ``sock``."""
+    out = []
+    while True:
+        try:
+            out.append(sock.recv(65536))
+        except BlockingIOError:
+            return out
+
+
 def measure(n: int, speed_factor: float = 1.0, python: str = sys.executable) -> dict:
     """Start ``pida-swarm n``; time to ready, memory, real-time factor (module docstring)."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.bind(("127.0.0.1", API_PORT))
-    sock.setblocking(False)
+    socks = []
+    for port in API_PORTS[: min(n, len(API_PORTS))]:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        sock.bind(("127.0.0.1", port))
+        sock.setblocking(False)
+        socks.append(sock)
     t0 = time.monotonic()
     proc = subprocess.Popen(
         [python, "-m", "autopilot.vehicle.swarm", str(n), "--first-instance",
@@ -88,30 +102,22 @@ def measure(n: int, speed_factor: float = 1.0, python: str = sys.executable) -> 
                 raise RuntimeError(f"swarm {n} exited: {proc.stderr.read()[-500:]}")
             if line.startswith("pida-swarm: ready"):
                 ready_s = time.monotonic() - t0
-        while True:  # what queued up during the start is not the window's
-            try:
-                sock.recv(65536)
-            except BlockingIOError:
-                break
+        for sock in socks:  # what queued up during the start is not the window's
+            _drain(sock)
         first: dict[int, tuple[float, int]] = {}
         last: dict[int, tuple[float, int]] = {}
         seen: dict[int, int] = {}
         end = time.monotonic() + WINDOW_S
         while (now := time.monotonic()) < end:
-            ready, _, _ = select.select([sock], [], [], 0.1)
-            if not ready:
-                continue
-            while True:
-                try:
-                    data = sock.recv(65536)
-                except BlockingIOError:
-                    break
-                seen.clear()
-                _attitude_times(data, seen)
-                stamp = time.monotonic()
-                for sysid, ms in seen.items():
-                    first.setdefault(sysid, (stamp, ms))
-                    last[sysid] = (stamp, ms)
+            ready, _, _ = select.select(socks, [], [], 0.1)
+            for sock in ready:
+                for data in _drain(sock):
+                    seen.clear()
+                    _attitude_times(data, seen)
+                    stamp = time.monotonic()
+                    for sysid, ms in seen.items():
+                        first.setdefault(sysid, (stamp, ms))
+                        last[sysid] = (stamp, ms)
         rss = _rss_mb(proc.pid)
         factors = []
         for sysid, (w0, ms0) in first.items():
@@ -126,7 +132,8 @@ def measure(n: int, speed_factor: float = 1.0, python: str = sys.executable) -> 
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-        sock.close()
+        for sock in socks:
+            sock.close()
     return {
         "n": n,
         "ready_s": ready_s,

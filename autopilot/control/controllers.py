@@ -35,10 +35,23 @@ from autopilot.control.attitude_altitude import (
 )
 from autopilot.control.mixer import Mixer
 from autopilot.control.pida import PIDA, PIDAGains
-from autopilot.control.position import HorizontalPositionController, PositionGains
+from autopilot.control.position import (
+    SP_ACCEL_DOWN,
+    SP_ACCEL_NE,
+    SP_HORIZONTAL,
+    SP_POSITION,
+    SP_SIZE,
+    SP_VELOCITY_DOWN,
+    SP_VELOCITY_NE,
+    SP_YAW,
+    HorizontalPositionController,
+    PositionGains,
+    track_vehicle,
+)
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation.complementary import VehicleEstimate
 from autopilot.params.definitions import CHANNELS
+from common.compiled import kernel
 from common.records import TrajectorySetpoints, VehicleAttitudeSetpoint, VehicleRatesSetpoint
 
 #: Thrust fraction of each rotor while armed on the ground (PX4's idle spin).
@@ -75,6 +88,10 @@ class VehicleControllers:
         self.position = HorizontalPositionController(
             n, position_gains or PositionGains(), model.gravity
         )
+        #: The cascade's gains and constants as ``track_vehicle`` takes them.
+        self.position_packed = self.position.gains.packed(
+            model.gravity, position_dt, model.mass, vertical_drag
+        )
         self.mixer = Mixer(model)
         self._pida = _limited_pida(n, gains, model, control_dt)
         #: The PIDA state (N, 4, 5) and gains (N, 4, 8) the compiled step flies.
@@ -96,6 +113,9 @@ class VehicleControllers:
         self.pida_gains[...] = self._pida.packed_gains()
         if position_gains is not None:
             self.position.gains = position_gains
+            self.position_packed[:] = position_gains.packed(
+                self.model.gravity, self.position_dt, self.model.mass, self.vertical_drag
+            )
 
     # -- what the rotors do ---------------------------------------------------------------
 
@@ -148,32 +168,15 @@ class VehicleControllers:
         cascade's roll and pitch, the setpoint's yaw and altitude ``-position_ned[:, 2]``,
         with the climb's thrust feed-forward. A vehicle whose setpoint is not
         ``horizontal`` (no position estimate) holds the attitude level instead."""
-        horizontal = sp.horizontal
-        if horizontal.any():
-            roll, pitch = self.position.step(
-                self.position_dt,
-                estimate.position_ned[:, :2],
-                estimate.velocity_ned[:, :2],
-                estimate.euler[:, 2],
-                sp.position_ned[:, :2],
-                velocity_ff=sp.velocity_ne,
-                accel_ff=sp.accel_ne,
-            )
-        else:
-            roll = pitch = np.zeros(self.n)
-        if not horizontal.all():
-            level = ~horizontal
-            self.position.reset(level)
-            roll, pitch = np.where(level, 0.0, roll), np.where(level, 0.0, pitch)
-        rows = self.rows
-        rows[:, CTL_SETPOINT] = roll
-        rows[:, CTL_SETPOINT + 1] = pitch
-        rows[:, CTL_SETPOINT + 2] = sp.yaw
-        rows[:, CTL_SETPOINT + 3] = -sp.position_ned[:, 2]
-        rows[:, CTL_FEED_FORWARD] = vertical_feed_forward(
-            self.model.mass, self.vertical_drag, sp.velocity_down, sp.accel_down
-        )
-        rows[:, CTL_RATE_MODE] = 0.0
+        self.track_setpoint_rows(estimate, setpoint_rows(sp, self.n))
+
+    def track_setpoint_rows(self, estimate: VehicleEstimate, rows: np.ndarray) -> None:
+        """``track_trajectories`` on setpoints given as rows (N, ``SP_SIZE``), compiled
+        (``autopilot.control.position.track_vehicle``)."""
+        track_all(
+            self.rows, self.position.state, self.position_packed, estimate.position_ned,
+            estimate.velocity_ned, estimate.euler, rows,
+        )  # fmt: skip
 
     def track_attitude_setpoint(self, sp: VehicleAttitudeSetpoint) -> None:
         """An offboard attitude setpoint for every vehicle: the PIDA angle loops fly it on
@@ -204,6 +207,31 @@ class VehicleControllers:
     def attitude_setpoint(self) -> np.ndarray:
         """What the PIDA loops fly: ``[roll, pitch, yaw, altitude]`` (N, 4), rad and m."""
         return self.rows[:, CTL_SETPOINT : CTL_SETPOINT + 4]
+
+
+def setpoint_rows(sp: TrajectorySetpoints, n: int) -> np.ndarray:
+    """``sp`` as ``track_vehicle``'s setpoint rows (N, ``SP_SIZE``)."""
+    rows = np.empty((n, SP_SIZE))
+    rows[:, SP_POSITION : SP_POSITION + 3] = sp.position_ned
+    rows[:, SP_YAW] = sp.yaw
+    rows[:, SP_VELOCITY_NE : SP_VELOCITY_NE + 2] = sp.velocity_ne
+    rows[:, SP_ACCEL_NE : SP_ACCEL_NE + 2] = 0.0 if sp.accel_ne is None else sp.accel_ne
+    rows[:, SP_VELOCITY_DOWN] = sp.velocity_down
+    rows[:, SP_ACCEL_DOWN] = sp.accel_down
+    rows[:, SP_HORIZONTAL] = sp.horizontal
+    return rows
+
+
+@kernel
+def track_all(ctl, state, pg, position, velocity, euler, sp):  # pragma: no cover - compiled
+    """``track_vehicle`` for every vehicle, from the estimate's position and velocity
+    (N, 3) and Euler angles (N, 3)."""
+    est = np.empty(5)
+    for b in range(ctl.shape[0]):
+        est[0], est[1] = position[b, 0], position[b, 1]
+        est[2], est[3] = velocity[b, 0], velocity[b, 1]
+        est[4] = euler[b, 2]
+        track_vehicle(ctl[b], state[b], pg, est, sp[b])
 
 
 def vertical_feed_forward(

@@ -9,10 +9,11 @@ Links (PX4 SITL, spec section 10), for instance N and system id N+1, component 1
 pings, mission transfers, message requests) at once; what is for the flight stack
 (commands, setpoints, sticks, follow-me fixes, ground-station heartbeats) goes into its
 inbox. ``tick`` sends what simulated time made due: the flight stack's command results,
-status texts and mission progress from its outbox, the streams of its published records,
-parameter list bursts. Messages addressed to another system or component are ignored; so
-are undecodable datagrams. Nothing here reads the vehicle itself: only the
-``autopilot.services.vehicle_link.VehicleServices`` it is given.
+status texts and mission progress from its outbox, the streams of its published records
+(each message built once per tick for all links, and only for links someone receives:
+``UdpLink.has_receiver``), parameter list bursts. Messages addressed to another system
+or component are ignored; so are undecodable datagrams. Nothing here reads the vehicle
+itself: only the ``autopilot.services.vehicle_link.VehicleServices`` it is given.
 """
 
 from __future__ import annotations
@@ -103,6 +104,8 @@ class MavlinkEndpoint:
         self._signature: tuple | None = None
         self._mission_progress: tuple | None = None
         self._last_heartbeat_wall_s = time.monotonic()
+        #: Stream messages built this tick, sent on every link that streams them.
+        self._built: dict[int, object] = {}
 
     def close(self) -> None:
         for link in self.links.values():
@@ -127,12 +130,22 @@ class MavlinkEndpoint:
             return telemetry.system_time(link.mav, self.topics, self.unix_start_s)
         return telemetry.STREAMABLE[msg_id][1](link.mav, self.topics)
 
-    def send_message_id(self, msg_id: int, link: UdpLink, to: Address | None = None) -> None:
-        msg = self.build(msg_id, link)
+    def send_message_id(
+        self,
+        msg_id: int,
+        link: UdpLink,
+        to: Address | None = None,
+        addresses: list[Address] | None = None,
+    ) -> None:
+        msg = self._built.get(msg_id) if addresses is not None else None
         if msg is None:
-            return
+            msg = self.build(msg_id, link)
+            if msg is None:
+                return
+            if addresses is not None:
+                self._built[msg_id] = msg  # the same message on the other link this tick
         try:
-            link.send(msg, to)
+            link.send(msg, to, addresses)
         except (struct.error, OverflowError, ValueError) as exc:
             # A value its field cannot carry: drop this message, never the vehicle.
             if msg_id not in self._unsendable:
@@ -168,6 +181,7 @@ class MavlinkEndpoint:
             self._send_state_and_streams(sim_s, wall_s)
         finally:
             self.topics = self._live_topics
+            self._built.clear()
         self.params.tick()
         self.missions.tick()
         self._send_mission_progress()
@@ -188,9 +202,22 @@ class MavlinkEndpoint:
             self._home_version_sent = home.version
             for link in self.links.values():
                 self.send_message_id(mavlink.MAVLINK_MSG_ID_HOME_POSITION, link)
+        heartbeat = mavlink.MAVLINK_MSG_ID_HEARTBEAT
         for name, link in self.links.items():
-            for stream in self.streams[name].due(sim_s, wall_s):
-                self.send_message_id(telemetry.NAME_TO_ID[stream], link)
+            if link.probe_due():
+                link.send(telemetry.heartbeat(link.mav, self.topics), link.remote)
+            due = self.streams[name].due(sim_s, wall_s)
+            if not due:
+                continue
+            # Streams are built only for a link someone receives; its heartbeat always
+            # goes (a listener that has not spoken yet learns of the vehicle from it).
+            addresses = link.stream_destinations() if link.has_receiver() else None
+            for stream in due:
+                msg_id = telemetry.NAME_TO_ID[stream]
+                if msg_id == heartbeat:
+                    self.send_message_id(msg_id, link)
+                elif addresses:
+                    self.send_message_id(msg_id, link, addresses=addresses)
 
     def send_mission_current(self) -> None:
         for link in self.links.values():

@@ -9,6 +9,12 @@ keeps its stream while a script talks to the same link from elsewhere), and repl
 the address the request came from. Sending from the bound socket means
 the client sees the vehicle's replies come from the port it sends to.
 
+Streams go only where someone receives them: on Linux the socket asks for the ICMP
+errors of what it sends (``IP_RECVERR``), so a default remote with no socket bound to its
+port (nothing listening on 14540+N, no QGC on 14550) is known at once as refusing, and
+``has_receiver`` is False until a heartbeat sent there (the endpoint's probe, twice a
+wall second) no longer bounces or a peer is heard. Heartbeats and replies are always sent.
+
 Datagrams are parsed one at a time with pymavlink's robust parser; garbage, truncated or
 corrupted packets are dropped and the parser is cleared after each datagram, so a bad
 datagram never spoils the next good one.
@@ -26,6 +32,15 @@ from pymavlink.dialects.v20 import common as mavlink
 PEER_TIMEOUT_S = 10.0
 #: Datagrams read per ``receive`` call at most, so a flood cannot stall the simulation.
 MAX_DATAGRAMS_PER_POLL = 256
+
+#: A default remote that refused a datagram counts as not listening for this long (wall
+#: clock), s; it is probed again before that ends.
+REFUSED_HOLD_S = 0.6
+#: How often a refusing default remote is probed with a heartbeat (wall clock), s.
+PROBE_INTERVAL_S = 0.5
+#: Linux's ``IP_RECVERR`` and ``MSG_ERRQUEUE`` (not exported by Python's socket module).
+_IP_RECVERR = 11
+_MSG_ERRQUEUE = 0x2000
 
 Address = tuple[str, int]
 
@@ -60,6 +75,14 @@ class UdpLink:
             self.sock.close()
             raise
         self.sock.setblocking(False)
+        try:
+            self.sock.setsockopt(socket.IPPROTO_IP, _IP_RECVERR, 1)
+            self._bounces = True
+        except OSError:  # not Linux: every destination counts as listening
+            self._bounces = False
+        #: Wall time (monotonic s) the default remote last refused a datagram.
+        self.refused_at = -float("inf")
+        self.probed_at = -float("inf")
         self.local_port = local_port
         self.mav = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
         self._parser = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
@@ -86,8 +109,11 @@ class UdpLink:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
+            except ConnectionRefusedError:
+                # A refusal reported for an earlier datagram: nothing to read.
+                self._read_refusals()
+                continue
             except OSError:
-                # e.g. ECONNREFUSED reported for an earlier datagram: nothing to read.
                 continue
             for msg in self._parse(data):
                 if msg.get_srcSystem() == 0:
@@ -121,16 +147,82 @@ class UdpLink:
                 del self.peers[addr]
         return [self.remote, *(a for a in self.peers if a != self.remote)]
 
-    def send(self, msg: mavlink.MAVLink_message, to: Address | None = None) -> None:
-        """Pack ``msg`` (MAVLink 2, next sequence number) and send it to ``to`` or to all
-        destinations."""
+    def remote_refusing(self, now: float | None = None) -> bool:
+        """The default remote refused a datagram lately and is not a peer heard lately."""
+        now = time.monotonic() if now is None else now
+        if now - self.refused_at > REFUSED_HOLD_S:
+            return False
+        heard = self.peers.get(self.remote)
+        return heard is None or now - heard > PEER_TIMEOUT_S
+
+    def has_receiver(self) -> bool:
+        """Someone receives what this link streams: a peer heard lately, or a default
+        remote that does not refuse."""
+        now = time.monotonic()
+        if not self.remote_refusing(now):
+            return True
+        return any(now - heard <= PEER_TIMEOUT_S for heard in self.peers.values())
+
+    def stream_destinations(self) -> list[Address]:
+        """Where streamed telemetry goes: ``destinations`` less a refusing default remote."""
+        if self.remote_refusing():
+            return [a for a in self.destinations() if a != self.remote]
+        return self.destinations()
+
+    def probe_due(self) -> bool:
+        """The default remote refuses and is due a heartbeat to learn whether it still
+        does; True marks it probed."""
+        now = time.monotonic()
+        if not self.remote_refusing(now) or now - self.probed_at < PROBE_INTERVAL_S:
+            return False
+        self.probed_at = now
+        return True
+
+    def send(
+        self,
+        msg: mavlink.MAVLink_message,
+        to: Address | None = None,
+        addresses: list[Address] | None = None,
+    ) -> None:
+        """Pack ``msg`` (MAVLink 2, next sequence number) and send it to ``to``, to
+        ``addresses``, or to all destinations."""
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
-        for addr in [to] if to is not None else self.destinations():
+        if to is not None:
+            addresses = [to]
+        elif addresses is None:
+            addresses = self.destinations()
+        for addr in addresses:
+            self._send_to(buf, addr)
+        if self.on_packet is not None:
+            self.on_packet(buf, True)
+
+    def _send_to(self, buf: bytes, addr: Address) -> None:
+        for _attempt in range(2):
             try:
                 self.sock.sendto(buf, addr)
                 self.packets_sent += 1
+                break
+            except ConnectionRefusedError:
+                # A refusal of an earlier datagram, reported on this send: note it, retry.
+                self._read_refusals()
             except OSError:
                 self.send_errors += 1
-        if self.on_packet is not None:
-            self.on_packet(buf, True)
+                break
+        if self._bounces and addr == self.remote:
+            # Loopback answers at once: a closed port's refusal is queued by now.
+            self._read_refusals()
+
+    def _read_refusals(self) -> None:
+        """Note the default remote's refusals from the socket's error queue."""
+        if not self._bounces:
+            return
+        while True:
+            try:
+                _data, _anc, _flags, addr = self.sock.recvmsg(1, 512, _MSG_ERRQUEUE)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if addr == self.remote:
+                self.refused_at = time.monotonic()

@@ -36,7 +36,17 @@ from autopilot.control.controllers import (
     RATE_LEASH_RAD,
     VehicleControllers,
 )
-from autopilot.control.position import PositionGains
+from autopilot.control.position import (
+    SP_ACCEL_DOWN,
+    SP_ACCEL_NE,
+    SP_HORIZONTAL,
+    SP_POSITION,
+    SP_SIZE,
+    SP_VELOCITY_DOWN,
+    SP_VELOCITY_NE,
+    SP_YAW,
+    PositionGains,
+)
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation import Estimator, VehicleEstimate
 from autopilot.params.definitions import derivative_on_estimate
@@ -47,7 +57,6 @@ from common.records import (
     GpsFix,
     SensorReadings,
     TrajectorySetpoint,
-    TrajectorySetpoints,
     VehicleAttitudeSetpoint,
     VehicleRatesSetpoint,
 )
@@ -83,6 +92,8 @@ class Motors(Enum):
     FLYING = "flying"
 
 
+_ALTITUDE_MODE = np.array([MODE_ALTITUDE])
+_THRUST_MODE = np.array([MODE_THRUST])
 _MOTOR_MODES = {Motors.OFF: MODE_OFF, Motors.IDLE: MODE_IDLE, Motors.FLYING: MODE_ALTITUDE}
 
 
@@ -126,6 +137,7 @@ class FlightCore:
         #: A log of the closed loop's steps while set (the autotune reads every motor
         #: command of its manoeuvres from it); None: nothing logged.
         self.recorder: FlightRecorder | None = None
+        self._setpoint_row = np.zeros((1, SP_SIZE))
 
     # -- state ----------------------------------------------------------------------------
 
@@ -224,14 +236,22 @@ class FlightCore:
         c = self.controllers
         target = self.attitude_target
         if target is not None:
-            c.set_modes(np.array([MODE_THRUST]))
+            c.set_modes(_THRUST_MODE)
             if isinstance(target, VehicleRatesSetpoint):
                 c.track_rates_setpoint(self.estimate, target)
             else:
                 c.track_attitude_setpoint(target)
             return
-        c.set_modes(np.array([MODE_ALTITUDE]))
-        c.track_trajectories(self.estimate, TrajectorySetpoints.of(self.setpoint))
+        c.set_modes(_ALTITUDE_MODE)
+        sp, row = self.setpoint, self._setpoint_row[0]
+        row[SP_POSITION : SP_POSITION + 3] = sp.position_ned
+        row[SP_YAW] = sp.yaw
+        row[SP_VELOCITY_NE : SP_VELOCITY_NE + 2] = sp.velocity_ne
+        row[SP_ACCEL_NE : SP_ACCEL_NE + 2] = 0.0 if sp.accel_ne is None else sp.accel_ne
+        row[SP_VELOCITY_DOWN] = sp.velocity_down
+        row[SP_ACCEL_DOWN] = sp.accel_down
+        row[SP_HORIZONTAL] = sp.horizontal
+        c.track_setpoint_rows(self.estimate, self._setpoint_row)
 
     def advance(self, n_steps: int = 1) -> None:
         """``n_steps`` physics steps (500 Hz), the PIDA loops and mixer on their ticks
