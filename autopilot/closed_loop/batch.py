@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.closed_loop.loop import ClosedLoop, FlightRecorder
+from autopilot.closed_loop.loop import CHUNK_VEHICLE_STEPS, ClosedLoop, FlightRecorder
 from autopilot.closed_loop.reference import ReferenceLoop
 from autopilot.closed_loop.step import (
     LOG_EULER,
@@ -37,11 +37,13 @@ from autopilot.closed_loop.step import (
     LOG_ROTORS,
     LOG_SETPOINT,
     LOG_VEL,
+    SCHEDULE_ATTITUDE_ALTITUDE,
+    SCHEDULE_TRAJECTORY,
 )
 from autopilot.control.attitude_altitude import MODE_ALTITUDE, AttitudeAltitudeSetpoint
-from autopilot.control.controllers import VehicleControllers
+from autopilot.control.controllers import VehicleControllers, setpoint_rows
 from autopilot.control.pida import PIDAGains
-from autopilot.control.position import PositionGains
+from autopilot.control.position import SP_SIZE, PositionGains
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation import Estimator, VehicleEstimate, estimate_from_truth
 from common.geodesy import GeoPoint
@@ -232,16 +234,58 @@ class ClosedLoopSim:
         every, log_every = self._setpoint_every, self._log_every
         logged = np.arange(-(-k0 // log_every) * log_every, k_end, log_every)
         recorder = FlightRecorder(self.n, logged.size + 1, log_every)
-        k = k0
-        while k < k_end:
-            if k % every == 0:
-                self._apply(setpoint(k * dt))
-            nxt = min((k // every + 1) * every, k_end)
-            loop.advance(nxt - k, recorder)
-            k = nxt
+        if isinstance(loop, ClosedLoop):
+            self._fly_scheduled(k_end, setpoint, recorder)
+        else:
+            k = k0
+            while k < k_end:
+                if k % every == 0:
+                    self._apply(setpoint(k * dt))
+                nxt = min((k // every + 1) * every, k_end)
+                loop.advance(nxt - k, recorder)
+                k = nxt
         loop.log_now(recorder)
         time_s = np.append(logged, k_end) * dt
         return FlightLog.from_rows(time_s, recorder.rows)
+
+    def _fly_scheduled(
+        self, k_end: int, setpoint: Callable[[float], Setpoint], recorder: FlightRecorder
+    ) -> None:
+        """Fly to step ``k_end`` in compiled stretches of a few ``CHUNK_VEHICLE_STEPS``,
+        each with the setpoints of its navigation ticks as a schedule (one call each)."""
+        loop, dt, every = self.loop, self.config.physics_dt, self._setpoint_every
+        chunk = max(every, CHUNK_VEHICLE_STEPS // self.n // every * every)
+        while loop.k < k_end:
+            k = loop.k
+            stop = min(k + chunk, k_end)
+            ticks = range(-(-k // every) * every, stop, every)
+            kinds, rows = [], []
+            for t in ticks:
+                kind, row = self._schedule_row(setpoint(t * dt))
+                if kinds and kind != kinds[0]:
+                    stop = t  # one kind per call: the next call starts with this tick
+                    break
+                kinds.append(kind)
+                rows.append(row)
+            kind = kinds[0] if kinds else SCHEDULE_ATTITUDE_ALTITUDE
+            table = np.stack(rows) if rows else np.zeros((0, self.n, 4))
+            loop.fly_schedule(stop - k, kind, table, every, recorder)
+
+    def _schedule_row(self, sp: Setpoint) -> tuple[int, np.ndarray]:
+        """``sp`` as a schedule row (``step.SCHEDULE_*`` kind, (N, W))."""
+        n = self.n
+        if isinstance(sp, ScheduledSetpoint | PositionSetpoint):
+            if isinstance(sp, ScheduledSetpoint):
+                modes, trajectory = sp.modes, sp.trajectory
+            else:
+                modes, trajectory = -1.0, sp.trajectories(n)
+            row = np.empty((n, 1 + SP_SIZE))
+            row[:, 0] = modes
+            row[:, 1:] = setpoint_rows(trajectory, n)
+            return SCHEDULE_TRAJECTORY, row
+        row = np.empty((n, 4))
+        row[:, 0], row[:, 1], row[:, 2], row[:, 3] = sp.roll, sp.pitch, sp.yaw, sp.altitude
+        return SCHEDULE_ATTITUDE_ALTITUDE, row
 
     def _apply(self, sp: Setpoint) -> None:
         """Hand ``sp`` to the controllers (the position cascade runs here, on the estimate)."""

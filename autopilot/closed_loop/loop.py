@@ -23,6 +23,7 @@ from autopilot.closed_loop.step import (
     OPT_GPS_OK,
     OPT_IDEAL,
     OPT_SIZE,
+    fly_schedule,
     fly_steps,
     write_log_row,
 )
@@ -111,6 +112,40 @@ class ClosedLoop:
         noise = (sensor, dist, fault, cursors)
         fly_steps(self.k, n_steps, self._options, world, sensing, self._estimation,
                   self._control, noise, (log_rows, log_every))  # fmt: skip
+        self.k += n_steps
+        if log is not None:
+            log.count = int(cursors[CURSOR_LOG])
+        if self.estimator is not None:
+            self.estimator.rows_updated()
+
+    def fly_schedule(
+        self,
+        n_steps: int,
+        kind: int,
+        rows: np.ndarray,
+        every: int,
+        log: FlightRecorder | None = None,
+    ) -> None:
+        """Fly ``n_steps`` physics steps in one compiled call, the controllers' setpoints
+        handed over from ``rows`` (``step.SCHEDULE_*`` ``kind``, (T, N, W)) on the steps
+        that are multiples of ``every`` from now on: row 0 on the first of them.
+
+        The noise of all the steps is drawn at once: keep ``n_steps * n`` to a few
+        ``CHUNK_VEHICLE_STEPS``."""
+        world, sensing = self.world.packed()
+        sensor, dist, fault = self.world.draw_noise(self.k, n_steps, self.estimator is not None)
+        cursors = self._cursors
+        cursors[:3] = 0
+        log_rows, log_every = (_NO_LOG, 0) if log is None else (log.rows, log.every)
+        if log is not None:
+            cursors[CURSOR_LOG] = log.count
+        c = self.controllers
+        first = -(-self.k // every) * every
+        plan = (kind, np.ascontiguousarray(rows, dtype=float), every, first,
+                c.position.state, c.position_packed)  # fmt: skip
+        fly_schedule(self.k, n_steps, self._options, world, sensing, self._estimation,
+                     self._control, (sensor, dist, fault, cursors), (log_rows, log_every),
+                     plan)  # fmt: skip
         self.k += n_steps
         if log is not None:
             log.count = int(cursors[CURSOR_LOG])

@@ -22,6 +22,13 @@ many as the steps take, consumed in order through ``cursors``.
 A log (``log_every`` > 0) takes one row per vehicle every ``log_every`` steps, before
 that step's control (``LOG_*`` columns).
 
+A flight whose setpoints are a schedule (scenario 1, the tuner's cases, campaign cases) is
+one call of ``fly_schedule``: on each navigation tick it hands that tick's row of the
+schedule to the controllers (``SCHEDULE_*`` kinds: the paper's attitude/altitude
+setpoint, or rotor modes and a trajectory setpoint for the compiled position cascade,
+``autopilot.control.position.track_vehicle``, on the estimate), then flies ``fly_steps``
+to the next tick.
+
 numba's on-disk cache does not notice edits to compiled functions imported from another
 module: after changing one of them, delete the ``__pycache__`` folders (``make clean``).
 """
@@ -31,13 +38,19 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.control.attitude_altitude import (
+    CTL_FEED_FORWARD,
     CTL_FRACTIONS,
+    CTL_MODE,
+    CTL_RATE_MODE,
     CTL_SETPOINT,
+    MODE_ALTITUDE,
     control_vehicle,
 )
+from autopilot.control.position import POS_FRESH, POS_INTEGRAL, track_vehicle
 from autopilot.estimation.complementary import (
     PACKED_EULER,
     PACKED_POSITION,
+    PACKED_VELOCITY,
     update_vehicle,
 )
 from common.compiled import kernel
@@ -69,6 +82,10 @@ CURSOR_SENSOR, CURSOR_DIST, CURSOR_FAULT, CURSOR_LOG = range(4)
 #: Options of the step: the control ticks' spacing (steps), the physics step (s), whether
 #: the controllers read the true state, whether the receivers report a 3-D fix.
 OPT_CONTROL_EVERY, OPT_DT, OPT_IDEAL, OPT_GPS_OK, OPT_SIZE = range(5)
+#: What a schedule's rows hold: ``[roll, pitch, yaw, altitude]`` (rad, m) for the PIDA
+#: loops, or a rotor mode (``MODE_*``; negative: unchanged) and a trajectory setpoint row
+#: (``autopilot.control.position.SP_*``) for the position cascade.
+SCHEDULE_ATTITUDE_ALTITUDE, SCHEDULE_TRAJECTORY = 0, 1
 
 
 @kernel
@@ -91,25 +108,99 @@ def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, 
     ideal = options[OPT_IDEAL] != 0.0
     log_rows, log_every = log
     cursors = noise[3]
+    # Scratch space for every step, allocated once: for one vehicle, allocating it per
+    # step would be a third of the step's cost.
+    rk4 = (np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17))
+    loads = (np.empty(3), np.zeros(3), np.zeros(3))
+    control_work = (np.empty(3), np.empty(4))
+    sensing_work = _sensing_work()
     for step in range(n_steps):
         k = k0 + step
         if log_every > 0 and k % log_every == 0:
             write_log_row(world, estimation, control, ideal, log_rows, cursors[CURSOR_LOG])
             cursors[CURSOR_LOG] += 1
         if k % control_every == 0:
-            _control(world, estimation, control, ideal)
-        _physics(k * dt, dt, world, noise)
+            _control(world, estimation, control, ideal, control_work)
+        _physics(k * dt, dt, world, noise, rk4, loads)
         if not ideal:
-            _sense_and_estimate((k + 1) * dt, options, world, sensing, estimation, noise)
+            _sense_and_estimate(
+                (k + 1) * dt, options, world, sensing, estimation, noise, sensing_work
+            )
 
 
 @kernel
-def _control(world, estimation, control, ideal):  # pragma: no cover - compiled
-    """Every vehicle's control step, and the rotor speed commands of its thrust fractions."""
+def fly_schedule(k0, n_steps, options, world, sensing, estimation, control, noise, log, plan):
+    """``fly_steps`` from step ``k0`` for ``n_steps``, with the controllers' setpoints
+    from a schedule: ``plan`` = (kind ``SCHEDULE_*``, rows (T, N, W) one per navigation
+    tick, the tick's spacing (steps), the step of row 0, the cascade's state (N, 5) and
+    packed gains). Row ``i`` is handed over at step ``first + i * every``.
+    """  # pragma: no cover - compiled
+    kind, rows, every, first, position_state, position_gains = plan
+    ideal = options[OPT_IDEAL] != 0.0
+    k, end = k0, k0 + n_steps
+    while k < end:
+        if k % every == 0:
+            tick = (k - first) // every
+            if kind == SCHEDULE_ATTITUDE_ALTITUDE:
+                _hold_attitude_altitude(control[0], rows[tick])
+            else:
+                _track_schedule(world, estimation, control, ideal, rows[tick],
+                                position_state, position_gains)  # fmt: skip
+        stop = min((k // every + 1) * every, end)
+        fly_steps(k, stop - k, options, world, sensing, estimation, control, noise, log)
+        k = stop
+
+
+@kernel
+def _hold_attitude_altitude(ctl, rows):  # pragma: no cover - compiled
+    """The PIDA setpoint of every vehicle from its ``[roll, pitch, yaw, altitude]`` row
+    (``VehicleControllers.track_attitude_altitude``)."""
+    for b in range(ctl.shape[0]):
+        for j in range(4):
+            ctl[b, CTL_SETPOINT + j] = rows[b, j]
+        ctl[b, CTL_FEED_FORWARD] = 0.0
+
+
+@kernel
+def _track_schedule(world, estimation, control, ideal, rows, state, pg):  # pragma: no cover
+    """Each vehicle's rotor mode (as ``VehicleControllers.set_modes``: a vehicle that starts
+    to fly has its loops cleared) and trajectory tracking on its estimate."""
+    x, z = world[0], estimation[0]
+    ctl, pida_state = control[0], control[1]
+    est, euler = np.empty(5), np.empty(3)
+    for b in range(ctl.shape[0]):
+        mode = rows[b, 0]
+        if mode >= 0.0:
+            old = ctl[b, CTL_MODE]
+            if mode >= MODE_ALTITUDE and old < MODE_ALTITUDE:
+                for c in range(pida_state.shape[1]):
+                    for j in range(4):
+                        pida_state[b, c, j] = 0.0
+                    pida_state[b, c, 4] = 1.0
+                state[b, POS_INTEGRAL] = 0.0
+                state[b, POS_INTEGRAL + 1] = 0.0
+                state[b, POS_FRESH] = 1.0
+            if mode < MODE_ALTITUDE:
+                ctl[b, CTL_RATE_MODE] = 0.0
+            ctl[b, CTL_MODE] = mode
+        if ideal:
+            euler_from_quat_into(x[b, 6:10], euler)
+            est[0], est[1], est[2], est[3], est[4] = x[b, 0], x[b, 1], x[b, 3], x[b, 4], euler[2]
+        else:
+            est[0], est[1] = z[b, PACKED_POSITION], z[b, PACKED_POSITION + 1]
+            est[2], est[3] = z[b, PACKED_VELOCITY], z[b, PACKED_VELOCITY + 1]
+            est[4] = z[b, PACKED_EULER + 2]
+        track_vehicle(ctl[b], state[b], pg, est, rows[b, 1:])
+
+
+@kernel
+def _control(world, estimation, control, ideal, work):  # pragma: no cover - compiled
+    """Every vehicle's control step, and the rotor speed commands of its thrust fractions
+    (``work``: scratch arrays of 3 and 4)."""
     x, rotor_cmd, failed, air_params = world[0], world[2], world[3], world[5]
     z = estimation[0]
     ctl, pida_state, pida_gains, constants, inv = control
-    euler, u = np.empty(3), np.empty(4)
+    euler, u = work
     for b in range(x.shape[0]):
         if ideal:
             euler_from_quat_into(x[b, 6:10], euler)
@@ -124,15 +215,18 @@ def _control(world, estimation, control, ideal):  # pragma: no cover - compiled
 
 
 @kernel
-def _physics(t, dt, world, noise):  # pragma: no cover - compiled
+def _physics(t, dt, world, noise, rk4, work):  # pragma: no cover - compiled
     """One airframe step from ``t`` (s) of every vehicle under its disturbance loads; the
-    kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels)."""
+    kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels).
+    ``rk4`` and ``work`` are scratch arrays (five of 17; wind, torque and force)."""
     x, accel, rotor_cmd, _, contact, air_params, dist_params, gust = world
     dist_noise, cursors = noise[1], noise[3]
     c_torque, c_gust, cursors[CURSOR_DIST] = step_draws(t, dist_params, cursors[CURSOR_DIST])
     loads = step_loads(dist_params)
-    k1, k2, k3, k4, tmp = np.empty(17), np.empty(17), np.empty(17), np.empty(17), np.empty(17)
-    wind, torque, force = np.empty(3), np.zeros(3), np.zeros(3)
+    k1, k2, k3, k4, tmp = rk4
+    wind, torque, force = work
+    torque[:] = 0.0
+    force[:] = 0.0
     for b in range(x.shape[0]):
         loads_into(b, loads, gust, dist_noise, c_torque, c_gust, wind, torque)
         s = x[b]
@@ -146,34 +240,43 @@ def _physics(t, dt, world, noise):  # pragma: no cover - compiled
 
 
 @kernel
-def _sense_and_estimate(t, options, world, sensing, estimation, noise):  # pragma: no cover
-    """The sensors due at ``t`` (s), then each vehicle's estimator on what they delivered."""
+def _sensing_work():  # pragma: no cover - compiled
+    """Scratch arrays of ``_sense_and_estimate``."""
+    return (
+        np.zeros(4, dtype=np.bool_), np.empty(7, dtype=np.int64), np.empty(5, dtype=np.int64),
+        np.zeros(4, dtype=np.bool_), np.zeros((READING_ROWS, 3)), np.empty(9),
+        np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3),
+    )  # fmt: skip
+
+
+@kernel
+def _sense_and_estimate(t, options, world, sensing, estimation, noise, work):  # pragma: no cover
+    """The sensors due at ``t`` (s), then each vehicle's estimator on what they delivered
+    (``work``: ``_sensing_work()``)."""
     x, accel = world[0], world[1]
     sched, biases, sensor_params, draw_flags, readings, faults, faulty, held, gps_time, garbage = (
         sensing
     )
     z, est_params = estimation
     sensor_noise, fault_noise, cursors = noise[0], noise[2], noise[3]
+    due, offsets, bases, delivered, scratch, r, gyro, specific, mag, baro, geo, vel = work
     t_us = np.rint(t * 1e6)
-    due = np.zeros(4, dtype=np.bool_)
     for i in range(4):
         due[i] = schedule_due(sched[i], t_us)
     if not (due[0] or due[1] or due[2] or due[3]):
         return
     n = x.shape[0]
-    offsets = np.empty(7, dtype=np.int64)
-    bases = np.empty(5, dtype=np.int64)
     cursors[CURSOR_SENSOR] = noise_offsets(due, draw_flags, cursors[CURSOR_SENSOR], offsets)
     cursors[CURSOR_FAULT] = fault_noise_bases(due, garbage, n, cursors[CURSOR_FAULT], bases)
     shared_noise = draw_flags[7] == 1
     gps_ok = options[OPT_GPS_OK] != 0.0
-    delivered = np.zeros(4, dtype=np.bool_)
-    scratch = np.zeros((READING_ROWS, 3))
-    r = np.empty(9)
-    # One vehicle's readings at a time in arrays of their own: slicing the batch's arrays per
-    # vehicle would cost a reference count each, a large part of this loop.
-    gyro, specific, mag = np.zeros(3), np.zeros(3), np.zeros(3)
-    baro, geo, vel = np.zeros(3), np.zeros(3), np.zeros(3)
+    # One vehicle's readings at a time in arrays of their own (``work``): slicing the
+    # batch's arrays per vehicle would cost a reference count each, a large part of this
+    # loop. They start from zeros each call, as fresh arrays would.
+    delivered[:] = False
+    scratch[:] = 0.0
+    for a in (gyro, specific, mag, baro, geo, vel):
+        a[:] = 0.0
     for b in range(n):
         row = 0 if shared_noise else b
         got = due
