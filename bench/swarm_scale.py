@@ -8,8 +8,10 @@ on instances 0..N-1 and measured from outside, as a user sees it:
   vehicle beyond the first: ``(RSS(N) - RSS(1)) / (N - 1)``;
 - the real-time factor: for a window of ``WINDOW_S`` wall seconds after all are ready,
   the simulated time each vehicle's ``ATTITUDE`` stream advances (its ``time_boot_ms``)
-  over the wall time, read off the API links (14540+k; instances above 9 all send theirs
-  to 14549, as PX4 SITL); the slowest vehicle's and the median are printed.
+  over the wall time, read as QGroundControl receives them: on UDP 14550, where every
+  vehicle's GCS link sends its default streams; the slowest vehicle's and the median are
+  printed. Nothing listens on the API links' ports (14540+k), as when no MAVSDK script
+  is connected.
 
 The frames are read by their MAVLink v2 header alone, so that listening to a hundred
 vehicles costs the swarm's two cores little.
@@ -30,8 +32,8 @@ import time
 from pathlib import Path
 
 FIRST_INSTANCE = 0
-#: The API links' client ports (instances above 9 all send to 14549, as PX4 SITL).
-API_PORTS = range(14540, 14550)
+#: Where QGroundControl listens: every vehicle's GCS link sends there.
+GCS_PORTS = (14550,)
 WINDOW_S = 10.0
 ATTITUDE = 30
 MAGIC_V2 = 0xFD
@@ -82,7 +84,7 @@ def _drain(sock: socket.socket) -> list[bytes]:
 def measure(n: int, speed_factor: float = 1.0, python: str = sys.executable) -> dict:
     """Start ``pida-swarm n``; time to ready, memory, real-time factor (module docstring)."""
     socks = []
-    for port in API_PORTS[: min(n, len(API_PORTS))]:
+    for port in GCS_PORTS:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         sock.bind(("127.0.0.1", port))

@@ -718,3 +718,23 @@ def test_manual_control_loss_exceptions(except_bits, mode, acts):
         f.run(0.5)
         assert f.said("Failsafe: manual control lost: landing")
         assert f.v.mode is FlightMode.LAND
+
+
+def test_armable_agrees_with_health_through_boot_gps_loss_and_battery_threshold():
+    f = Flight(SYS_FAILURE_EN=1)
+    seen: list[tuple[bool, bool]] = []
+    f.run(4.0, each=lambda v: seen.append((v.armable, not v.health().failures())))
+    assert (False, False) in seen and (True, True) in seen  # not armable at boot, then armable
+    assert all(a == h for a, h in seen)
+    assert f.v.inject_failure(FAILURE_GPS, OFF, 0).accepted
+    seen.clear()
+    f.run(3.0, each=lambda v: seen.append((v.armable, not v.health().failures())))
+    assert seen[-1] == (False, False) and all(a == h for a, h in seen)
+    assert f.v.inject_failure(FAILURE_GPS, OK, 0).accepted
+    f.run(3.0)
+    assert f.v.armable
+    f.v.battery.injected_remaining = 0.3  # as a battery failure injection sets it
+    f.v.params.set("BAT_LOW_THR", 0.35)
+    assert not f.v.armable and f.v.health().failures()
+    f.v.params.set("BAT_LOW_THR", 0.25)
+    assert f.v.armable and not f.v.health().failures()

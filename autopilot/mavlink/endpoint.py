@@ -158,11 +158,7 @@ class MavlinkEndpoint:
             link.send(telemetry.heartbeat(link.mav, self.topics))
 
     def _state_signature(self) -> tuple:
-        s = self.topics.vehicle_status
-        return (
-            s.armed, s.nav_state, s.landed_state, not s.health.failures(), s.system_status,
-            s.fence_breach,
-        )  # fmt: skip
+        return self.topics.status_signature
 
     def tick(self, wall_s: float | None = None) -> None:
         """Send what is due at the vehicle's simulated time.
@@ -197,26 +193,30 @@ class MavlinkEndpoint:
         elif wall_s - self._last_heartbeat_wall_s > 1.0:
             self.send_heartbeats()
             self._last_heartbeat_wall_s = wall_s
-        home = self.topics.home_position
-        if home is not None and home.version != self._home_version_sent:
-            self._home_version_sent = home.version
+        home_version = self.topics.home_version
+        if home_version and home_version != self._home_version_sent:
+            self._home_version_sent = home_version
             for link in self.links.values():
                 self.send_message_id(mavlink.MAVLINK_MSG_ID_HOME_POSITION, link)
-        heartbeat = mavlink.MAVLINK_MSG_ID_HEARTBEAT
         for name, link in self.links.items():
             if link.probe_due():
                 link.send(telemetry.heartbeat(link.mav, self.topics), link.remote)
-            due = self.streams[name].due(sim_s, wall_s)
+            table = self.streams[name]
+            if not link.has_receiver():
+                # Streams are built only for a link someone receives; its heartbeat always
+                # goes (a listener that has not spoken yet learns of the vehicle from it).
+                if table.heartbeat_due(sim_s, wall_s):
+                    self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
+                continue
+            due = table.due(sim_s, wall_s)
             if not due:
                 continue
-            # Streams are built only for a link someone receives; its heartbeat always
-            # goes (a listener that has not spoken yet learns of the vehicle from it).
-            addresses = link.stream_destinations() if link.has_receiver() else None
+            addresses = link.stream_destinations()
             for stream in due:
                 msg_id = telemetry.NAME_TO_ID[stream]
-                if msg_id == heartbeat:
+                if stream == "HEARTBEAT":
                     self.send_message_id(msg_id, link)
-                elif addresses:
+                else:
                     self.send_message_id(msg_id, link, addresses=addresses)
 
     def send_mission_current(self) -> None:

@@ -712,6 +712,13 @@ class StreamTable:
         s.next_sim_s = self._earliest_s = 0.0
         return True
 
+    def heartbeat_due(self, sim_s: float, wall_s: float) -> bool:
+        """Whether the HEARTBEAT stream is due (alone: the other streams wait, and resume
+        without a burst, ``Stream.due``)."""
+        if self._earliest_s > 0.0:
+            self._earliest_s = 0.0  # the other streams' times are stale from here on
+        return self.streams["HEARTBEAT"].due(sim_s, wall_s)
+
     def due(self, sim_s: float, wall_s: float) -> list[str]:
         """Names of the streams to send now (``Stream.due`` of each, written out inline
         since this runs at the MAVLink task's rate)."""

@@ -64,6 +64,17 @@ class VehicleTopics(Protocol):
     @property
     def vehicle_status(self) -> VehicleStatus: ...
     @property
+    def home_version(self) -> int:
+        """Incremented whenever home is set (0: not set yet)."""
+        ...
+
+    @property
+    def status_signature(self) -> tuple:
+        """What ``vehicle_status`` says of arming, mode, landed state, armability, system
+        status and fence breach, cheaply, for noticing a change at once."""
+        ...
+
+    @property
     def vehicle_local_position(self) -> VehicleLocalPosition: ...
     @property
     def vehicle_global_position(self) -> VehicleGlobalPosition: ...

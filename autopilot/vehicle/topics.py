@@ -72,6 +72,16 @@ class PublishedTopics:
         )
 
     @property
+    def home_version(self) -> int:
+        v = self._v
+        return v.home_version if v.home is not None else 0
+
+    @property
+    def status_signature(self) -> tuple:
+        v = self._v
+        return (v.armed, v.mode, v.landed_state, v.armable, v.system_status, v.fence_breach)
+
+    @property
     def vehicle_local_position(self) -> VehicleLocalPosition:
         v = self._v
         est = v.estimate

@@ -278,6 +278,22 @@ class Vehicle(VehicleActions):
             battery=self.battery.remaining > float(self.params["BAT_LOW_THR"]),
         )
 
+    @property
+    def armable(self) -> bool:
+        """``health()`` reports no failure (the same checks, without the record)."""
+        est = self.core.estimate
+        if not (
+            est.attitude_valid[0]
+            and est.heading_valid[0]
+            and est.altitude_valid[0]
+            and est.position_valid[0]
+        ):
+            return False
+        gps = self.core.last_gps
+        if gps is None or int(gps.fix_type[0]) < 3 or int(gps.satellites_visible[0]) < 6:
+            return False
+        return self.home is not None and self.battery.remaining > float(self.params["BAT_LOW_THR"])
+
     # -- the loops ------------------------------------------------------------------------
 
     def physics_tick(self) -> None:
