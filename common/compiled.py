@@ -20,7 +20,8 @@ from typing import Any
 
 import numba
 
-_DEFAULTS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+# nogil: a large batch flies in parts on several threads (``autopilot.closed_loop.loop``).
+_DEFAULTS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True}
 
 
 def kernel(function: Callable | None = None, **options: Any) -> Any:

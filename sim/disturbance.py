@@ -204,13 +204,14 @@ def step_loads(dist_p):  # pragma: no cover - compiled
 
 
 @kernel
-def loads_into(b, loads, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
+def loads_into(b, draw_row, loads, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
     """Vehicle ``b``'s wind (m/s, NED) and disturbance torque (N m, FRD) of one step into
-    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; ``loads`` from
+    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; its draws are row
+    ``draw_row`` of the batch's (``b`` but for a part of a batch); ``loads`` from
     ``step_loads``, ``c_torque``/``c_gust`` from ``step_draws`` (-1: no torque this
     step)."""
     rows, axis, gusty, decay, inertia, mean, sigma, wind_mean, drive = loads
-    row = b if rows > 1 else 0
+    row = draw_row if rows > 1 else 0
     if c_torque >= 0:
         torque[axis] = inertia * (mean + sigma * noise[c_torque + row])
     for j in range(3):

@@ -97,7 +97,7 @@ HAND_GAINS = PIDAGains.from_matrix(
 )
 
 
-def _sims(n=2, position_mode=False, reference=False, **cfg):
+def _sims(n=2, position_mode=False, reference=False, threads=None, **cfg):
     from sim.disturbance import DisturbanceParams
 
     p = AirframeParams()
@@ -111,7 +111,15 @@ def _sims(n=2, position_mode=False, reference=False, **cfg):
     kinds = (False, reference)
     start = initial_state(n, p, position=(0, 0, -10))
     return [
-        ClosedLoopSim(AirframeState(start.x.copy()), HAND_GAINS, p, config, seed=4, reference=r)
+        ClosedLoopSim(
+            AirframeState(start.x.copy()),
+            HAND_GAINS,
+            p,
+            config,
+            seed=4,
+            reference=r,
+            threads=threads,
+        )
         for r in kinds
     ]
 
@@ -177,3 +185,28 @@ def test_noise_drawn_in_small_chunks_gives_the_same_flight_bit_for_bit(monkeypat
     for f in ("euler", "euler_est", "rates", "position", "velocity", "setpoint", "rotor_speed"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert whole.sensors.rng.bit_generator.state == chunked.sensors.rng.bit_generator.state
+
+
+@pytest.mark.parametrize("position_mode", [False, True])
+def test_a_batch_flown_in_parts_on_threads_is_the_same_flight_bit_for_bit(position_mode):
+    from common.records import FailureInjection, FailureType
+
+    n = 7
+    sims = []
+    for threads in (1, 2, 3):
+        sim = _sims(n=n, position_mode=position_mode, threads=threads)[0]
+        assert len(sim.loop.parts) == threads
+        # Faults in some vehicles: garbage readings draw noise of their own, by row.
+        sim.world.inject(FailureInjection(FailureType.GARBAGE, sensor="gyro", vehicles=(1, 5)))
+        sim.world.inject(FailureInjection(FailureType.OFF, sensor="gps", vehicles=(4,)))
+        sim.world.inject(FailureInjection(FailureType.OFF, rotors=(2,), vehicles=(6,)))
+        sims.append(sim)
+    sp = _setpoint(n, position_mode)
+    logs = [sim.run(1.2, sp) for sim in sims]
+    for log in logs[1:]:
+        for f in ("euler", "euler_est", "rates", "position", "velocity", "setpoint", "rotor_speed"):
+            np.testing.assert_array_equal(getattr(logs[0], f), getattr(log, f))
+    for sim in sims[1:]:
+        np.testing.assert_array_equal(sims[0].state.x, sim.state.x)
+        assert sims[0].sensors.rng.bit_generator.state == sim.sensors.rng.bit_generator.state
+    assert not np.array_equal(logs[0].euler[0], logs[0].euler[2])  # vehicles differ

@@ -165,7 +165,10 @@ class ClosedLoopSim:
         position_gains: PositionGains | None = None,
         seed: int = 0,
         reference: bool = False,
+        threads: int | None = None,
     ) -> None:
+        """``threads``: parts the batch flies in at once (``ClosedLoop``; the same flight
+        however many)."""
         self.config = cfg = config or LoopConfig()
         self.params = airframe or AirframeParams()
         self.n = n = state.batch_size
@@ -188,10 +191,13 @@ class ClosedLoopSim:
             if cfg.warm_start_estimator:
                 estimator.warm_start(estimate_from_truth(state))
             estimator.update(self.world.sample_now(0.0))
-        loop_type = ReferenceLoop if reference else ClosedLoop
-        self.loop: ClosedLoop | ReferenceLoop = loop_type(
-            self.world, self.controllers, estimator, control_every
-        )
+        self.loop: ClosedLoop | ReferenceLoop
+        if reference:
+            self.loop = ReferenceLoop(self.world, self.controllers, estimator, control_every)
+        else:
+            self.loop = ClosedLoop(
+                self.world, self.controllers, estimator, control_every, threads=threads
+            )
 
     # -- what tests and tools read ---------------------------------------------------------
 

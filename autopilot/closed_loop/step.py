@@ -80,8 +80,10 @@ LOG_SETPOINT, LOG_FRACTIONS, LOG_WIDTH = 19, 23, 27
 #: Cursors into the noise arrays (sensor, disturbance, fault) and the next log row.
 CURSOR_SENSOR, CURSOR_DIST, CURSOR_FAULT, CURSOR_LOG = range(4)
 #: Options of the step: the control ticks' spacing (steps), the physics step (s), whether
-#: the controllers read the true state, whether the receivers report a 3-D fix.
-OPT_CONTROL_EVERY, OPT_DT, OPT_IDEAL, OPT_GPS_OK, OPT_SIZE = range(5)
+#: the controllers read the true state, whether the receivers report a 3-D fix, and which
+#: part of a batch the arrays hold: the noise row of their first vehicle and the batch's
+#: vehicles (the noise is drawn for the whole batch; a part of it flies in a thread).
+OPT_CONTROL_EVERY, OPT_DT, OPT_IDEAL, OPT_GPS_OK, OPT_FIRST_ROW, OPT_ALL_ROWS, OPT_SIZE = range(7)
 #: What a schedule's rows hold: ``[roll, pitch, yaw, altitude]`` (rad, m) for the PIDA
 #: loops, or a rotor mode (``MODE_*``; negative: unchanged) and a trajectory setpoint row
 #: (``autopilot.control.position.SP_*``) for the position cascade.
@@ -121,7 +123,7 @@ def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, 
             cursors[CURSOR_LOG] += 1
         if k % control_every == 0:
             _control(world, estimation, control, ideal, control_work)
-        _physics(k * dt, dt, world, noise, rk4, loads)
+        _physics(k * dt, dt, int(options[OPT_FIRST_ROW]), world, noise, rk4, loads)
         if not ideal:
             _sense_and_estimate(
                 (k + 1) * dt, options, world, sensing, estimation, noise, sensing_work
@@ -215,10 +217,11 @@ def _control(world, estimation, control, ideal, work):  # pragma: no cover - com
 
 
 @kernel
-def _physics(t, dt, world, noise, rk4, work):  # pragma: no cover - compiled
+def _physics(t, dt, first_row, world, noise, rk4, work):  # pragma: no cover - compiled
     """One airframe step from ``t`` (s) of every vehicle under its disturbance loads; the
     kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels).
-    ``rk4`` and ``work`` are scratch arrays (five of 17; wind, torque and force)."""
+    Vehicle ``b`` reads noise row ``first_row + b``. ``rk4`` and ``work`` are scratch
+    arrays (five of 17; wind, torque and force)."""
     x, accel, rotor_cmd, _, contact, air_params, dist_params, gust = world
     dist_noise, cursors = noise[1], noise[3]
     c_torque, c_gust, cursors[CURSOR_DIST] = step_draws(t, dist_params, cursors[CURSOR_DIST])
@@ -228,7 +231,7 @@ def _physics(t, dt, world, noise, rk4, work):  # pragma: no cover - compiled
     torque[:] = 0.0
     force[:] = 0.0
     for b in range(x.shape[0]):
-        loads_into(b, loads, gust, dist_noise, c_torque, c_gust, wind, torque)
+        loads_into(b, first_row + b, loads, gust, dist_noise, c_torque, c_gust, wind, torque)
         s = x[b]
         v0, v1, v2 = s[3], s[4], s[5]
         contact[b] = rk4_step(
@@ -265,7 +268,7 @@ def _sense_and_estimate(t, options, world, sensing, estimation, noise, work):  #
         due[i] = schedule_due(sched[i], t_us)
     if not (due[0] or due[1] or due[2] or due[3]):
         return
-    n = x.shape[0]
+    first, n = int(options[OPT_FIRST_ROW]), int(options[OPT_ALL_ROWS])
     cursors[CURSOR_SENSOR] = noise_offsets(due, draw_flags, cursors[CURSOR_SENSOR], offsets)
     cursors[CURSOR_FAULT] = fault_noise_bases(due, garbage, n, cursors[CURSOR_FAULT], bases)
     shared_noise = draw_flags[7] == 1
@@ -277,8 +280,8 @@ def _sense_and_estimate(t, options, world, sensing, estimation, noise, work):  #
     scratch[:] = 0.0
     for a in (gyro, specific, mag, baro, geo, vel):
         a[:] = 0.0
-    for b in range(n):
-        row = 0 if shared_noise else b
+    for b in range(x.shape[0]):
+        row = 0 if shared_noise else first + b
         got = due
         if faulty[b]:
             sense_faulty_vehicle(
