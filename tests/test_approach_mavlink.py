@@ -15,6 +15,8 @@ from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.paper_approach import fly, metrics, text_times
 from groundstation.sitl import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:
     return run_gcs(vehicle.instance, *args, timeout=60)

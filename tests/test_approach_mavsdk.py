@@ -10,6 +10,8 @@ import pytest
 from mavsdk_helpers import native_system
 from mavsdk_helpers import wait_for as _wait
 
+pytestmark = pytest.mark.slow
+
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.follow_me import FollowMe  # noqa: E402

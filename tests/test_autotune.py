@@ -16,6 +16,8 @@ from autopilot.vehicle.vehicle import Vehicle
 from common.records import Result, VehicleCommand
 from groundstation.mavlink_client import MavlinkClient, px4_mode
 
+pytestmark = pytest.mark.slow
+
 HOLD = px4_mode(4, 3)
 AUTOTUNE = mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE
 KP = [gain_param_name(ch, "KP") for ch in CHANNELS]

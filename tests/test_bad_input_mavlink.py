@@ -12,6 +12,8 @@ from mavlink_helpers import take_off
 from groundstation.mavlink_client import MavlinkClient, mavlink, px4_mode
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 NAN, INF = math.nan, math.inf
 LAT_MAX, LAT_MIN = 2**31 - 1, -(2**31)  # degE7: 214.7 deg, beyond any latitude
 HOLD = (4, 3)

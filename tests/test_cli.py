@@ -12,6 +12,8 @@ from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
 from autopilot.scenarios import paper_steps
 from autopilot.tuning.step_metrics import step_metrics
 
+pytestmark = pytest.mark.slow
+
 KEYS = {"overshoot_pct", "settling_time_s", "rise_time_s", "steady_state_error"}
 
 

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from groundstation.demo_flight import GOTOS, main
 from groundstation.flight_log import read_tlog
+
+pytestmark = pytest.mark.slow
 
 
 def test_demo_flies_gotos_and_rtl_and_plots_from_the_log(tmp_path, capsys):

@@ -14,6 +14,8 @@ from mavsdk_helpers import first as _first
 
 from groundstation.mavlink_client import mavlink
 
+pytestmark = pytest.mark.slow
+
 M_PER_DEG_LAT = 111_195.0
 
 

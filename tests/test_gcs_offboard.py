@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import subprocess
 
+import pytest
 from gcs_runner import run_gcs
 
 from groundstation.mavlink_client import MavlinkClient
+
+pytestmark = pytest.mark.slow
 
 
 def _gcs(vehicle, *args: str) -> subprocess.CompletedProcess:

@@ -23,6 +23,8 @@ import pytest
 from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.sitl import instance_ports
 
+pytestmark = pytest.mark.slow
+
 MAVPROXY_DIR = Path(os.environ.get("PIDA_MAVPROXY_PATH", Path(sys.prefix) / "mavproxy"))
 MAVPROXY = MAVPROXY_DIR / "bin" / "mavproxy.py"
 

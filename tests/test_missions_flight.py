@@ -7,7 +7,11 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from groundstation.mavlink_client import MavlinkClient, mavlink, px4_mode
+
+pytestmark = pytest.mark.slow
 
 SPEED_FACTOR = 10.0
 M_PER_DEG_LAT = 111_195.0

@@ -13,6 +13,8 @@ from gcs_runner import run_gcs as gcs
 from groundstation.plan import PlanItem, load_plan
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 M_PER_DEG = 111_195.0
 # PX4 SITL's default home, where the vehicle starts.
 LAT, LON, ALT = 47.397742, 8.545594, 488.0

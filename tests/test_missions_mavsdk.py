@@ -22,7 +22,7 @@ mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 from mavsdk_grpc.mission import MissionItem, MissionPlan  # noqa: E402
 from mavsdk_grpc.mission_raw import MissionItem as RawItem  # noqa: E402
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0

@@ -15,6 +15,8 @@ import threading
 import pytest
 from mavsdk_helpers import wait_for as _wait
 
+pytestmark = pytest.mark.slow
+
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402

@@ -13,6 +13,8 @@ import pytest
 from groundstation.mavlink_client import MAVSDK_ID, MavlinkClient, mavlink, px4_mode
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 LAT0, LON0 = 473977420, 85455940
 
 

@@ -25,6 +25,8 @@ from common.records import TrajectorySetpoint, TrajectorySetpoints
 from sim.airframe import AirframeParams, initial_state
 from sim.disturbance import DisturbanceParams
 
+pytestmark = pytest.mark.slow
+
 SEED = 7
 TICK = 10  # physics steps per navigation tick
 

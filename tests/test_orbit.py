@@ -16,6 +16,8 @@ from mavsdk_helpers import first as _first
 
 from groundstation.mavlink_client import MavlinkClient, mavlink
 
+pytestmark = pytest.mark.slow
+
 M_PER_DEG_LAT = 111_195.0
 
 

@@ -15,6 +15,8 @@ from autopilot.params.registry import ParamError, read_param_file
 from groundstation.mavlink_client import MavlinkClient, float_as_int, int_as_float, mavlink
 from groundstation.sitl import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 
 def test_only_changed_values_are_written_and_read_back(tmp_path):
     params = default_registry()

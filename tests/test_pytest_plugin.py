@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 USER_TESTS = """
 import pytest
 from pymavlink import mavutil

@@ -20,6 +20,8 @@ import pytest
 
 from groundstation.mavlink_client import MavlinkClient, int_as_float, mavlink, px4_mode
 
+pytestmark = pytest.mark.slow
+
 nan = math.nan
 HOLD, LAND, RTL, OFFBOARD = px4_mode(4, 3), px4_mode(4, 6), px4_mode(4, 5), px4_mode(6)
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED

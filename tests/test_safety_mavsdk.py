@@ -26,6 +26,8 @@ from mavsdk_helpers import classic_system, classic_take_off, native_system
 from mavsdk_helpers import first as _first
 from mavsdk_helpers import wait_for as _wait
 
+pytestmark = pytest.mark.slow
+
 SPEED_FACTOR = 10.0
 M_PER_DEG = 111_195.0
 

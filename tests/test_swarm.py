@@ -19,7 +19,7 @@ from groundstation.mavlink_client import MavlinkClient, mavlink, mavutil
 from groundstation.sitl import instance_ports, udp_port_free
 
 # mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 COUNT = 3
 

@@ -19,6 +19,8 @@ from mavsdk_helpers import first as _first
 from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 #: ISA at PX4 SITL's home (488 m AMSL): pressure (hPa) and temperature (degC).
 HOME_PRESSURE_HPA = 1013.25 * (1 - 0.0065 * 488.0 / 288.15) ** 5.25588
 HOME_TEMPERATURE_C = 15.0 - 0.0065 * 488.0

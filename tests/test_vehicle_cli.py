@@ -12,6 +12,8 @@ from pymavlink import mavutil
 
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 
 def _run(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
     return subprocess.run(

@@ -14,6 +14,8 @@ from groundstation.mavlink_client import (
     px4_mode,
 )
 
+pytestmark = pytest.mark.slow
+
 nan = math.nan
 HOLD, TAKEOFF, RTL = px4_mode(4, 3), px4_mode(4, 2), px4_mode(4, 5)
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED

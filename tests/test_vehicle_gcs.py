@@ -7,6 +7,8 @@ from gcs_runner import run_gcs as gcs
 
 from groundstation.pytest_plugin import instance_ports, udp_port_free
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def vehicle():

@@ -20,6 +20,8 @@ from groundstation.mavlink_client import (
 )
 from groundstation.pytest_plugin import start_vehicle
 
+pytestmark = pytest.mark.slow
+
 HOLD = px4_mode(4, 3)
 
 

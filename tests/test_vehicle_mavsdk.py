@@ -17,7 +17,7 @@ from mavsdk_helpers import first as _first
 
 mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
 # mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 SPEED_FACTOR = 10.0
 TAKEOFF_ALT_M = 10.0

@@ -14,6 +14,8 @@ import pytest
 from mavsdk_helpers import native_system
 from mavsdk_helpers import wait_for as _wait
 
+pytestmark = pytest.mark.slow
+
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
