@@ -10,6 +10,7 @@ dimensions.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,28 @@ def ned_to_geodetic(
     # At c == 0 the arctan2 above reads atan2(0, 0) = 0, which is the right answer.
     alt = home.alt_amsl_m - ned[..., 2]
     return np.degrees(lat), _wrap_deg(np.degrees(lon)), alt
+
+
+def ned_point_to_geodetic(
+    north_m: float, east_m: float, down_m: float, home: GeoPoint = PX4_SITL_HOME
+) -> tuple[float, float, float]:
+    """``ned_to_geodetic`` of one point, in Python floats: latitude (deg), longitude (deg),
+    altitude AMSL (m). The same formula with ``math`` in place of numpy, whose per-call
+    overhead is most of the cost for one point (the vehicle's telemetry, 50 times a
+    second)."""
+    lat0 = math.radians(home.lat_deg)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    x = north_m / EARTH_RADIUS_M
+    y = east_m / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    sinc_c = sin_c / c if c != 0.0 else 1.0
+    lat = math.asin(min(1.0, max(-1.0, cos_c * sin_lat0 + x * sinc_c * cos_lat0)))
+    lon = math.radians(home.lon_deg) + math.atan2(
+        y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c
+    )
+    lon_deg = (math.degrees(lon) + 180.0) % 360.0 - 180.0
+    return math.degrees(lat), lon_deg, home.alt_amsl_m - down_m
 
 
 def geodetic_to_ned(

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from common.atmosphere import isa_altitude_m, isa_pressure_pa, isa_temperature_c
-from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic
+from common.geodesy import (
+    EARTH_RADIUS_M,
+    PX4_SITL_HOME,
+    GeoPoint,
+    geodetic_to_ned,
+    ned_point_to_geodetic,
+    ned_to_geodetic,
+)
 from common.rotation import quat_from_euler, rotate_to_body
 from sim.airframe import STATE_SIZE, AirframeParams, AirframeState
 from sim.disturbance import DisturbanceParams, Disturbances
@@ -281,3 +288,11 @@ def test_disturbances_seeded():
         la, lb = a.loads(k * DT, DT), b.loads(k * DT, DT)
         assert np.array_equal(la.torque_body, lb.torque_body)
         assert np.array_equal(la.wind_ned, lb.wind_ned)
+
+
+def test_one_point_geodetic_agrees_with_the_batched_projection():
+    home = GeoPoint(47.397742, 179.9999, 488.0)  # east across the antimeridian too
+    for ned in ([0.0, 0.0, 0.0], [120.5, -33.25, -40.0], [-2500.0, 1800.0, 12.0], [0, 50, 0]):
+        one = ned_point_to_geodetic(*ned, home)
+        lat, lon, alt = ned_to_geodetic(np.array(ned, float), home)
+        assert one == pytest.approx((float(lat), float(lon), float(alt)), abs=1e-9)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.flight_mode import FlightMode
-from common.geodesy import GeoPoint, ned_to_geodetic
+from common.geodesy import GeoPoint, ned_point_to_geodetic, ned_to_geodetic
 from common.records import (
     ActuatorMotors,
     BatteryStatus,
@@ -175,7 +175,7 @@ class PublishedTopics:
         v = self._v
         s = v.core.state
         pos = s.position[0].copy()
-        lat, lon, alt = ned_to_geodetic(pos, v.origin)
+        lat, lon, alt = ned_point_to_geodetic(*pos.tolist(), v.origin)
         return VehicleGroundTruth(
             s.quaternion[0].copy(), s.rates[0].copy(), pos, s.velocity[0].copy(),
             float(lat), float(lon), float(alt),

@@ -54,7 +54,13 @@ from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, FlightCore, Motors
 from common.flight_mode import FlightMode
-from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_to_geodetic, valid_position
+from common.geodesy import (
+    PX4_SITL_HOME,
+    GeoPoint,
+    geodetic_to_ned,
+    ned_point_to_geodetic,
+    valid_position,
+)
 from common.records import (
     BreachType,
     Health,
@@ -224,8 +230,8 @@ class Vehicle(VehicleActions):
         """Estimated latitude, longitude (deg) and altitude AMSL (m)."""
         est = self.core.estimate
         if est is not self._geodetic_of:
-            pos = est.position_ned[0]
-            self._geodetic = tuple(float(v) for v in ned_to_geodetic(pos, self.origin))
+            n, e, d = est.position_ned[0].tolist()
+            self._geodetic = ned_point_to_geodetic(n, e, d, self.origin)
             self._geodetic_of = est
         return self._geodetic
 
