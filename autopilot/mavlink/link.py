@@ -38,6 +38,10 @@ MAX_DATAGRAMS_PER_POLL = 256
 REFUSED_HOLD_S = 0.6
 #: How often a refusing default remote is probed with a heartbeat (wall clock), s.
 PROBE_INTERVAL_S = 0.5
+#: Wall seconds between two reads of the error queue after sends to the default remote:
+#: a refusal is noticed that much later at most, and a link streaming to a listener reads
+#: the queue a few times a second instead of after every datagram.
+REFUSALS_READ_S = 0.02
 #: Linux's ``IP_RECVERR`` and ``MSG_ERRQUEUE`` (not exported by Python's socket module).
 _IP_RECVERR = 11
 _MSG_ERRQUEUE = 0x2000
@@ -83,6 +87,7 @@ class UdpLink:
         #: Wall time (monotonic s) the default remote last refused a datagram.
         self.refused_at = -float("inf")
         self.probed_at = -float("inf")
+        self._refusals_read_at = -float("inf")
         self.local_port = local_port
         self.mav = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
         self._parser = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
@@ -211,7 +216,10 @@ class UdpLink:
                 break
         if self._bounces and addr == self.remote:
             # Loopback answers at once: a closed port's refusal is queued by now.
-            self._read_refusals()
+            now = time.monotonic()
+            if now - self._refusals_read_at >= REFUSALS_READ_S or self.remote_refusing(now):
+                self._refusals_read_at = now
+                self._read_refusals()
 
     def _read_refusals(self) -> None:
         """Note the default remote's refusals from the socket's error queue."""
