@@ -9,12 +9,15 @@ from bench import (
     closed_loop_speed,
     motor_noise,
     sdsa_validation,
+    speed_and_scale,
     vehicle_speed,
     vision,
 )
 
 
 def main() -> int:
+    speed_and_scale.main([])
+    print()
     closed_loop_speed.main()
     print()
     sdsa_validation.main([])

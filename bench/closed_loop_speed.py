@@ -1,8 +1,9 @@
 """Closed-loop speed: airframe + sensors + estimator + PIDA + mixer, measured in one run.
 
 Prints simulated seconds per wall second (the real-time factor) for one vehicle, and
-vehicle-steps per second (physics steps of 2 ms times vehicles) for a batch of 1000, each
-with noisy sensors and the estimator and with ideal sensors. Each row is the best of
+vehicle-steps per second (physics steps of 2 ms times vehicles) for a batch of 1000 (flown
+in one part per core, ``autopilot.closed_loop.loop.default_threads``), each with noisy
+sensors and the estimator and with ideal sensors. Each row is the best of
 ``REPEATS`` flights after a short warm-up flight (which also loads the compiled kernels),
 so that other work on the machine disturbs the numbers less.
 """
