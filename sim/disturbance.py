@@ -34,16 +34,17 @@ class DisturbanceParams:
     The white-noise torque acts about ``channel`` (body x, y or z; ``None`` for none) from
     ``start_time_s`` (s of simulated time; ``None`` keeps it off) with ``mean`` and
     ``sigma`` in rad/s^2 of angular acceleration. ``wind_ned`` is the mean air velocity,
-    m/s, NED; ``gust_std`` the gust standard deviation per NED axis, m/s (a scalar applies
-    to all three); ``gust_time_constant_s`` their correlation time, s.
+    m/s, NED: (3,), or (N, 3) for a wind per vehicle; ``gust_std`` the gust standard
+    deviation per NED axis, m/s: a scalar for all three, (3,), or (N, 3) per vehicle;
+    ``gust_time_constant_s`` their correlation time, s.
     """
 
     channel: Channel | None = "roll"
     sigma: float = 1.0  # rad/s^2
     mean: float = 0.0  # rad/s^2
     start_time_s: float | None = None
-    wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s
-    gust_std: float | tuple[float, float, float] = 0.0  # m/s
+    wind_ned: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0)  # m/s
+    gust_std: float | tuple[float, float, float] | np.ndarray = 0.0  # m/s
     gust_time_constant_s: float = 2.0  # s
 
     def __post_init__(self) -> None:
@@ -83,13 +84,15 @@ class Disturbances:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         p = self.params
         self._inertia = np.asarray(airframe_params.inertia, dtype=float)
-        self._wind_mean = np.asarray(p.wind_ned, dtype=float)
-        self._gust_std = np.broadcast_to(np.asarray(p.gust_std, dtype=float), (3,)).copy()
-        self._gusty = bool(np.any(self._gust_std > 0.0))
+        #: Mean wind and gust standard deviation of each vehicle, m/s NED, (N, 3).
+        self.wind_mean = _per_vehicle(p.wind_ned, n, "wind_ned")
+        self.gust_std = _per_vehicle(p.gust_std, n, "gust_std")
+        self._gusty = bool(np.any(self.gust_std > 0.0))
         self._gust_dt = self._gust_decay = 0.0
-        self._gust_drive = np.zeros(3)
+        #: Each vehicle's gust drive per step of ``prepare_gusts``'s dt, m/s NED, (N, 3).
+        self.gust_drive = np.zeros((n, 3))
         self.gust_ned = (
-            self._gust_std * self.rng.standard_normal((self._draw_rows, 3)) * np.ones((n, 1))
+            self.gust_std * self.rng.standard_normal((self._draw_rows, 3)) * np.ones((n, 1))
             if self._gusty
             else np.zeros((n, 3))
         )
@@ -101,15 +104,16 @@ class Disturbances:
         if dt != self._gust_dt:
             a = np.exp(-dt / self.params.gust_time_constant_s)
             self._gust_dt, self._gust_decay = dt, a
-            self._gust_drive = np.sqrt(1.0 - a * a) * self._gust_std
+            self.gust_drive[:] = np.sqrt(1.0 - a * a) * self.gust_std
 
     @property
     def calm(self) -> bool:
         """No disturbance torque, no wind and no gusts: the loads are zero every step."""
-        return not self.params.torque_enabled and not self._wind_mean.any() and not self._gusty
+        return not self.params.torque_enabled and not self.wind_mean.any() and not self._gusty
 
     def packed_params(self, dt: float) -> np.ndarray:
-        """The disturbances of steps of ``dt`` (s) for ``loads_into`` (``DIST_*`` layout)."""
+        """The disturbances of steps of ``dt`` (s) for ``loads_into`` (``DIST_*`` layout),
+        but for the per-vehicle ``wind_mean`` and ``gust_drive``."""
         self.prepare_gusts(dt)
         p = self.params
         axis = _AXIS.get(p.channel, 0) if p.channel is not None else 0
@@ -122,8 +126,6 @@ class Disturbances:
         out[DIST_SIGMA] = p.sigma
         out[DIST_GUSTY] = self._gusty
         out[DIST_DECAY] = self._gust_decay
-        out[DIST_DRIVE : DIST_DRIVE + 3] = self._gust_drive
-        out[DIST_WIND : DIST_WIND + 3] = self._wind_mean
         out[DIST_ROWS] = self._draw_rows
         return out
 
@@ -156,17 +158,25 @@ class Disturbances:
         if self._gusty:
             self.prepare_gusts(dt)
             noise = self.rng.standard_normal((self._draw_rows, 3))
-            self.gust_ned = self._gust_decay * self.gust_ned + self._gust_drive * noise
-        wind = self._wind_mean + self.gust_ned
+            self.gust_ned = self._gust_decay * self.gust_ned + self.gust_drive * noise
+        wind = self.wind_mean + self.gust_ned
         return ExternalLoads(wind_ned=wind, force_ned=np.zeros((n, 3)), torque_body=torque)
+
+
+def _per_vehicle(value, n: int, name: str) -> np.ndarray:
+    """``value`` (a scalar, (3,) or (N, 3)) as an (N, 3) array of its own."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 2 and a.shape != (n, 3):
+        raise ValueError(f"{name} per vehicle must be ({n}, 3), got {a.shape}")
+    return np.broadcast_to(a, (n, 3)).copy()
 
 
 # --- compiled: the loads of one step, for the closed-loop step ------------------------------
 #: ``Disturbances.packed_params`` layout: torque on, its start (s), body axis, the axis'
-#: inertia (kg m^2), mean and sigma (rad/s^2); gusts on, their decay per step and drive
-#: (m/s, NED); the mean wind (m/s, NED); the rows of noise drawn per draw (1: shared).
+#: inertia (kg m^2), mean and sigma (rad/s^2); gusts on, their decay per step; the rows of
+#: noise drawn per draw (1: shared).
 DIST_TORQUE_ON, DIST_TORQUE_START, DIST_AXIS, DIST_INERTIA, DIST_MEAN, DIST_SIGMA = range(6)
-DIST_GUSTY, DIST_DECAY, DIST_DRIVE, DIST_WIND, DIST_ROWS, DIST_SIZE = 6, 7, 8, 11, 14, 15
+DIST_GUSTY, DIST_DECAY, DIST_ROWS, DIST_SIZE = 6, 7, 8, 9
 
 
 @kernel
@@ -189,7 +199,7 @@ def step_draws(t, dist_p, cursor):  # pragma: no cover - compiled
 def step_loads(dist_p):  # pragma: no cover - compiled
     """``Disturbances.packed_params`` as the scalars ``loads_into`` reads, unpacked once per
     step: rows of noise, torque axis, gusts on, gust decay, the axis' inertia, torque mean
-    and sigma, the mean wind (3) and the gust drive (3)."""
+    and sigma."""
     return (
         int(dist_p[DIST_ROWS]),
         int(dist_p[DIST_AXIS]),
@@ -198,23 +208,22 @@ def step_loads(dist_p):  # pragma: no cover - compiled
         dist_p[DIST_INERTIA],
         dist_p[DIST_MEAN],
         dist_p[DIST_SIGMA],
-        (dist_p[DIST_WIND], dist_p[DIST_WIND + 1], dist_p[DIST_WIND + 2]),
-        (dist_p[DIST_DRIVE], dist_p[DIST_DRIVE + 1], dist_p[DIST_DRIVE + 2]),
     )
 
 
 @kernel
-def loads_into(b, draw_row, loads, gust, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
+def loads_into(b, draw_row, loads, air, noise, c_torque, c_gust, wind, torque):  # pragma: no cover
     """Vehicle ``b``'s wind (m/s, NED) and disturbance torque (N m, FRD) of one step into
-    ``wind``/``torque`` (3,), advancing its gust state ``gust[b]``; its draws are row
-    ``draw_row`` of the batch's (``b`` but for a part of a batch); ``loads`` from
-    ``step_loads``, ``c_torque``/``c_gust`` from ``step_draws`` (-1: no torque this
-    step)."""
-    rows, axis, gusty, decay, inertia, mean, sigma, wind_mean, drive = loads
+    ``wind``/``torque`` (3,), advancing its gust state; ``air`` = (gust, mean wind, gust
+    drive), each (N, 3) m/s NED; its draws are row ``draw_row`` of the batch's (``b`` but
+    for a part of a batch); ``loads`` from ``step_loads``, ``c_torque``/``c_gust`` from
+    ``step_draws`` (-1: no torque this step)."""
+    rows, axis, gusty, decay, inertia, mean, sigma = loads
+    gust, wind_mean, drive = air
     row = draw_row if rows > 1 else 0
     if c_torque >= 0:
         torque[axis] = inertia * (mean + sigma * noise[c_torque + row])
     for j in range(3):
         if gusty:
-            gust[b, j] = decay * gust[b, j] + drive[j] * noise[c_gust + 3 * row + j]
-        wind[j] = wind_mean[j] + gust[b, j]
+            gust[b, j] = decay * gust[b, j] + drive[b, j] * noise[c_gust + 3 * row + j]
+        wind[j] = wind_mean[b, j] + gust[b, j]

@@ -236,6 +236,7 @@ class SimulatedVehicles:
         world = (
             self.state.x, self.accel, self.rotor_cmd, self.failed_rotors, self.contact,
             self.air_params, self.dist_params, self.disturbances.gust_ned,
+            self.disturbances.wind_mean, self.disturbances.gust_drive,
         )  # fmt: skip
         sensing = (
             self.sensors.schedules, self.biases, self.sensor_params, self.draw_flags,

@@ -210,3 +210,42 @@ def test_a_batch_flown_in_parts_on_threads_is_the_same_flight_bit_for_bit(positi
         np.testing.assert_array_equal(sims[0].state.x, sim.state.x)
         assert sims[0].sensors.rng.bit_generator.state == sim.sensors.rng.bit_generator.state
     assert not np.array_equal(logs[0].euler[0], logs[0].euler[2])  # vehicles differ
+
+
+def test_a_wind_per_vehicle_flies_each_vehicle_as_alone_in_its_wind():
+    from sim.disturbance import DisturbanceParams
+
+    p = AirframeParams()
+    winds = np.array([[4.0, 0.0, 0.0], [0.0, -2.5, 0.5]])
+
+    def fly(wind, n):
+        disturbance = DisturbanceParams(channel=None, wind_ned=wind)
+        cfg = LoopConfig(ideal_sensors=True, disturbance=disturbance)
+        start = initial_state(n, p, position=(0, 0, -10))
+        hold = PositionSetpoint(np.tile([[0.0, 0.0, -10.0]], (n, 1)), np.zeros(n))
+        return ClosedLoopSim(start, HAND_GAINS, p, cfg).run(3.0, lambda t: hold)
+
+    both = fly(winds, 2)
+    for b in range(2):
+        alone = fly(tuple(winds[b]), 1)
+        np.testing.assert_array_equal(both.position[b], alone.position[0])
+    # Each drifts downwind before its position loop catches up, in its own direction.
+    north, east = both.position[0, :, 0], both.position[0, :, 1]
+    assert north.max() > 0.05 and abs(east).max() < 0.01 * north.max()
+    north, east = both.position[1, :, 0], both.position[1, :, 1]
+    assert east.min() < -0.03 and abs(north).max() < 0.01 * -east.min()
+
+
+def test_gusts_per_vehicle_leave_a_calm_vehicle_calm():
+    from sim.disturbance import DisturbanceParams, Disturbances
+
+    std = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 0.5]])
+    gusty = DisturbanceParams(channel=None, gust_std=std, gust_time_constant_s=0.05)
+    d = Disturbances(2, gusty, rng=np.random.default_rng(3))
+    d.prepare_gusts(0.002)
+    gusts = []
+    for k in range(2000):
+        gusts.append(d.loads(k * 0.002, 0.002).wind_ned.copy())
+    gusts = np.array(gusts)
+    assert not gusts[:, 0].any()
+    assert 0.5 < gusts[:, 1, 0].std() < 1.5

@@ -95,7 +95,8 @@ def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, 
     """Advance N vehicles by ``n_steps`` physics steps from step ``k0``, in place.
 
     - ``world`` = (x (N, 17), accel (N, 3), rotor_cmd (N, 4), failed_rotors (N, 4),
-      contact (N,), air_params, dist_params, gust (N, 3));
+      contact (N,), air_params, dist_params, gust (N, 3), mean wind (N, 3), gust drive
+      (N, 3));
     - ``sensing`` = (schedules (4, 4), biases (N, 6), sensor_params, draw_flags,
       readings (N, 6, 3), faults (N, 5), faulty (N,), held (N, 22), gps_time_s (N,),
       garbage (5,));
@@ -222,16 +223,17 @@ def _physics(t, dt, first_row, world, noise, rk4, work):  # pragma: no cover - c
     kinematic acceleration over the step goes to ``accel`` (what the accelerometer feels).
     Vehicle ``b`` reads noise row ``first_row + b``. ``rk4`` and ``work`` are scratch
     arrays (five of 17; wind, torque and force)."""
-    x, accel, rotor_cmd, _, contact, air_params, dist_params, gust = world
+    x, accel, rotor_cmd, _, contact, air_params, dist_params, gust, wind_mean, drive = world
     dist_noise, cursors = noise[1], noise[3]
     c_torque, c_gust, cursors[CURSOR_DIST] = step_draws(t, dist_params, cursors[CURSOR_DIST])
     loads = step_loads(dist_params)
+    air = (gust, wind_mean, drive)
     k1, k2, k3, k4, tmp = rk4
     wind, torque, force = work
     torque[:] = 0.0
     force[:] = 0.0
     for b in range(x.shape[0]):
-        loads_into(b, first_row + b, loads, gust, dist_noise, c_torque, c_gust, wind, torque)
+        loads_into(b, first_row + b, loads, air, dist_noise, c_torque, c_gust, wind, torque)
         s = x[b]
         v0, v1, v2 = s[3], s[4], s[5]
         contact[b] = rk4_step(
