@@ -1,0 +1,160 @@
+"""Campaigns: the spec's checks, reproducible sampling, hover-wind flown on a local Ray,
+resuming, and the same rows wherever a chunk flies."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from autopilot.campaign import engine, results
+from autopilot.campaign.cli import main
+from autopilot.campaign.sampling import run_inputs
+from autopilot.campaign.spec import SpecError, parse_spec
+
+WIND = """
+case = "hover-wind"
+runs = {runs}
+seed = 7
+chunk = {chunk}
+[fixed]
+duration_s = {duration}
+[sample.wind_north_mps]
+uniform = [-6.0, 6.0]
+[sample.wind_east_mps]
+normal = [0.0, 2.0]
+[sample.gust_std_mps]
+choice = [0.0, 0.5, 1.0]
+"""
+
+
+def _spec(runs=8, chunk=4, duration=2.0):
+    import tomllib
+
+    return parse_spec(tomllib.loads(WIND.format(runs=runs, chunk=chunk, duration=duration)))
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ('case = "loop-the-loop"\nruns = 3', "case: expected one of hover-wind"),
+        ('case = "hover-wind"\nruns = 3\n[sample.wind_sideways]\nuniform = [0, 1]',
+         "sample.wind_sideways: unknown parameter of hover-wind"),
+        ('case = "hover-wind"\nruns = -5', "runs: expected an integer from 1"),
+        ('case = "hover-wind"\nruns = 3\n[sample.gust_std_mps]\nuniform = [2, 1]',
+         "sample.gust_std_mps.uniform: expected [low, high] with low <= high"),
+        ('case = "hover-wind"\nruns = 3\n[fixed]\nduration_s = "long"',
+         "fixed.duration_s: expected a finite number"),
+        ('case = "hover-wind"\nruns = [1', "not valid TOML"),
+        ('case = "hover-wind"\nruns = 3\nmetrics = ["happiness"]', "metrics: 'happiness' is not"),
+    ],
+)  # fmt: skip
+def test_bad_specs_get_one_line_and_exit_2_before_anything_flies(tmp_path, capsys, text, says):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("pida-campaign: error: ") and says in err
+    assert not out.exists()
+
+
+def test_a_runs_inputs_depend_on_the_seed_and_its_index_alone():
+    a, b = _spec(runs=8, chunk=4), _spec(runs=1000, chunk=250)
+    assert [run_inputs(a, i) for i in range(8)] == [run_inputs(b, i) for i in range(8)]
+    values = [run_inputs(b, i) for i in range(1000)]
+    north = np.array([v["wind_north_mps"] for v in values])
+    assert -6.0 <= north.min() < -5.5 and 5.5 < north.max() <= 6.0
+    assert {v["gust_std_mps"] for v in values} == {0.0, 0.5, 1.0}
+    assert values[0] != values[1]
+
+
+def test_grid_parameters_are_crossed_and_cycle():
+    import tomllib
+
+    text = WIND.format(runs=12, chunk=5, duration=1.0) + "[sample.wind_down_mps]\ngrid = [0, 1]\n"
+    text = text.replace("[sample.gust_std_mps]\nchoice = [0.0, 0.5, 1.0]",
+                        "[sample.gust_std_mps]\ngrid = [0.0, 0.5, 1.0]")  # fmt: skip
+    spec = parse_spec(tomllib.loads(text))
+    points = [(run_inputs(spec, i)["gust_std_mps"], run_inputs(spec, i)["wind_down_mps"])
+              for i in range(12)]  # fmt: skip
+    assert points[:6] == [(g, d) for g in (0.0, 0.5, 1.0) for d in (0.0, 1.0)]
+    assert points[6:] == points[:6]
+
+
+def test_spec_may_not_fix_and_sample_one_parameter():
+    import tomllib
+
+    text = WIND.format(runs=2, chunk=1, duration=1.0).replace(
+        "[fixed]\nduration_s = 1.0", "[fixed]\nduration_s = 1.0\nwind_north_mps = 1.0"
+    )
+    with pytest.raises(SpecError, match=r"fixed\.wind_north_mps: not a setting"):
+        parse_spec(tomllib.loads(text))
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray, started = engine.start_ray(None)
+    yield ray
+    if started:
+        ray.shutdown()
+
+
+@pytest.mark.slow
+def test_a_thousand_run_hover_wind_campaign_on_the_local_default(tmp_path):
+    path = tmp_path / "wind.toml"
+    path.write_text(WIND.format(runs=1000, chunk=250, duration=6.0))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "runs.parquet").to_pydict()
+    spec = _spec(runs=1000, chunk=250, duration=6.0)
+    assert table["run"] == list(range(1000))
+    for i in (0, 1, 499, 999):
+        for name, value in run_inputs(spec, i).items():
+            assert table[name][i] == value
+    rms = np.array(table["rms_horizontal_error_m"])
+    assert np.isfinite(rms).all() and (rms > 0).all()
+    # The harder the wind, the larger the error: the campaign measures the controller.
+    wind = np.hypot(table["wind_north_mps"], table["wind_east_mps"])
+    assert np.corrcoef(wind, rms)[0, 1] > 0.5
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 1000 and summary["success_rate"] == 1.0
+    assert (out / "plots" / "hist_rms_horizontal_error_m.png").exists()
+    assert (out / "plots" / "by_wind_north_mps.png").exists()
+
+
+@pytest.mark.slow
+def test_a_resumed_campaign_flies_only_what_was_missing_and_gives_the_same_rows(
+    tmp_path, local_ray
+):
+    spec = _spec(runs=10, chunk=3)
+    out = tmp_path / "out"
+    assert sorted(engine.run_campaign(spec, out)) == [0, 1, 2, 3]
+    whole = results.join_chunks(spec, out).to_pydict()
+    for chunk in (1, 3):
+        engine.chunk_path(out, chunk).unlink()
+    with pytest.raises(SpecError, match="--resume"):
+        engine.run_campaign(spec, out)
+    assert sorted(engine.run_campaign(spec, out, resume=True)) == [1, 3]
+    again = results.join_chunks(spec, out).to_pydict()
+    assert again == whole
+    # A chunk flown outside Ray gives the rows Ray's worker gave.
+    local = engine.fly_chunk(spec, 2)
+    got = [{k: again[k][i] for k in again} for i in range(6, 9)]
+    assert [{**r, "node": None} for r in local] == [{**r, "node": None} for r in got]
+
+
+def test_the_vehicle_and_the_campaign_command_start_without_ray():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import autopilot.vehicle.cli, autopilot.vehicle.process, autopilot.closed_loop\n"
+        "import autopilot.campaign.cli, autopilot.campaign.engine, autopilot.campaign.results\n"
+        "assert 'ray' not in sys.modules and 'pyarrow' not in sys.modules, 'imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
