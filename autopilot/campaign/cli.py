@@ -1,4 +1,5 @@
-"""``pida-campaign run SPEC.toml [--address ADDR] [--out DIR] [--resume]``.
+"""``pida-campaign run SPEC.toml [--address ADDR] [--out DIR] [--resume]`` and
+``pida-campaign farm SCRIPT --vehicles N [--address ADDR] [--out DIR] [-- ARGS...]``.
 
 Checks the spec (exit 2 with one line if it cannot run), flies its chunks on Ray
 (``engine``: a local Ray by default, ``--address auto`` or ``ray://HOST:PORT`` for a
@@ -6,6 +7,9 @@ cluster) with a progress line of runs done, rate and time left, then writes
 ``runs.parquet``, ``summary.json`` and the plots (``results``) and prints the summary's
 headline. Ctrl-C stops the workers, keeps the finished chunks and exits 130; ``--resume``
 then flies only what is missing.
+
+``farm`` runs a script (a MAVSDK or pymavlink script, or pytest) against N vehicles at once
+(``groundstation.farm``) and exits 0 only if every run exited 0.
 """
 
 from __future__ import annotations
@@ -32,7 +36,47 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--resume", action="store_true", help="fly only the missing chunks")
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument("--quiet", action="store_true", help="no progress line")
+    farm = sub.add_parser("farm", help="run a script against N vehicles at once")
+    farm.add_argument("script", type=Path, help="a Python script (PIDA_SITL_URL names its vehicle)")
+    farm.add_argument("--vehicles", type=_vehicles, required=True, help="how many at once")
+    farm.add_argument("--address", default=None, help="Ray cluster (default: a local Ray)")
+    farm.add_argument("--out", type=Path, default=Path("out") / "farm", help="results folder")
+    farm.add_argument("--speed-factor", type=float, default=10.0)
+    farm.add_argument("--timeout", type=float, default=300.0, help="per run, wall s")
+    farm.epilog = "the script's own arguments follow --; {url}, {instance}, {sysid} are filled"
     return p
+
+
+def _vehicles(text: str) -> int:
+    from groundstation.farm import MAX_VEHICLES_PER_NODE
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 1000:
+        raise argparse.ArgumentTypeError(f"expected a number of vehicles from 1, got {text!r}")
+    if n > MAX_VEHICLES_PER_NODE:
+        sys.stderr.write(f"{PROG}: note: a node hosts at most {MAX_VEHICLES_PER_NODE} "
+                         "vehicles (PX4's client ports); the rest need other nodes\n")  # fmt: skip
+    return n
+
+
+def farm(args: argparse.Namespace) -> int:
+    from groundstation.farm import run_farm, write_summary
+
+    if not args.script.is_file():
+        sys.stderr.write(f"{PROG}: error: {args.script}: no such script\n")
+        return 2
+    results = run_farm(args.script, args.vehicles, args.out, args.args, args.speed_factor,
+                       args.timeout, args.address)  # fmt: skip
+    summary = write_summary(results, args.out)
+    for r in results:
+        print(f"{PROG}: vehicle {r.vehicle} (instance {r.instance}, sysid {r.sysid}): "
+              f"exit {r.exit_code} in {r.wall_s:.1f} s")  # fmt: skip
+    failed = sum(r.exit_code != 0 for r in results)
+    print(f"{PROG}: {len(results) - failed}/{len(results)} passed; results in {summary.parent}")
+    return 0 if failed == 0 else 1
 
 
 def _progress_line(done: int, total: int, wall_s: float) -> None:
@@ -71,10 +115,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # The script's arguments, after "--", are its own (argparse cannot take positionals
+    # after options here).
+    script_args = argv[argv.index("--") + 1 :] if "--" in argv else []
+    argv = argv[: argv.index("--")] if "--" in argv else argv
     args = build_parser().parse_args(argv)
+    args.args = script_args
     if args.command == "run":
         return run(args)
-    return 2
+    return farm(args)
 
 
 if __name__ == "__main__":

@@ -90,9 +90,10 @@ def write_chunk(out_dir: Path, chunk: int, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def start_ray(address: str | None):
-    """``ray`` initialised: a local instance on loopback sized to the machine, or the
-    cluster at ``address``; whether this call started it (and must shut it down)."""
+def start_ray(address: str | None, num_cpus: int | None = None):
+    """``ray`` initialised: a local instance on loopback sized to the machine (or to
+    ``num_cpus`` workers), or the cluster at ``address``; whether this call started it (and
+    must shut it down)."""
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
@@ -101,7 +102,8 @@ def start_ray(address: str | None):
     options = {"include_dashboard": False, "log_to_driver": False,
                "configure_logging": False}  # fmt: skip
     if address is None:
-        ray.init(num_cpus=os.cpu_count() or 1, _node_ip_address="127.0.0.1", **options)
+        cpus = num_cpus or os.cpu_count() or 1
+        ray.init(num_cpus=cpus, _node_ip_address="127.0.0.1", **options)
     else:
         ray.init(address=address, **options)
     return ray, True
@@ -113,9 +115,11 @@ def run_campaign(
     address: str | None = None,
     resume: bool = False,
     progress: Callable[[int, int, float], None] | None = None,
+    num_cpus: int | None = None,
 ) -> list[int]:
     """Fly the chunks of ``spec`` not yet in ``out_dir`` (module docstring); the chunks
-    flown. ``progress(runs done, runs in all, wall seconds so far)`` after each chunk."""
+    flown. ``progress(runs done, runs in all, wall seconds so far)`` after each chunk;
+    ``num_cpus`` sizes a local Ray (default: the machine's cores)."""
     out_dir = Path(out_dir)
     prepare_out_dir(spec, out_dir, resume)
     todo = pending_chunks(spec, out_dir)
@@ -123,7 +127,7 @@ def run_campaign(
     flown: list[int] = []
     if not todo:
         return flown
-    ray, started = start_ray(address)
+    ray, started = start_ray(address, num_cpus)
     t0 = time.monotonic()
     try:
         task = ray.remote(num_cpus=1)(fly_chunk)
