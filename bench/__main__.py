@@ -6,6 +6,7 @@ import sys
 
 from bench import (
     approach_speed,
+    campaign_overhead,
     closed_loop_speed,
     motor_noise,
     sdsa_validation,
@@ -29,6 +30,8 @@ def main() -> int:
     approach_speed.main()
     print()
     motor_noise.main([])
+    print()
+    campaign_overhead.main([])
     return 0
 
 
