@@ -126,6 +126,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument(
+        "--address",
+        default=None,
+        help="flight objective: fly the candidates on Ray: 'local' (a local Ray), 'auto' or "
+        "ray://HOST:PORT (a cluster); the same results as in this process",
+    )
+    parser.add_argument(
         "--seeds",
         type=int,
         default=len(DEFAULT_SEEDS),
@@ -188,7 +194,17 @@ def _tune_flight(
         (form, bits, start, channels, args.budget, args.seed, seeds, limited.limits)
         for form, bits in forms.items()
     ]
-    if len(jobs) > 1:
+    if args.address is not None:
+        # The candidates' flights go to Ray's workers; the forms are tuned in turn.
+        from autopilot.campaign.engine import start_ray
+
+        ray, started = start_ray(None if args.address == "local" else args.address)
+        try:
+            done = [_tune_form(*job, engine=True) for job in jobs]
+        finally:
+            if started:
+                ray.shutdown()
+    elif len(jobs) > 1:
         # The forms are independent runs: one process each, the same results as in turn.
         with ProcessPoolExecutor(len(jobs), mp_context=get_context("spawn")) as pool:
             done = list(pool.map(_tune_form, *zip(*jobs, strict=True)))
@@ -225,10 +241,16 @@ def _tune_form(
     seeds: tuple[int, ...],
     limits: dict[str, float] | None,
     progress=None,
+    engine: bool = False,
 ) -> tuple[np.ndarray, list[ChannelResult]]:
     """One derivative form tuned on the flight objective within ``limits`` (runs in a
-    worker process)."""
-    objective = FlightObjective(vehicle_registry(), form_of(bits), seeds=seeds, limits=limits)
+    worker process), its candidates flown on Ray's workers with ``engine``."""
+    kind: type[FlightObjective] = FlightObjective
+    if engine:
+        from autopilot.campaign.tuning import EngineFlightObjective
+
+        kind = EngineFlightObjective
+    objective = kind(vehicle_registry(), form_of(bits), seeds=seeds, limits=limits)
     bar = (lambda label: progress(f"{form} {label}")) if progress else None
     gains, res = tune(start, channels, budget, seed, progress=bar, flight_objective=objective)
     return gains, [replace(r, pass_name=form) for r in res]

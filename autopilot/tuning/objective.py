@@ -145,10 +145,7 @@ class FlightObjective:
         raw: dict[str, list[np.ndarray]] = {}
         terms: dict[str, list[np.ndarray]] = {}
         if ok.any():
-            flown = PIDAGains.from_matrix(g[ok])
-            for seed in self.seeds:
-                with np.errstate(all="ignore"):
-                    self._fly_all(flown, int(ok.sum()), seed, raw, terms)
+            self.fly_seeds(g[ok], raw, terms)
         ev = _evaluation(ok, raw, terms)
         for name, limit in (self.limits or {}).items():
             if name not in ev.raw:  # nothing flew: every candidate was rejected
@@ -164,6 +161,16 @@ class FlightObjective:
         often, than ``gains`` ``(4, 5)`` do (``limits``)."""
         ev = self.evaluate(np.asarray(gains)[None])
         self.limits = {name: float(ev.raw[name][0]) for name in ("motor-noise", "saturation")}
+
+    def fly_seeds(self, gains: np.ndarray, raw: dict, terms: dict) -> None:
+        """Fly the accepted candidates ``(B, 4, 5)`` on every seed, in order, adding each
+        quantity and term ``(B,)`` per seed to ``raw``/``terms`` (lists by name). Each
+        candidate's figures do not depend on the others in its batch (common random
+        numbers), so an engine may fly them in parts (``autopilot.campaign.tuning``)."""
+        flown = PIDAGains.from_matrix(gains)
+        for seed in self.seeds:
+            with np.errstate(all="ignore"):
+                self._fly_all(flown, len(gains), seed, raw, terms)
 
     def _fly_all(self, gains: PIDAGains, n: int, seed: int, raw: dict, terms: dict) -> None:
         def add(store: dict, key: str, value: np.ndarray) -> None:
@@ -190,7 +197,8 @@ class FlightObjective:
             # The first log row comes before the first control tick: no command yet.
             saturated.append(saturated_share(log.thrust_fraction[:, log.time_s > 0.0]))
             if case is HOVER:
-                noise = log.thrust_fraction[:, log.time_s >= 1.0].std(axis=1).mean(axis=1)
+                held = np.ascontiguousarray(log.thrust_fraction[:, log.time_s >= 1.0])
+                noise = held.std(axis=1).mean(axis=1)
                 add(raw, "motor-noise", noise)
                 add(terms, "motor-noise", (noise / MOTOR_NOISE) ** 2)
                 continue
@@ -216,7 +224,9 @@ def case_quantities(case: FlightCase, ref: Reference, log) -> dict[str, np.ndarr
     ref_pos = ref.interpolate(t)
     after = t >= case.command_time_s
     dist = np.linalg.norm(log.position - ref_pos[None], axis=2)
-    out = {"tracking": np.sqrt(np.mean(dist[:, after] ** 2, axis=1))}
+    # Contiguous rows: a reduction along a strided axis sums in an order that depends on
+    # the batch's size, and a candidate's figures must not depend on its batch-mates.
+    out = {"tracking": np.sqrt(np.mean(np.ascontiguousarray(dist[:, after]) ** 2, axis=1))}
     offset = np.array(case.offset_ned)
     if case.moves:
         length = float(np.linalg.norm(offset))
