@@ -107,6 +107,11 @@ class Disturbances:
             self.gust_drive[:] = np.sqrt(1.0 - a * a) * self.gust_std
 
     @property
+    def gusty(self) -> bool:
+        """Some vehicle has gusts: every step draws three numbers per vehicle for them."""
+        return self._gusty
+
+    @property
     def calm(self) -> bool:
         """No disturbance torque, no wind and no gusts: the loads are zero every step."""
         return not self.params.torque_enabled and not self.wind_mean.any() and not self._gusty

@@ -164,6 +164,10 @@ class SensorSuite:
         #: Injected faults (``sim.sensor_failures``); none unless a test or the vehicle's
         #: failure injection sets them.
         self.failures = SensorFailures()
+        #: Where a sample's noise comes from instead of ``rng`` (its due flags -> the
+        #: draws, in ``noise_offsets``'s layout): each vehicle's own generators
+        #: (``sim.vehicle_noise``), or None.
+        self.noise_for = None
 
     def sample(self, time_s: float, state: AirframeState, accel_ned: np.ndarray) -> SensorSample:
         """Readings at ``time_s`` (s) of vehicles in ``state`` accelerating at ``accel_ned``.
@@ -182,7 +186,10 @@ class SensorSuite:
         if accel_ned.shape != (n, 3) or not accel_ned.flags.c_contiguous:
             accel_ned = np.ascontiguousarray(np.broadcast_to(accel_ned, (n, 3)))
         # All of this sample's draws in one call: the same stream as drawing them in turn.
-        noise = self.rng.standard_normal(int(due @ self._draws))
+        if self.noise_for is not None:
+            noise = self.noise_for(due)
+        else:
+            noise = self.rng.standard_normal(int(due @ self._draws))
         # Readings (n, 3) each; the barometer's row is [pressure, pressure altitude, unused].
         gyro, accel, mag, baro, geo, vel = np.empty((6, n, 3))
         _sample_rows(x, accel_ned, self._packed_biases(), self._params, noise, due,

@@ -17,6 +17,7 @@ Frames and units: NED, body FRD, SI; rotors in Eq 7 order (1 rear, 2 left, 3 fro
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,6 +46,16 @@ from sim.sensors import (
     SensorSuite,
     schedule_due,
 )
+from sim.vehicle_noise import (
+    DISTURBANCE_STREAM,
+    FAULT_STREAM,
+    READING_SENSOR,
+    READING_WIDTH,
+    SENSOR_STREAM,
+    VehicleNoise,
+    disturbance_blocks,
+    noise_blocks,
+)
 
 #: Index of each sensor of ``SENSORS`` in the fault codes.
 _SENSOR_INDEX = {name: i for i, name in enumerate(SENSORS)}
@@ -57,7 +68,9 @@ class SimulatedVehicles:
     ``seed`` seeds the sensor noise and the disturbances (two independent streams); with
     ``common_random_numbers`` every vehicle draws the same noise (a batch of candidate
     controllers compared on equal terms), so each vehicle flies as the single vehicle of
-    the same seed would.
+    the same seed would. With ``vehicle_seeds`` (one per vehicle) each vehicle draws all
+    its random numbers from its own seed instead (``sim.vehicle_noise``): it flies the same
+    whatever batch it is in.
     """
 
     def __init__(
@@ -71,6 +84,7 @@ class SimulatedVehicles:
         common_random_numbers: bool = False,
         state: AirframeState | None = None,
         physics_dt: float = 0.002,
+        vehicle_seeds: Sequence[int] | None = None,
     ) -> None:
         self.n = n
         self.params = airframe or AirframeParams()
@@ -118,6 +132,9 @@ class SimulatedVehicles:
         self.dist_params = self.disturbances.packed_params(physics_dt)
         self._draws_per_sample = self.sensors.draws_per_sample()
         self._fault_flags_version = -1
+        self.vehicle_noise: VehicleNoise | None = None
+        if vehicle_seeds is not None:
+            self._own_noise(vehicle_seeds, crn)
         self._garbage = np.zeros(len(SENSORS), dtype=bool)
         self._faulty = np.zeros(n, dtype=bool)
         #: Per vehicle: the time of its latest GPS fix (s), its record, the sensor
@@ -193,12 +210,37 @@ class SimulatedVehicles:
 
     # -- the compiled step's view -------------------------------------------------------------
 
+    def _own_noise(self, seeds: Sequence[int], crn: bool) -> None:
+        """Every vehicle's random numbers from its own seed (``vehicle_seeds``): its turn-on
+        biases, its first gusts, then all it draws in flight."""
+        if len(seeds) != self.n or crn:
+            raise ValueError("vehicle_seeds needs one seed per vehicle, without common "
+                             "random numbers")  # fmt: skip
+        noise = self.vehicle_noise = VehicleNoise(seeds)
+        p = self.sensors.params
+        for name, std in (("gyro_bias", p.gyro_bias_std), ("accel_bias", p.accel_bias_std)):
+            if std != 0.0:
+                setattr(self.sensors, name, std * noise.rows(SENSOR_STREAM, (3,)))
+        self.biases = self.sensors.packed_biases()
+        d = self.disturbances
+        if d.gusty:
+            d.gust_ned = d.gust_std * noise.rows(DISTURBANCE_STREAM, (3,))
+        flags = self.sensors.draw_flags()[:7].astype(bool)
+
+        def sample_noise(due: np.ndarray) -> np.ndarray:
+            drawn = due[READING_SENSOR] & flags
+            return noise.draw(SENSOR_STREAM, READING_WIDTH[drawn])
+
+        self.sensors.noise_for = sample_noise
+
     def draw_noise(
         self, k0: int, n_steps: int, sensing: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The sensor, disturbance and fault noise of physics steps ``k0 .. k0 + n_steps - 1``
         (their samples at the ends of the steps), drawn as the stepwise components would;
         no sensor or fault noise without ``sensing`` (the sensors are not read)."""
+        if self.vehicle_noise is not None:
+            return self._draw_own_noise(k0, n_steps, sensing)
         dist_draws = self.disturbances.draws(k0, n_steps, self.dt)
         dist = self.disturbances.rng.standard_normal(dist_draws) if dist_draws else _NO_NOISE
         if not sensing:
@@ -212,6 +254,24 @@ class SimulatedVehicles:
             per_sample = self.n * GARBAGE_DRAWS * garbage
             n_fault = int(sum(counts[r] * per_sample[s] for s, r in enumerate((0, 0, 1, 2, 3))))
         fault = self.fault_rng.standard_normal(n_fault) if n_fault else _NO_NOISE
+        return sensor, dist, fault
+
+    def _draw_own_noise(
+        self, k0: int, n_steps: int, sensing: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``draw_noise`` from each vehicle's own generators (``vehicle_seeds``)."""
+        noise = self.vehicle_noise
+        d = self.disturbances
+        torque_from = d.params.start_time_s if d.params.torque_enabled else None
+        widths = disturbance_blocks(k0, n_steps, self.dt, torque_from, d.gusty)
+        dist = noise.draw(DISTURBANCE_STREAM, widths) if widths.size else _NO_NOISE
+        if not sensing:
+            return _NO_NOISE, dist, _NO_NOISE
+        garbage = self.garbage_sensors()
+        sensor_w, fault_w = noise_blocks(self.sensors.schedules, k0, n_steps, self.dt,
+                                         self.draw_flags, garbage)  # fmt: skip
+        sensor = noise.draw(SENSOR_STREAM, sensor_w) if sensor_w.size else _NO_NOISE
+        fault = noise.draw(FAULT_STREAM, fault_w) if fault_w.size else _NO_NOISE
         return sensor, dist, fault
 
     def garbage_sensors(self) -> np.ndarray:

@@ -158,3 +158,10 @@ def test_the_vehicle_and_the_campaign_command_start_without_ray():
         "assert 'ray' not in sys.modules and 'pyarrow' not in sys.modules, 'imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_a_run_is_the_same_flight_in_any_chunk():
+    small, large = _spec(runs=6, chunk=2), _spec(runs=6, chunk=5)
+    a = [row for c in range(3) for row in engine.fly_chunk(small, c)]
+    b = [row for c in range(2) for row in engine.fly_chunk(large, c)]
+    assert [{**r, "chunk": 0} for r in a] == [{**r, "chunk": 0} for r in b]

@@ -249,3 +249,34 @@ def test_gusts_per_vehicle_leave_a_calm_vehicle_calm():
     gusts = np.array(gusts)
     assert not gusts[:, 0].any()
     assert 0.5 < gusts[:, 1, 0].std() < 1.5
+
+
+@pytest.mark.parametrize("faulty", [False, True])
+def test_a_vehicle_with_a_seed_of_its_own_flies_the_same_in_any_batch(faulty):
+    """Noisy sensors, the estimator, gusts and a disturbance torque, and (``faulty``) a
+    garbage gyro: vehicle seeded 11 flies bit for bit the same alone, third of five, or
+    first of two beside other seeds."""
+    from common.records import FailureInjection, FailureType
+    from sim.disturbance import DisturbanceParams
+
+    p = AirframeParams()
+    disturbance = DisturbanceParams(channel="pitch", sigma=0.5, start_time_s=0.3,
+                                    wind_ned=(1.0, 0.5, 0.0), gust_std=0.4)  # fmt: skip
+
+    def fly(seeds):
+        cfg = LoopConfig(disturbance=disturbance)
+        n = len(seeds)
+        start = initial_state(n, p, position=(0, 0, -10))
+        sim = ClosedLoopSim(start, HAND_GAINS, p, cfg, vehicle_seeds=seeds)
+        if faulty:
+            sim.world.inject(FailureInjection(FailureType.GARBAGE, sensor="gyro"))
+        hold = PositionSetpoint(np.tile([[1.0, -1.0, -11.0]], (n, 1)), np.zeros(n))
+        return sim.run(1.5, lambda t: hold)
+
+    alone = fly([11])
+    third = fly([3, 4, 11, 5, 6])
+    first = fly([11, 12])
+    for log, b in ((third, 2), (first, 0)):
+        for f in ("euler", "euler_est", "position", "velocity", "rotor_speed"):
+            np.testing.assert_array_equal(getattr(log, f)[b], getattr(alone, f)[0])
+    assert not np.array_equal(third.euler[0], third.euler[2])  # other seeds, other flights

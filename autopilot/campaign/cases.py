@@ -1,9 +1,11 @@
 """What a campaign's runs fly: each headless case flies K runs at once as one batch.
 
 A case names its settings (fixed for the whole campaign, with defaults), the parameters
-a run may sample, and the metrics it reports per run; ``fly(settings, inputs, seed)`` flies
-one batch, a vehicle per entry of ``inputs``, on ``threads`` threads (the batch's parts,
-the same flight however many), and returns a metrics row per run.
+a run may sample, and the metrics it reports per run; ``fly(settings, inputs, seeds,
+threads)`` flies one batch, a vehicle per entry of ``inputs``, each drawing its random
+numbers from its own seed (so a run is the same flight in any batch), on ``threads``
+threads (the batch's parts, the same flight however many), and returns a metrics row per
+run.
 
 - ``hover-wind``: the vehicle holds a point ``altitude_m`` above home under its position
   cascade for ``duration_s``, noisy sensors and the estimator, in a mean wind of its own
@@ -38,11 +40,13 @@ class Case:
     settings: dict[str, float]
     parameters: dict[str, float]
     metrics: tuple[str, ...]
-    fly: Callable[[dict[str, float], list[dict[str, float]], int, int], list[dict[str, float]]]
+    fly: Callable[
+        [dict[str, float], list[dict[str, float]], list[int], int], list[dict[str, float]]
+    ]
 
 
 def _fly_hover_wind(
-    settings: dict[str, float], inputs: list[dict[str, float]], seed: int, threads: int = 1
+    settings: dict[str, float], inputs: list[dict[str, float]], seeds: list[int], threads: int = 1
 ) -> list[dict[str, float]]:
     """``hover-wind`` for one batch (module docstring)."""
     n = len(inputs)
@@ -59,7 +63,7 @@ def _fly_hover_wind(
     )
     start = initial_state(n, airframe, position=(0.0, 0.0, -altitude))
     gains = gains_from_params(default_registry())
-    sim = ClosedLoopSim(start, gains, airframe, config, seed=seed, threads=threads)
+    sim = ClosedLoopSim(start, gains, airframe, config, threads=threads, vehicle_seeds=seeds)
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
     log = sim.run(s["duration_s"], lambda t: hold)
     after = log.time_s >= min(s["settle_s"], s["duration_s"])

@@ -8,8 +8,9 @@ resumes (``resume=True``) by flying only the chunks without a file. Ctrl-C cance
 tasks still running and keeps what finished. The chunks are then joined into
 ``OUT/runs.parquet`` (``results``).
 
-A chunk's batch draws its random numbers from a seed of the campaign's seed and its first
-run (``sampling.run_seed``), so the same spec gives the same rows wherever its chunks fly.
+Each run's vehicle draws its random numbers from a seed of the campaign's seed and its
+index (``sampling.run_seed``), so a run's row depends on neither its chunk nor the node
+that flies it.
 Ray is imported here only, when a campaign runs.
 """
 
@@ -36,7 +37,7 @@ def fly_chunk(spec: CampaignSpec, chunk: int, threads: int = 1) -> list[dict]:
     runs = spec.chunks[chunk]
     inputs = [run_inputs(spec, i) for i in runs]
     case = CASES[spec.case]
-    metrics = case.fly(spec.fixed, inputs, run_seed(spec, runs.start), threads)
+    metrics = case.fly(spec.fixed, inputs, [run_seed(spec, i) for i in runs], threads)
     node = _node_id()
     rows = []
     for i, given, got in zip(runs, inputs, metrics, strict=True):

@@ -21,7 +21,7 @@ time (``autopilot.closed_loop.reference``), which the tests hold the compiled st
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -166,15 +166,18 @@ class ClosedLoopSim:
         seed: int = 0,
         reference: bool = False,
         threads: int | None = None,
+        vehicle_seeds: Sequence[int] | None = None,
     ) -> None:
         """``threads``: parts the batch flies in at once (``ClosedLoop``; the same flight
-        however many)."""
+        however many). ``vehicle_seeds``: one per vehicle, each drawing its random numbers
+        from its own (``sim.vehicle_noise``), so that a vehicle flies the same in any batch;
+        ``seed`` is then unused."""
         self.config = cfg = config or LoopConfig()
         self.params = airframe or AirframeParams()
         self.n = n = state.batch_size
         self.world = SimulatedVehicles(
             n, self.params, cfg.sensors, cfg.disturbance, cfg.home, seed,
-            cfg.common_random_numbers, state, cfg.physics_dt,
+            cfg.common_random_numbers, state, cfg.physics_dt, vehicle_seeds,
         )  # fmt: skip
         control_every = _ticks(cfg.control_hz, cfg.physics_dt)
         self._setpoint_every = _ticks(cfg.position_hz, cfg.physics_dt)
