@@ -81,11 +81,18 @@ class VehicleNoise:
 
     def __init__(self, seeds: Sequence[int]) -> None:
         self.n = len(seeds)
-        self.generators = [
-            [np.random.default_rng(np.random.SeedSequence([int(seed), stream]))
-             for stream in (SENSOR_STREAM, DISTURBANCE_STREAM, FAULT_STREAM)]
-            for seed in seeds
-        ]  # fmt: skip
+        self.seeds = [int(seed) for seed in seeds]
+        self._generators: dict[int, list[np.random.Generator]] = {}
+
+    def generators(self, stream: int) -> list[np.random.Generator]:
+        """Each vehicle's generator of ``stream`` (made when first drawn from)."""
+        found = self._generators.get(stream)
+        if found is None:
+            found = self._generators[stream] = [
+                np.random.default_rng(np.random.SeedSequence([seed, stream]))
+                for seed in self.seeds
+            ]
+        return found
 
     def draw(self, stream: int, widths: np.ndarray) -> np.ndarray:
         """A batch noise array of blocks ``widths``, each vehicle's rows from its own
@@ -95,14 +102,16 @@ class VehicleNoise:
         out = np.empty(self.n * per_vehicle)
         if per_vehicle == 0:
             return out
+        draws = np.empty((self.n, per_vehicle))
+        for b, generator in enumerate(self.generators(stream)):
+            generator.standard_normal(out=draws[b])
         starts = np.concatenate(([0], np.cumsum(self.n * w)[:-1]))
         within = np.arange(per_vehicle) - np.repeat(np.cumsum(w) - w, w)
         first = np.repeat(starts, w) + within  # vehicle 0's draws, in order
         step = np.repeat(w, w)  # from one vehicle's row of a block to the next's
-        for b, streams in enumerate(self.generators):
-            out[first + b * step] = streams[stream].standard_normal(per_vehicle)
+        out[first + np.arange(self.n)[:, None] * step] = draws
         return out
 
     def rows(self, stream: int, shape: tuple[int, ...]) -> np.ndarray:
         """One draw of ``shape`` per vehicle from its own ``stream``, ``(N, *shape)``."""
-        return np.stack([g[stream].standard_normal(shape) for g in self.generators])
+        return np.stack([g.standard_normal(shape) for g in self.generators(stream)])
