@@ -89,8 +89,7 @@ class VehicleNoise:
         found = self._generators.get(stream)
         if found is None:
             found = self._generators[stream] = [
-                np.random.default_rng(np.random.SeedSequence([seed, stream]))
-                for seed in self.seeds
+                np.random.default_rng(np.random.SeedSequence([seed, stream])) for seed in self.seeds
             ]
         return found
 

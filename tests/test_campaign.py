@@ -89,7 +89,7 @@ def test_spec_may_not_fix_and_sample_one_parameter():
     text = WIND.format(runs=2, chunk=1, duration=1.0).replace(
         "[fixed]\nduration_s = 1.0", "[fixed]\nduration_s = 1.0\nwind_north_mps = 1.0"
     )
-    with pytest.raises(SpecError, match=r"fixed\.wind_north_mps: not a setting"):
+    with pytest.raises(SpecError, match=r"sample\.wind_north_mps: also fixed"):
         parse_spec(tomllib.loads(text))
 
 
@@ -165,3 +165,29 @@ def test_a_run_is_the_same_flight_in_any_chunk():
     a = [row for c in range(3) for row in engine.fly_chunk(small, c)]
     b = [row for c in range(2) for row in engine.fly_chunk(large, c)]
     assert [{**r, "chunk": 0} for r in a] == [{**r, "chunk": 0} for r in b]
+
+
+def test_a_stopped_motor_brings_the_hover_down_and_only_that_run():
+    spec = parse_spec({
+        "case": "hover-wind", "runs": 4, "chunk": 4,
+        "fixed": {"duration_s": 6.0, "failure_at_s": 2.0},
+        "sample": {"failed_motor": {"grid": [-1, 0, 2, -1]}},
+    })  # fmt: skip
+    rows = engine.fly_chunk(spec, 0)
+    assert [r["failed_motor"] for r in rows] == [-1.0, 0.0, 2.0, -1.0]
+    assert [r["crashed"] for r in rows] == [0.0, 1.0, 1.0, 0.0]
+    assert rows[0]["max_altitude_error_m"] < 0.5
+
+
+def test_paper_steps_with_sampled_gains_within_the_registry_ranges():
+    spec = parse_spec({
+        "case": "paper-steps", "runs": 3, "chunk": 3, "fixed": {"duration_s": 5.0},
+        "sample": {"PIDA_ROLL_KP": {"grid": [0.5, 1.5, 3.0]}},
+    })  # fmt: skip
+    rows = engine.fly_chunk(spec, 0)
+    assert [r["PIDA_ROLL_KP"] for r in rows] == [0.5, 1.5, 3.0]
+    overshoot = [r["roll_overshoot_pct"] for r in rows]
+    assert overshoot == sorted(overshoot) and overshoot[0] < overshoot[-1]  # stiffer, more
+    with pytest.raises(SpecError, match=r"PIDA_ROLL_KP\.uniform: expected values within"):
+        parse_spec({"case": "paper-steps", "runs": 1,
+                    "sample": {"PIDA_ROLL_KP": {"uniform": [0.5, 300.0]}}})  # fmt: skip

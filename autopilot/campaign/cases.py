@@ -1,35 +1,52 @@
 """What a campaign's runs fly: each headless case flies K runs at once as one batch.
 
 A case names its settings (fixed for the whole campaign, with defaults), the parameters
-a run may sample, and the metrics it reports per run; ``fly(settings, inputs, seeds,
-threads)`` flies one batch, a vehicle per entry of ``inputs``, each drawing its random
-numbers from its own seed (so a run is the same flight in any batch), on ``threads``
-threads (the batch's parts, the same flight however many), and returns a metrics row per
-run.
+a run may sample or the spec fix for every run (with their bounds where they have some),
+and the metrics it reports per run; ``fly(fixed, inputs, seeds, threads)`` flies one
+batch, a vehicle per entry of ``inputs``, each drawing its random numbers from its own
+seed (so a run is the same flight in any batch), on ``threads`` threads (the batch's
+parts, the same flight however many), and returns a metrics row per run. Both cases fly
+the vehicle's own controller: its ``PIDA_*`` gains, derivative form and position-cascade
+gains (``vehicle_registry``).
 
 - ``hover-wind``: the vehicle holds a point ``altitude_m`` above home under its position
   cascade for ``duration_s``, noisy sensors and the estimator, in a mean wind of its own
   (``wind_north_mps``, ``wind_east_mps``, ``wind_down_mps``) with gusts of its own strength
-  (``gust_std_mps``, each NED axis); metrics are the true position's horizontal error
-  (RMS, largest, final) and altitude error (largest) after ``settle_s``, and ``crashed`` (1
-  if it came within 0.3 m of the ground).
+  (``gust_std_mps``, each NED axis), and with ``failed_motor`` (0-3, Eq 7 order; -1: none)
+  stopping at ``failure_at_s``; metrics are the true position's horizontal error (RMS,
+  largest, final) and altitude error (largest) after ``settle_s``, and ``crashed`` (1 if
+  it came within 0.3 m of the ground).
+- ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
+  5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
+  run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
+  others keep the vehicle's values); metrics per channel are the overshoot (%) and the
+  2 % settling time (s), then whether every channel met the paper's claim (overshoot
+  under 5 %, settled within 2 s) and ``crashed``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from autopilot.closed_loop import ClosedLoopSim, LoopConfig, PositionSetpoint
+from autopilot.closed_loop import ClosedLoopSim, FlightLog, LoopConfig, PositionSetpoint
 from autopilot.control.attitude_altitude import gains_from_params
-from autopilot.params.definitions import default_registry
+from autopilot.control.pida import PIDAGains
+from autopilot.control.position import PositionGains
+from autopilot.params.airframe import vehicle_registry
+from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
+from autopilot.scenarios import paper_steps
+from autopilot.tuning.objective import form_of
+from common.records import FailureInjection, FailureType
 from sim.airframe import AirframeParams, initial_state
 from sim.disturbance import DisturbanceParams
 
 #: Height above the ground below which a run counts as crashed, m.
 CRASH_HEIGHT_M = 0.3
+
+Rows = list[dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -40,46 +57,99 @@ class Case:
     settings: dict[str, float]
     parameters: dict[str, float]
     metrics: tuple[str, ...]
-    fly: Callable[
-        [dict[str, float], list[dict[str, float]], list[int], int], list[dict[str, float]]
-    ]
+    ranges: dict[str, tuple[float, float]]
+    fly: Callable[[dict[str, float], Rows, list[int], int], Rows]
 
 
-def _fly_hover_wind(
-    settings: dict[str, float], inputs: list[dict[str, float]], seeds: list[int], threads: int = 1
-) -> list[dict[str, float]]:
+def _value(run: dict[str, float], fixed: dict[str, float], case: Case, name: str) -> float:
+    """A parameter of one run: sampled, else fixed by the spec, else the case's default."""
+    return run.get(name, fixed.get(name, case.parameters[name]))
+
+
+def _column(inputs: Rows, fixed: dict[str, float], case: Case, name: str) -> np.ndarray:
+    return np.array([_value(run, fixed, case, name) for run in inputs], dtype=float)
+
+
+# -- hover-wind ---------------------------------------------------------------------------
+
+
+def _fly_hover_wind(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                    threads: int = 1) -> Rows:  # fmt: skip
     """``hover-wind`` for one batch (module docstring)."""
     n = len(inputs)
-    s = {**HOVER_WIND.settings, **settings}
-    p = {name: np.array([run.get(name, default) for run in inputs])
-         for name, default in HOVER_WIND.parameters.items()}  # fmt: skip
+    s = {**HOVER_WIND.settings, **{k: v for k, v in settings.items() if k in HOVER_WIND.settings}}
+    p = {name: _column(inputs, settings, HOVER_WIND, name) for name in HOVER_WIND.parameters}
     wind = np.stack((p["wind_north_mps"], p["wind_east_mps"], p["wind_down_mps"]), axis=1)
     gusts = np.repeat(p["gust_std_mps"][:, None], 3, axis=1)
+    params = vehicle_registry()
     airframe = AirframeParams()
     altitude = s["altitude_m"]
     config = LoopConfig(
         warm_start_estimator=True,
+        derivative_on_estimate=form_of(int(params["PIDA_D_ON_EST"])),
         disturbance=DisturbanceParams(channel=None, wind_ned=wind, gust_std=gusts),
     )
     start = initial_state(n, airframe, position=(0.0, 0.0, -altitude))
-    gains = gains_from_params(default_registry())
-    sim = ClosedLoopSim(start, gains, airframe, config, threads=threads, vehicle_seeds=seeds)
+    sim = ClosedLoopSim(start, gains_from_params(params), airframe, config,
+                        PositionGains.from_params(params), threads=threads,
+                        vehicle_seeds=seeds)  # fmt: skip
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
-    log = sim.run(s["duration_s"], lambda t: hold)
+    log = _fly_with_motor_failures(sim, s["duration_s"], hold, p["failed_motor"],
+                                   p["failure_at_s"])  # fmt: skip
     after = log.time_s >= min(s["settle_s"], s["duration_s"])
     horizontal = np.hypot(log.position[:, after, 0], log.position[:, after, 1])
     altitude_error = np.abs(-log.position[:, after, 2] - altitude)
     crashed = (-log.position[..., 2]).min(axis=1) < CRASH_HEIGHT_M
-    rows = []
-    for b in range(n):
-        rows.append({
+    return [
+        {
             "rms_horizontal_error_m": float(np.sqrt(np.mean(horizontal[b] ** 2))),
             "max_horizontal_error_m": float(horizontal[b].max()),
             "final_horizontal_error_m": float(horizontal[b, -1]),
             "max_altitude_error_m": float(altitude_error[b].max()),
             "crashed": float(crashed[b]),
-        })  # fmt: skip
-    return rows
+        }
+        for b in range(n)
+    ]
+
+
+def _fly_with_motor_failures(sim: ClosedLoopSim, duration_s: float, hold: PositionSetpoint,
+                             motor: np.ndarray, at_s: np.ndarray) -> FlightLog:  # fmt: skip
+    """``sim.run`` for ``duration_s``, each vehicle's ``motor`` (-1: none) stopped at its
+    ``at_s``: the run is cut at each failure time (a run cut anywhere is the same flight)."""
+    failing = motor >= 0
+    times = sorted({float(t) for t in at_s[failing] if 0.0 <= t < duration_s})
+    logs, t = [], 0.0
+    for when in [*times, duration_s]:
+        if when > t:
+            logs.append(sim.run(when - t, lambda _t: hold))
+            t = when
+        for m in range(4):
+            hit = failing & (motor == m) & (at_s == when)
+            if hit.any():
+                vehicles = tuple(int(b) for b in np.flatnonzero(hit))
+                sim.world.inject(FailureInjection(FailureType.OFF, rotors=(m,), vehicles=vehicles))
+    return _joined(logs)
+
+
+def _joined(logs: list[FlightLog]) -> FlightLog:
+    """One log of consecutive runs' logs (each ends with a row at its last step, which the
+    next one's first row repeats)."""
+    if len(logs) == 1:
+        return logs[0]
+    parts = [_cut_last(log) for log in logs[:-1]] + [logs[-1]]
+
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts], axis=0 if name == "time_s" else 1)
+
+    return FlightLog(**{f.name: joined(f.name) for f in fields(FlightLog)})
+
+
+def _cut_last(log: FlightLog) -> FlightLog:
+    def cut(name: str) -> np.ndarray:
+        a = getattr(log, name)
+        return a[:-1] if name == "time_s" else a[:, :-1]
+
+    return FlightLog(**{f.name: cut(f.name) for f in fields(FlightLog)})
 
 
 HOVER_WIND = Case(
@@ -90,6 +160,8 @@ HOVER_WIND = Case(
         "wind_east_mps": 0.0,
         "wind_down_mps": 0.0,
         "gust_std_mps": 0.0,
+        "failed_motor": -1.0,
+        "failure_at_s": 5.0,
     },
     metrics=(
         "rms_horizontal_error_m",
@@ -98,8 +170,75 @@ HOVER_WIND = Case(
         "max_altitude_error_m",
         "crashed",
     ),
+    ranges={
+        "wind_north_mps": (-50.0, 50.0),
+        "wind_east_mps": (-50.0, 50.0),
+        "wind_down_mps": (-20.0, 20.0),
+        "gust_std_mps": (0.0, 20.0),
+        "failed_motor": (-1.0, 3.0),
+        "failure_at_s": (0.0, 3600.0),
+        "duration_s": (0.1, 3600.0),
+        "altitude_m": (1.0, 500.0),
+        "settle_s": (0.0, 3600.0),
+    },
     fly=_fly_hover_wind,
 )
 
+
+# -- paper-steps --------------------------------------------------------------------------
+
+
+def _gain_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """The ``PIDA_*`` gains: the vehicle's values and the registry's ranges."""
+    params = vehicle_registry()
+    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
+    ranges = {}
+    for name in names:
+        d = params.definition(name)
+        ranges[name] = (float(d.min), float(d.max))
+    return {name: float(params[name]) for name in names}, ranges
+
+
+def _fly_paper_steps(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                     threads: int = 1) -> Rows:  # fmt: skip
+    """``paper-steps`` for one batch (module docstring)."""
+    del threads  # scenario 1's flight picks its parts itself
+    n = len(inputs)
+    names = [[gain_param_name(ch, t) for t in GAIN_TERMS] for ch in CHANNELS]
+    g = np.array([[[_value(run, settings, PAPER_STEPS, name) for name in row] for row in names]
+                  for run in inputs])  # fmt: skip
+    duration = settings.get("duration_s", PAPER_STEPS.settings["duration_s"])
+    scenario = paper_steps.StepScenario(duration_s=duration)
+    form = form_of(int(vehicle_registry()["PIDA_D_ON_EST"]))
+    log = paper_steps.fly(PIDAGains.from_matrix(g), n, scenario, vehicle_seeds=seeds,
+                          derivative_on_estimate=form)  # fmt: skip
+    steps = paper_steps.metrics(log, scenario)
+    crashed = (-log.position[..., 2]).min(axis=1) < CRASH_HEIGHT_M
+    rows = []
+    for b in range(n):
+        row = {}
+        for ch in CHANNELS:
+            row[f"{ch}_overshoot_pct"] = steps[b][ch]["overshoot_pct"]
+            row[f"{ch}_settling_s"] = steps[b][ch]["settling_time_s"]
+        row["meets_paper_claim"] = float(all(steps[b][ch]["meets_paper_claim"] for ch in CHANNELS))
+        row["crashed"] = float(crashed[b])
+        rows.append(row)
+    return rows
+
+
+_GAINS, _GAIN_RANGES = _gain_parameters()
+PAPER_STEPS = Case(
+    name="paper-steps",
+    settings={"duration_s": paper_steps.DURATION_S},
+    parameters=_GAINS,
+    metrics=(
+        *(f"{ch}_{m}" for ch in CHANNELS for m in ("overshoot_pct", "settling_s")),
+        "meets_paper_claim",
+        "crashed",
+    ),
+    ranges={**_GAIN_RANGES, "duration_s": (3.0, 3600.0)},
+    fly=_fly_paper_steps,
+)
+
 #: Every case by name.
-CASES: dict[str, Case] = {case.name: case for case in (HOVER_WIND,)}
+CASES: dict[str, Case] = {case.name: case for case in (HOVER_WIND, PAPER_STEPS)}

@@ -6,8 +6,8 @@
     chunk = 250                # runs one task flies at once, as one batch (optional)
     metrics = ["rms_horizontal_error_m", "crashed"]   # what to keep (optional: all)
 
-    [fixed]                    # the case's settings (optional: its defaults)
-    duration_s = 20.0
+    [fixed]                    # the case's settings and parameters for every run
+    duration_s = 20.0          # (optional: the case's defaults)
 
     [sample.wind_north_mps]    # one table per sampled parameter, one distribution each:
     uniform = [-4.0, 4.0]      #   uniform = [low, high], normal = [mean, std],
@@ -112,9 +112,10 @@ def parse_spec(raw: dict) -> CampaignSpec:
         raise SpecError("fixed: expected a table of settings")
     fixed = {}
     for name, value in fixed_raw.items():
-        if name not in case.settings:
-            raise SpecError(f"fixed.{name}: not a setting of {case_name} "
-                            f"(expected one of {', '.join(sorted(case.settings))})")  # fmt: skip
+        if name not in case.settings and name not in case.parameters:
+            known = sorted({*case.settings, *case.parameters})
+            raise SpecError(f"fixed.{name}: not a setting or parameter of {case_name} "
+                            f"(expected one of {', '.join(known)})")  # fmt: skip
         fixed[name] = _number(value, f"fixed.{name}")
     sample_raw = raw.get("sample", {})
     if not isinstance(sample_raw, dict):
@@ -126,11 +127,19 @@ def parse_spec(raw: dict) -> CampaignSpec:
                             f"(expected one of {', '.join(sorted(case.parameters))})")  # fmt: skip
         if name in fixed:
             raise SpecError(f"sample.{name}: also fixed; a parameter is either fixed or sampled")
-        sampled.append(_sampled(name, sample_raw[name]))
+        sampled.append(_sampled(name, sample_raw[name], case.ranges.get(name)))
+    for name, value in fixed.items():
+        _within(f"fixed.{name}", (value,), case.ranges.get(name))
     return CampaignSpec(case_name, runs, seed, chunk, tuple(metrics), fixed, tuple(sampled))
 
 
-def _sampled(name: str, table: object) -> Sampled:
+def _within(where: str, values: tuple[float, ...], bounds: tuple[float, float] | None) -> None:
+    if bounds is not None and not all(bounds[0] <= v <= bounds[1] for v in values):
+        raise SpecError(f"{where}: expected values within [{bounds[0]:g}, {bounds[1]:g}], "
+                        f"got {list(values)}")  # fmt: skip
+
+
+def _sampled(name: str, table: object, bounds: tuple[float, float] | None = None) -> Sampled:
     key = f"sample.{name}"
     if not isinstance(table, dict) or len(table) != 1:
         raise SpecError(f"{key}: expected one distribution of {', '.join(DISTRIBUTIONS)}")
@@ -148,6 +157,8 @@ def _sampled(name: str, table: object) -> Sampled:
         raise SpecError(f"{where}: expected {DISTRIBUTIONS[distribution]}")
     if distribution == "normal" and values[1] < 0:
         raise SpecError(f"{where}: expected {DISTRIBUTIONS[distribution]}")
+    # A normal's draws are unbounded: its mean at least must lie within the range.
+    _within(where, values[:1] if distribution == "normal" else values, bounds)
     return Sampled(name, distribution, values)
 
 

@@ -87,15 +87,17 @@ def fly(
     seed: int = 1,
     airframe: AirframeParams | None = None,
     derivative_on_estimate: tuple[bool, bool, bool, bool] = (False,) * 4,
+    vehicle_seeds: list[int] | None = None,
 ) -> FlightLog:
     """Fly the scenario for ``n`` vehicles (gains broadcast to ``(n, 4)``); the derivative
-    form per channel as ``PIDA_D_ON_EST`` says (default Eq 25 on the error)."""
+    form per channel as ``PIDA_D_ON_EST`` says (default Eq 25 on the error); with
+    ``vehicle_seeds`` each vehicle draws its noise from its own seed instead of ``seed``."""
     params = airframe or AirframeParams()
     state = initial_state(
         n, params, position=(0.0, 0.0, -START_ALTITUDE_M), velocity_body=START_VELOCITY_BODY
     )
     config = loop_config(scenario, derivative_on_estimate)
-    sim = ClosedLoopSim(state, gains, params, config, seed=seed)
+    sim = ClosedLoopSim(state, gains, params, config, seed=seed, vehicle_seeds=vehicle_seeds)
 
     # The command takes two values only: build each setpoint once.
     hold, step = (
