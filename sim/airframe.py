@@ -44,6 +44,9 @@ from common.compiled import kernel
 from common.rotation import quat_from_euler
 
 STATE_SIZE = 17
+#: Where the mass (kg) and the three principal moments of inertia (kg m^2) sit in the
+#: packed parameter vector (``AirframeParams.as_array``).
+AIR_MASS, AIR_INERTIA = 0, 4
 POS = slice(0, 3)
 VEL = slice(3, 6)
 QUAT = slice(6, 10)
@@ -105,7 +108,7 @@ class AirframeParams:
         return float(np.sqrt(self.weight / 4.0 / self.thrust_coefficient))
 
     def as_array(self) -> np.ndarray:
-        """Packed parameter vector read by the compiled kernels."""
+        """Packed parameter vector read by the compiled kernels (``AIR_*`` indices)."""
         return np.array(
             [
                 self.mass,

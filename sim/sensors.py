@@ -312,6 +312,8 @@ class SensorSuite:
 # ``params`` from ``packed_params`` and noise taken from ``noise`` at the given offsets
 # (an offset below 0: that sensor has no noise and draws none).
 _P_GYRO, _P_ACCEL, _P_MAG, _P_BARO, _P_GPS_H, _P_GPS_V, _P_GPS_VEL, _P_G = range(8)
+#: The white-noise standard deviations lead the packed parameters: this many of them.
+SENSOR_NOISE_STDS = _P_G
 _P_FIELD, _P_HOME_ALT, _P_SIN_LAT0, _P_COS_LAT0, _P_LON0 = 8, 11, 12, 13, 14
 
 

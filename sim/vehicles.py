@@ -24,7 +24,14 @@ import numpy as np
 from common.compiled import kernel
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import FailureInjection, FailureType, GpsFix, SensorSample
-from sim.airframe import Airframe, AirframeParams, AirframeState, initial_state
+from sim.airframe import (
+    AIR_INERTIA,
+    AIR_MASS,
+    Airframe,
+    AirframeParams,
+    AirframeState,
+    initial_state,
+)
 from sim.disturbance import DisturbanceParams, Disturbances
 from sim.sensor_failures import (
     GARBAGE_DRAWS,
@@ -42,6 +49,7 @@ from sim.sensors import (
     READING_GYRO,
     READING_MAG,
     READING_ROWS,
+    SENSOR_NOISE_STDS,
     SensorParams,
     SensorSuite,
     schedule_due,
@@ -126,8 +134,11 @@ class SimulatedVehicles:
         self.readings = np.zeros((n, READING_ROWS, 3))
         #: When each vehicle's last GPS fix was delivered (s; NaN: none, or lost).
         self.gps_time_s = np.full(n, np.nan)
-        self.air_params = self.airframe.packed_params
-        self.sensor_params = self.sensors.packed_params()
+        #: Each vehicle's airframe and sensor parameter rows (``AirframeParams.as_array``,
+        #: ``SensorSuite.packed_params``): the same for all unless scaled per vehicle
+        #: (``scale_airframe``, ``scale_sensor_noise``).
+        self.air_params = np.tile(self.airframe.packed_params, (n, 1))
+        self.sensor_params = np.tile(self.sensors.packed_params(), (n, 1))
         self.draw_flags = self.sensors.draw_flags()
         self.dist_params = self.disturbances.packed_params(physics_dt)
         self._draws_per_sample = self.sensors.draws_per_sample()
@@ -209,6 +220,24 @@ class SimulatedVehicles:
         return True
 
     # -- the compiled step's view -------------------------------------------------------------
+
+    def scale_airframe(self, mass: np.ndarray, inertia: np.ndarray) -> None:
+        """Scale each vehicle's mass and its three moments of inertia by its factor
+        (``(N,)`` each), for the compiled step; the controllers keep their nominal model."""
+        mass, inertia = (np.broadcast_to(np.asarray(a, float), (self.n,)) for a in (mass, inertia))
+        if not (np.all(mass > 0) and np.all(inertia > 0)):
+            raise ValueError("mass and inertia scales must be positive")
+        self.air_params[:, AIR_MASS] *= mass
+        self.air_params[:, AIR_INERTIA : AIR_INERTIA + 3] *= inertia[:, None]
+
+    def scale_sensor_noise(self, scale: np.ndarray) -> None:
+        """Scale each vehicle's sensor white noise and turn-on biases by its factor
+        (``(N,)``, at least 0), for the compiled step."""
+        scale = np.broadcast_to(np.asarray(scale, float), (self.n,))
+        if not np.all(scale >= 0):
+            raise ValueError("sensor noise scales must be at least 0")
+        self.sensor_params[:, :SENSOR_NOISE_STDS] *= scale[:, None]
+        self.biases *= scale[:, None]
 
     def _own_noise(self, seeds: Sequence[int], crn: bool) -> None:
         """Every vehicle's random numbers from its own seed (``vehicle_seeds``): its turn-on

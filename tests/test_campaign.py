@@ -191,3 +191,17 @@ def test_paper_steps_with_sampled_gains_within_the_registry_ranges():
     with pytest.raises(SpecError, match=r"PIDA_ROLL_KP\.uniform: expected values within"):
         parse_spec({"case": "paper-steps", "runs": 1,
                     "sample": {"PIDA_ROLL_KP": {"uniform": [0.5, 300.0]}}})  # fmt: skip
+
+
+def test_mass_inertia_and_sensor_noise_scale_per_run():
+    spec = parse_spec({
+        "case": "hover-wind", "runs": 4, "chunk": 4, "seed": 2, "fixed": {"duration_s": 6.0},
+        "sample": {"sensor_noise_scale": {"grid": [0.0, 4.0]},
+                   "mass_scale": {"grid": [1.0, 1.6]}},
+    })  # fmt: skip
+    rows = {(r["sensor_noise_scale"], r["mass_scale"]): r for r in engine.fly_chunk(spec, 0)}
+    assert len(rows) == 4 and not any(r["crashed"] for r in rows.values())
+    quiet, noisy = rows[(0.0, 1.0)], rows[(4.0, 1.0)]
+    assert quiet["rms_horizontal_error_m"] < noisy["rms_horizontal_error_m"]
+    # A heavier vehicle than the controller's model sags until the integrator catches up.
+    assert rows[(0.0, 1.6)]["max_altitude_error_m"] > 2 * quiet["max_altitude_error_m"]

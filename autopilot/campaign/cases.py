@@ -12,10 +12,12 @@ gains (``vehicle_registry``).
 - ``hover-wind``: the vehicle holds a point ``altitude_m`` above home under its position
   cascade for ``duration_s``, noisy sensors and the estimator, in a mean wind of its own
   (``wind_north_mps``, ``wind_east_mps``, ``wind_down_mps``) with gusts of its own strength
-  (``gust_std_mps``, each NED axis), and with ``failed_motor`` (0-3, Eq 7 order; -1: none)
-  stopping at ``failure_at_s``; metrics are the true position's horizontal error (RMS,
-  largest, final) and altitude error (largest) after ``settle_s``, and ``crashed`` (1 if
-  it came within 0.3 m of the ground).
+  (``gust_std_mps``, each NED axis), its mass and moments of inertia scaled by
+  ``mass_scale`` and ``inertia_scale`` (the controller keeps its nominal model), its
+  sensors' white noise and biases by ``sensor_noise_scale``, and with ``failed_motor``
+  (0-3, Eq 7 order; -1: none) stopping at ``failure_at_s``; metrics are the true
+  position's horizontal error (RMS, largest, final) and altitude error (largest) after
+  ``settle_s``, and ``crashed`` (1 if it came within 0.3 m of the ground).
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
   5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
   run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
@@ -93,6 +95,8 @@ def _fly_hover_wind(settings: dict[str, float], inputs: Rows, seeds: list[int],
     sim = ClosedLoopSim(start, gains_from_params(params), airframe, config,
                         PositionGains.from_params(params), threads=threads,
                         vehicle_seeds=seeds)  # fmt: skip
+    sim.world.scale_airframe(p["mass_scale"], p["inertia_scale"])
+    sim.world.scale_sensor_noise(p["sensor_noise_scale"])
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
     log = _fly_with_motor_failures(sim, s["duration_s"], hold, p["failed_motor"],
                                    p["failure_at_s"])  # fmt: skip
@@ -162,6 +166,9 @@ HOVER_WIND = Case(
         "gust_std_mps": 0.0,
         "failed_motor": -1.0,
         "failure_at_s": 5.0,
+        "mass_scale": 1.0,
+        "inertia_scale": 1.0,
+        "sensor_noise_scale": 1.0,
     },
     metrics=(
         "rms_horizontal_error_m",
@@ -171,6 +178,9 @@ HOVER_WIND = Case(
         "crashed",
     ),
     ranges={
+        "mass_scale": (0.5, 2.0),
+        "inertia_scale": (0.5, 2.0),
+        "sensor_noise_scale": (0.0, 10.0),
         "wind_north_mps": (-50.0, 50.0),
         "wind_east_mps": (-50.0, 50.0),
         "wind_down_mps": (-20.0, 20.0),

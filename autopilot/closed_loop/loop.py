@@ -59,8 +59,8 @@ _POOL: ThreadPoolExecutor | None = None
 # Which members of the packed tuples hold a row per vehicle (sliced for a part of the
 # batch); the others are shared, read only, but for the sensors' schedules (index 0 of
 # ``sensing``), which each part advances in a copy of its own.
-_WORLD_ROWS = (0, 1, 2, 3, 4, 7, 8, 9)
-_SENSING_ROWS = (1, 4, 5, 6, 7, 8)
+_WORLD_ROWS = (0, 1, 2, 3, 4, 5, 7, 8, 9)
+_SENSING_ROWS = (1, 2, 4, 5, 6, 7, 8)
 _CONTROL_ROWS = (0, 1, 2)
 
 

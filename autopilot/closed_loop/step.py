@@ -95,9 +95,9 @@ def fly_steps(k0, n_steps, options, world, sensing, estimation, control, noise, 
     """Advance N vehicles by ``n_steps`` physics steps from step ``k0``, in place.
 
     - ``world`` = (x (N, 17), accel (N, 3), rotor_cmd (N, 4), failed_rotors (N, 4),
-      contact (N,), air_params, dist_params, gust (N, 3), mean wind (N, 3), gust drive
-      (N, 3));
-    - ``sensing`` = (schedules (4, 4), biases (N, 6), sensor_params, draw_flags,
+      contact (N,), airframe parameters (N, 16), dist_params, gust (N, 3), mean wind
+      (N, 3), gust drive (N, 3));
+    - ``sensing`` = (schedules (4, 4), biases (N, 6), sensor parameters (N, 15), draw_flags,
       readings (N, 6, 3), faults (N, 5), faulty (N,), held (N, 22), gps_time_s (N,),
       garbage (5,));
     - ``estimation`` = (rows (N, 66), params);
@@ -214,7 +214,7 @@ def _control(world, estimation, control, ideal, work):  # pragma: no cover - com
             altitude = -z[b, PACKED_POSITION + 2]
         control_vehicle(ctl[b], euler, altitude, pida_state[b], pida_gains[b], constants, inv, u)
         fractions = ctl[b, CTL_FRACTIONS : CTL_FRACTIONS + 4]
-        rotor_commands_into(fractions, failed[b], air_params, rotor_cmd[b])
+        rotor_commands_into(fractions, failed[b], air_params[b], rotor_cmd[b])
 
 
 @kernel
@@ -237,7 +237,7 @@ def _physics(t, dt, first_row, world, noise, rk4, work):  # pragma: no cover - c
         s = x[b]
         v0, v1, v2 = s[3], s[4], s[5]
         contact[b] = rk4_step(
-            s, rotor_cmd[b], wind, force, torque, air_params, dt, k1, k2, k3, k4, tmp
+            s, rotor_cmd[b], wind, force, torque, air_params[b], dt, k1, k2, k3, k4, tmp
         )
         accel[b, 0] = (s[3] - v0) / dt
         accel[b, 1] = (s[4] - v1) / dt
@@ -287,14 +287,14 @@ def _sense_and_estimate(t, options, world, sensing, estimation, noise, work):  #
         got = due
         if faulty[b]:
             sense_faulty_vehicle(
-                x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
+                x[b], accel[b], biases[b], sensor_params[b], sensor_noise, due, offsets, row,
                 faults[b], held[b], fault_noise, bases, n, readings[b], delivered, scratch, r,
             )  # fmt: skip
             got = delivered
             _load_reading(readings, b, gyro, specific, mag, baro, geo, vel)
         else:
             sample_vehicle_into(
-                x[b], accel[b], biases[b], sensor_params, sensor_noise, due, offsets, row,
+                x[b], accel[b], biases[b], sensor_params[b], sensor_noise, due, offsets, row,
                 gyro, specific, mag, baro, geo, vel, r,
             )  # fmt: skip
             _keep_reading(readings, b, due, gyro, specific, mag, baro, geo, vel)
