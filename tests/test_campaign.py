@@ -124,6 +124,7 @@ def test_a_thousand_run_hover_wind_campaign_on_the_local_default(tmp_path):
     assert summary["runs"] == 1000 and summary["success_rate"] == 1.0
     assert (out / "plots" / "hist_rms_horizontal_error_m.png").exists()
     assert (out / "plots" / "by_wind_north_mps.png").exists()
+    assert (out / "plots" / "worst_runs.png").exists()
 
 
 @pytest.mark.slow
@@ -205,3 +206,18 @@ def test_mass_inertia_and_sensor_noise_scale_per_run():
     assert quiet["rms_horizontal_error_m"] < noisy["rms_horizontal_error_m"]
     # A heavier vehicle than the controller's model sags until the integrator catches up.
     assert rows[(0.0, 1.6)]["max_altitude_error_m"] > 2 * quiet["max_altitude_error_m"]
+
+
+def test_the_worst_runs_flown_again_give_the_metrics_of_the_table(tmp_path, local_ray):
+    spec = _spec(runs=12, chunk=4, duration=3.0)
+    out = tmp_path / "out"
+    engine.run_campaign(spec, out)
+    table = results.join_chunks(spec, out)
+    runs, _, again = results.reflown_worst(spec, table, k=3)
+    columns = table.to_pydict()
+    worst = sorted(columns["rms_horizontal_error_m"], reverse=True)[:3]
+    assert [r["rms_horizontal_error_m"] for r in again] == worst
+    for run, row in zip(runs, again, strict=True):
+        for name in spec.metrics:
+            assert row[name] == columns[name][run]
+    assert results.plot_worst(spec, table, out, k=3)[0].exists()

@@ -53,14 +53,24 @@ Rows = list[dict[str, float]]
 
 @dataclass(frozen=True)
 class Case:
-    """A headless case (see the module docstring)."""
+    """A headless case (see the module docstring): ``fly_log`` flies a batch and returns
+    its log, ``measure`` turns the log into a metrics row per run."""
 
     name: str
     settings: dict[str, float]
     parameters: dict[str, float]
     metrics: tuple[str, ...]
     ranges: dict[str, tuple[float, float]]
-    fly: Callable[[dict[str, float], Rows, list[int], int], Rows]
+    fly_log: Callable[[dict[str, float], Rows, list[int], int], FlightLog]
+    measure: Callable[[FlightLog, dict[str, float]], Rows]
+
+    def fly(self, fixed: dict[str, float], inputs: Rows, seeds: list[int],
+            threads: int = 1) -> Rows:  # fmt: skip
+        """The metrics of one batch (module docstring)."""
+        return self.measure(self.fly_log(fixed, inputs, seeds, threads), fixed)
+
+    def setting(self, fixed: dict[str, float], name: str) -> float:
+        return fixed.get(name, self.settings[name])
 
 
 def _value(run: dict[str, float], fixed: dict[str, float], case: Case, name: str) -> float:
@@ -75,11 +85,11 @@ def _column(inputs: Rows, fixed: dict[str, float], case: Case, name: str) -> np.
 # -- hover-wind ---------------------------------------------------------------------------
 
 
-def _fly_hover_wind(settings: dict[str, float], inputs: Rows, seeds: list[int],
-                    threads: int = 1) -> Rows:  # fmt: skip
-    """``hover-wind`` for one batch (module docstring)."""
+def _hover_wind_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                    threads: int = 1) -> FlightLog:  # fmt: skip
+    """``hover-wind``'s flight of one batch (module docstring)."""
     n = len(inputs)
-    s = {**HOVER_WIND.settings, **{k: v for k, v in settings.items() if k in HOVER_WIND.settings}}
+    s = {name: HOVER_WIND.setting(settings, name) for name in HOVER_WIND.settings}
     p = {name: _column(inputs, settings, HOVER_WIND, name) for name in HOVER_WIND.parameters}
     wind = np.stack((p["wind_north_mps"], p["wind_east_mps"], p["wind_down_mps"]), axis=1)
     gusts = np.repeat(p["gust_std_mps"][:, None], 3, axis=1)
@@ -98,9 +108,15 @@ def _fly_hover_wind(settings: dict[str, float], inputs: Rows, seeds: list[int],
     sim.world.scale_airframe(p["mass_scale"], p["inertia_scale"])
     sim.world.scale_sensor_noise(p["sensor_noise_scale"])
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
-    log = _fly_with_motor_failures(sim, s["duration_s"], hold, p["failed_motor"],
-                                   p["failure_at_s"])  # fmt: skip
-    after = log.time_s >= min(s["settle_s"], s["duration_s"])
+    return _fly_with_motor_failures(sim, s["duration_s"], hold, p["failed_motor"],
+                                    p["failure_at_s"])  # fmt: skip
+
+
+def _hover_wind_metrics(log: FlightLog, settings: dict[str, float]) -> Rows:
+    """``hover-wind``'s metrics of a batch's log (module docstring)."""
+    n = log.position.shape[0]
+    altitude = HOVER_WIND.setting(settings, "altitude_m")
+    after = log.time_s >= min(HOVER_WIND.setting(settings, "settle_s"), log.time_s[-1])
     horizontal = np.hypot(log.position[:, after, 0], log.position[:, after, 1])
     altitude_error = np.abs(-log.position[:, after, 2] - altitude)
     crashed = (-log.position[..., 2]).min(axis=1) < CRASH_HEIGHT_M
@@ -191,7 +207,8 @@ HOVER_WIND = Case(
         "altitude_m": (1.0, 500.0),
         "settle_s": (0.0, 3600.0),
     },
-    fly=_fly_hover_wind,
+    fly_log=_hover_wind_log,
+    measure=_hover_wind_metrics,
 )
 
 
@@ -209,19 +226,24 @@ def _gain_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]
     return {name: float(params[name]) for name in names}, ranges
 
 
-def _fly_paper_steps(settings: dict[str, float], inputs: Rows, seeds: list[int],
-                     threads: int = 1) -> Rows:  # fmt: skip
-    """``paper-steps`` for one batch (module docstring)."""
+def _paper_steps_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                     threads: int = 1) -> FlightLog:  # fmt: skip
+    """``paper-steps``'s flight of one batch (module docstring)."""
     del threads  # scenario 1's flight picks its parts itself
     n = len(inputs)
     names = [[gain_param_name(ch, t) for t in GAIN_TERMS] for ch in CHANNELS]
     g = np.array([[[_value(run, settings, PAPER_STEPS, name) for name in row] for row in names]
                   for run in inputs])  # fmt: skip
-    duration = settings.get("duration_s", PAPER_STEPS.settings["duration_s"])
-    scenario = paper_steps.StepScenario(duration_s=duration)
+    scenario = paper_steps.StepScenario(duration_s=PAPER_STEPS.setting(settings, "duration_s"))
     form = form_of(int(vehicle_registry()["PIDA_D_ON_EST"]))
-    log = paper_steps.fly(PIDAGains.from_matrix(g), n, scenario, vehicle_seeds=seeds,
-                          derivative_on_estimate=form)  # fmt: skip
+    return paper_steps.fly(PIDAGains.from_matrix(g), n, scenario, vehicle_seeds=seeds,
+                           derivative_on_estimate=form)  # fmt: skip
+
+
+def _paper_steps_metrics(log: FlightLog, settings: dict[str, float]) -> Rows:
+    """``paper-steps``'s metrics of a batch's log (module docstring)."""
+    n = log.position.shape[0]
+    scenario = paper_steps.StepScenario(duration_s=PAPER_STEPS.setting(settings, "duration_s"))
     steps = paper_steps.metrics(log, scenario)
     crashed = (-log.position[..., 2]).min(axis=1) < CRASH_HEIGHT_M
     rows = []
@@ -247,7 +269,8 @@ PAPER_STEPS = Case(
         "crashed",
     ),
     ranges={**_GAIN_RANGES, "duration_s": (3.0, 3600.0)},
-    fly=_fly_paper_steps,
+    fly_log=_paper_steps_log,
+    measure=_paper_steps_metrics,
 )
 
 #: Every case by name.

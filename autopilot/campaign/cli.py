@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     summary = results.summarise(spec, table, out, time.monotonic() - t0)
     if not args.no_plots:
         results.plot(spec, table, out)
+        results.plot_worst(spec, table, out)
     print(f"{PROG}: {summary['runs']} runs of {spec.case} on {len(summary['nodes'])} node(s), "
           f"success rate {summary['success_rate']:.3f}; results in {out}")  # fmt: skip
     for name, m in summary["metrics"].items():

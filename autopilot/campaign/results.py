@@ -5,7 +5,9 @@
 ``OUT/summary.json`` gives, per metric, its mean, standard deviation, minimum, 5th, 50th
 and 95th percentiles and maximum, the success rate (runs that did not crash), the runs
 and the nodes that flew them. ``OUT/plots/`` holds a histogram per metric and, per sampled
-parameter, the success rate and the mean of the first metric over ten bins of it.
+parameter, the success rate and the mean of the first metric over ten bins of it, and
+``worst_runs.png`` the trajectories of the runs with the largest first metric, flown
+again from their seeds.
 """
 
 from __future__ import annotations
@@ -105,6 +107,46 @@ def plot(spec: CampaignSpec, table, out_dir: Path) -> list[Path]:
         ax.set_title(f"{spec.case}: against {s.name}")
         written.append(_save(fig, plots / f"by_{s.name}.png"))
     return written
+
+
+def reflown_worst(spec: CampaignSpec, table, k: int = 5):
+    """The ``k`` runs with the largest first metric flown again, as one batch: their run
+    indices, the log of the flight and its metrics (equal to the table's: a run is the
+    same flight in any batch)."""
+    from autopilot.campaign.cases import CASES
+    from autopilot.campaign.sampling import run_inputs, run_seed
+
+    columns = table.to_pydict()
+    first = np.asarray(columns[spec.metrics[0]], dtype=float)
+    order = np.argsort(-first, kind="stable")[:k]
+    runs = [int(columns["run"][i]) for i in order]
+    case = CASES[spec.case]
+    log = case.fly_log(spec.fixed, [run_inputs(spec, r) for r in runs],
+                       [run_seed(spec, r) for r in runs], 1)  # fmt: skip
+    return runs, log, case.measure(log, spec.fixed)
+
+
+def plot_worst(spec: CampaignSpec, table, out_dir: Path, k: int = 5) -> list[Path]:
+    """The worst runs (``reflown_worst``): top view and height of each, in one figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs, log, _ = reflown_worst(spec, table, k)
+    fig, (top, up) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for b, run in enumerate(runs):
+        top.plot(log.position[b, :, 1], log.position[b, :, 0], lw=1, label=f"run {run}")
+        up.plot(log.time_s, -log.position[b, :, 2], lw=1, label=f"run {run}")
+    top.set_xlabel("east [m]")
+    top.set_ylabel("north [m]")
+    top.set_aspect("equal", adjustable="datalim")
+    top.legend(fontsize=7)
+    up.set_xlabel("time [s]")
+    up.set_ylabel("height [m]")
+    up.set_title(f"the {len(runs)} runs with the largest {spec.metrics[0]}, flown again")
+    (out_dir / "plots").mkdir(exist_ok=True)
+    return [_save(fig, out_dir / "plots" / "worst_runs.png")]
 
 
 def _save(fig, path: Path) -> Path:
