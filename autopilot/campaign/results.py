@@ -144,7 +144,8 @@ def plot_worst(spec: CampaignSpec, table, out_dir: Path, k: int = 5) -> list[Pat
     top.legend(fontsize=7)
     up.set_xlabel("time [s]")
     up.set_ylabel("height [m]")
-    up.set_title(f"the {len(runs)} runs with the largest {spec.metrics[0]}, flown again")
+    fig.suptitle(f"{spec.case}: the {len(runs)} runs with the largest {spec.metrics[0]}, "
+                 "flown again")  # fmt: skip
     (out_dir / "plots").mkdir(exist_ok=True)
     return [_save(fig, out_dir / "plots" / "worst_runs.png")]
 
