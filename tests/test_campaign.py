@@ -11,7 +11,7 @@ import pytest
 from autopilot.campaign import engine, results
 from autopilot.campaign.cli import main
 from autopilot.campaign.sampling import run_inputs
-from autopilot.campaign.spec import SpecError, parse_spec
+from autopilot.campaign.spec import SpecError, load_spec, parse_spec
 
 WIND = """
 case = "hover-wind"
@@ -221,3 +221,33 @@ def test_the_worst_runs_flown_again_give_the_metrics_of_the_table(tmp_path, loca
         for name in spec.metrics:
             assert row[name] == columns[name][run]
     assert results.plot_worst(spec, table, out, k=3)[0].exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_finished_chunks_and_resume_flies_the_rest(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "long.toml"
+    path.write_text(WIND.format(runs=160, chunk=4, duration=60.0))
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "autopilot.campaign.cli", "run", str(path), "--out",
+               str(out), "--quiet", "--workers", "1", "--no-plots"]  # fmt: skip
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    chunks = out / "chunks"
+    deadline = time.monotonic() + 120
+    while not (chunks.exists() and len(list(chunks.glob("*.parquet"))) >= 2):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "finished chunks kept" in err
+    kept = {p.name for p in chunks.glob("*.parquet")}
+    assert 2 <= len(kept) < 40
+    spec = load_spec(path)
+    flown = engine.run_campaign(spec, out, resume=True, num_cpus=2)
+    assert sorted(flown) == sorted(set(range(40)) - {int(name[:5]) for name in kept})
+    table = results.join_chunks(spec, out).to_pydict()
+    assert table["run"] == list(range(160))

@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="results folder (default: out/campaign-<spec name>)")  # fmt: skip
     run.add_argument("--resume", action="store_true", help="fly only the missing chunks")
+    run.add_argument("--workers", type=int, default=None,
+                     help="size of the local Ray (default: the machine's cores)")  # fmt: skip
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument("--quiet", action="store_true", help="no progress line")
     farm = sub.add_parser("farm", help="run a script against N vehicles at once")
@@ -94,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
         out = args.out or Path("out") / f"campaign-{args.spec.stem}"
         t0 = time.monotonic()
         progress = None if args.quiet else _progress_line
-        engine.run_campaign(spec, out, args.address, args.resume, progress)
+        if args.workers is not None and args.workers < 1:
+            raise SpecError(f"--workers: expected at least 1, got {args.workers}")
+        engine.run_campaign(spec, out, args.address, args.resume, progress, args.workers)
     except SpecError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
         return 2
