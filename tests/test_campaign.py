@@ -251,3 +251,15 @@ def test_ctrl_c_keeps_the_finished_chunks_and_resume_flies_the_rest(tmp_path):
     assert sorted(flown) == sorted(set(range(40)) - {int(name[:5]) for name in kept})
     table = results.join_chunks(spec, out).to_pydict()
     assert table["run"] == list(range(160))
+
+
+def test_sensor_failures_at_a_time_and_the_ones_the_world_cannot_simulate():
+    spec = parse_spec({
+        "case": "hover-wind", "runs": 3, "chunk": 3,
+        "fixed": {"duration_s": 6.0, "sensor_failure_at_s": 2.0, "failed_sensor": 1},
+        "sample": {"sensor_failure": {"grid": [1, 2, 3]}},  # gyro off, stuck, garbage
+    })  # fmt: skip
+    off, stuck, garbage = engine.fly_chunk(spec, 0)
+    assert off["sensor_failure_injected"] == 0.0  # an IMU is not switched off alone
+    assert stuck["sensor_failure_injected"] == garbage["sensor_failure_injected"] == 1.0
+    assert garbage["rms_horizontal_error_m"] > 2 * off["rms_horizontal_error_m"]

@@ -15,9 +15,12 @@ gains (``vehicle_registry``).
   (``gust_std_mps``, each NED axis), its mass and moments of inertia scaled by
   ``mass_scale`` and ``inertia_scale`` (the controller keeps its nominal model), its
   sensors' white noise and biases by ``sensor_noise_scale``, and with ``failed_motor``
-  (0-3, Eq 7 order; -1: none) stopping at ``failure_at_s``; metrics are the true
-  position's horizontal error (RMS, largest, final) and altitude error (largest) after
-  ``settle_s``, and ``crashed`` (1 if it came within 0.3 m of the ground).
+  (0-3, Eq 7 order; -1: none) stopping at ``failure_at_s`` and ``failed_sensor`` (1-5:
+  gyro, accel, mag, baro, gps; 0: none) failing as ``sensor_failure`` (FAILURE_TYPE: 1 off,
+  2 stuck, 3 garbage, 4 wrong) at ``sensor_failure_at_s``; metrics are the true position's
+  horizontal error (RMS, largest, final) and altitude error (largest) after ``settle_s``,
+  ``crashed`` (1 if it came within 0.3 m of the ground) and ``sensor_failure_injected`` (0
+  where the world cannot simulate it: an IMU sensor switched off alone, as on PX4).
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
   5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
   run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
@@ -44,6 +47,7 @@ from autopilot.tuning.objective import form_of
 from common.records import FailureInjection, FailureType
 from sim.airframe import AirframeParams, initial_state
 from sim.disturbance import DisturbanceParams
+from sim.sensor_failures import SENSORS, SUPPORTED, Fault
 
 #: Height above the ground below which a run counts as crashed, m.
 CRASH_HEIGHT_M = 0.3
@@ -62,12 +66,12 @@ class Case:
     metrics: tuple[str, ...]
     ranges: dict[str, tuple[float, float]]
     fly_log: Callable[[dict[str, float], Rows, list[int], int], FlightLog]
-    measure: Callable[[FlightLog, dict[str, float]], Rows]
+    measure: Callable[[FlightLog, dict[str, float], Rows], Rows]
 
     def fly(self, fixed: dict[str, float], inputs: Rows, seeds: list[int],
             threads: int = 1) -> Rows:  # fmt: skip
         """The metrics of one batch (module docstring)."""
-        return self.measure(self.fly_log(fixed, inputs, seeds, threads), fixed)
+        return self.measure(self.fly_log(fixed, inputs, seeds, threads), fixed, inputs)
 
     def setting(self, fixed: dict[str, float], name: str) -> float:
         return fixed.get(name, self.settings[name])
@@ -108,13 +112,17 @@ def _hover_wind_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
     sim.world.scale_airframe(p["mass_scale"], p["inertia_scale"])
     sim.world.scale_sensor_noise(p["sensor_noise_scale"])
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
-    return _fly_with_motor_failures(sim, s["duration_s"], hold, p["failed_motor"],
-                                    p["failure_at_s"])  # fmt: skip
+    return _fly_with_failures(sim, s["duration_s"], hold, _failures(p))
 
 
-def _hover_wind_metrics(log: FlightLog, settings: dict[str, float]) -> Rows:
+def _hover_wind_metrics(log: FlightLog, settings: dict[str, float], inputs: Rows) -> Rows:
     """``hover-wind``'s metrics of a batch's log (module docstring)."""
     n = log.position.shape[0]
+    sensor = _column(inputs, settings, HOVER_WIND, "failed_sensor").astype(int)
+    kind = _column(inputs, settings, HOVER_WIND, "sensor_failure").astype(int)
+    injected = [
+        s > 0 and Fault(k) in SUPPORTED[SENSORS[s - 1]] for s, k in zip(sensor, kind, strict=True)
+    ]
     altitude = HOVER_WIND.setting(settings, "altitude_m")
     after = log.time_s >= min(HOVER_WIND.setting(settings, "settle_s"), log.time_s[-1])
     horizontal = np.hypot(log.position[:, after, 0], log.position[:, after, 1])
@@ -127,27 +135,56 @@ def _hover_wind_metrics(log: FlightLog, settings: dict[str, float]) -> Rows:
             "final_horizontal_error_m": float(horizontal[b, -1]),
             "max_altitude_error_m": float(altitude_error[b].max()),
             "crashed": float(crashed[b]),
+            "sensor_failure_injected": float(injected[b]),
         }
         for b in range(n)
     ]
 
 
-def _fly_with_motor_failures(sim: ClosedLoopSim, duration_s: float, hold: PositionSetpoint,
-                             motor: np.ndarray, at_s: np.ndarray) -> FlightLog:  # fmt: skip
-    """``sim.run`` for ``duration_s``, each vehicle's ``motor`` (-1: none) stopped at its
-    ``at_s``: the run is cut at each failure time (a run cut anywhere is the same flight)."""
-    failing = motor >= 0
-    times = sorted({float(t) for t in at_s[failing] if 0.0 <= t < duration_s})
+def _failures(p: dict[str, np.ndarray]) -> list[tuple[float, FailureInjection]]:
+    """The failures the runs of a batch ask for, as (time, injection) grouped by vehicles:
+    ``failed_motor`` (0-3; -1 none) at ``failure_at_s``, and ``failed_sensor`` (1-5: gyro,
+    accel, mag, baro, gps; 0 none) failing as ``sensor_failure`` (MAVLink's FAILURE_TYPE:
+    1 off, 2 stuck, 3 garbage, 4 wrong) at ``sensor_failure_at_s``."""
+    events: dict[tuple, list[int]] = {}
+    for b in range(p["failed_motor"].size):
+        motor = int(p["failed_motor"][b])
+        if motor >= 0:
+            events.setdefault((float(p["failure_at_s"][b]), "motor", motor, 1), []).append(b)
+        sensor = int(p["failed_sensor"][b])
+        if sensor > 0:
+            key = (
+                float(p["sensor_failure_at_s"][b]),
+                "sensor",
+                sensor,
+                int(p["sensor_failure"][b]),
+            )
+            events.setdefault(key, []).append(b)
+    out = []
+    for (when, what, which, kind), vehicles in sorted(events.items()):
+        rows = tuple(vehicles)
+        if what == "motor":
+            out.append((when, FailureInjection(FailureType.OFF, rotors=(which,), vehicles=rows)))
+        else:
+            out.append((when, FailureInjection(FailureType(kind), sensor=SENSORS[which - 1],
+                                               vehicles=rows)))  # fmt: skip
+    return out
+
+
+def _fly_with_failures(sim: ClosedLoopSim, duration_s: float, hold: PositionSetpoint,
+                       failures: list[tuple[float, FailureInjection]]) -> FlightLog:  # fmt: skip
+    """``sim.run`` for ``duration_s`` with ``failures`` injected at their times (the run is
+    cut there: a run cut anywhere is the same flight); a sensor failure the world cannot
+    simulate (an IMU switched off alone, as on PX4) is not injected."""
     logs, t = [], 0.0
-    for when in [*times, duration_s]:
+    pending = [(when, f) for when, f in failures if 0.0 <= when < duration_s]
+    for when in [*sorted({w for w, _ in pending}), duration_s]:
         if when > t:
             logs.append(sim.run(when - t, lambda _t: hold))
             t = when
-        for m in range(4):
-            hit = failing & (motor == m) & (at_s == when)
-            if hit.any():
-                vehicles = tuple(int(b) for b in np.flatnonzero(hit))
-                sim.world.inject(FailureInjection(FailureType.OFF, rotors=(m,), vehicles=vehicles))
+        for at, failure in pending:
+            if at == when:
+                sim.world.inject(failure)
     return _joined(logs)
 
 
@@ -182,6 +219,9 @@ HOVER_WIND = Case(
         "gust_std_mps": 0.0,
         "failed_motor": -1.0,
         "failure_at_s": 5.0,
+        "failed_sensor": 0.0,
+        "sensor_failure": 3.0,
+        "sensor_failure_at_s": 5.0,
         "mass_scale": 1.0,
         "inertia_scale": 1.0,
         "sensor_noise_scale": 1.0,
@@ -192,8 +232,12 @@ HOVER_WIND = Case(
         "final_horizontal_error_m",
         "max_altitude_error_m",
         "crashed",
+        "sensor_failure_injected",
     ),
     ranges={
+        "failed_sensor": (0.0, 5.0),
+        "sensor_failure": (1.0, 4.0),
+        "sensor_failure_at_s": (0.0, 3600.0),
         "mass_scale": (0.5, 2.0),
         "inertia_scale": (0.5, 2.0),
         "sensor_noise_scale": (0.0, 10.0),
@@ -240,7 +284,7 @@ def _paper_steps_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
                            derivative_on_estimate=form)  # fmt: skip
 
 
-def _paper_steps_metrics(log: FlightLog, settings: dict[str, float]) -> Rows:
+def _paper_steps_metrics(log: FlightLog, settings: dict[str, float], inputs: Rows) -> Rows:
     """``paper-steps``'s metrics of a batch's log (module docstring)."""
     n = log.position.shape[0]
     scenario = paper_steps.StepScenario(duration_s=PAPER_STEPS.setting(settings, "duration_s"))

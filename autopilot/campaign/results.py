@@ -121,9 +121,9 @@ def reflown_worst(spec: CampaignSpec, table, k: int = 5):
     order = np.argsort(-first, kind="stable")[:k]
     runs = [int(columns["run"][i]) for i in order]
     case = CASES[spec.case]
-    log = case.fly_log(spec.fixed, [run_inputs(spec, r) for r in runs],
-                       [run_seed(spec, r) for r in runs], 1)  # fmt: skip
-    return runs, log, case.measure(log, spec.fixed)
+    inputs = [run_inputs(spec, r) for r in runs]
+    log = case.fly_log(spec.fixed, inputs, [run_seed(spec, r) for r in runs], 1)
+    return runs, log, case.measure(log, spec.fixed, inputs)
 
 
 def plot_worst(spec: CampaignSpec, table, out_dir: Path, k: int = 5) -> list[Path]:
