@@ -263,3 +263,13 @@ def test_sensor_failures_at_a_time_and_the_ones_the_world_cannot_simulate():
     assert off["sensor_failure_injected"] == 0.0  # an IMU is not switched off alone
     assert stuck["sensor_failure_injected"] == garbage["sensor_failure_injected"] == 1.0
     assert garbage["rms_horizontal_error_m"] > 2 * off["rms_horizontal_error_m"]
+
+
+def test_position_steps_reach_their_targets_and_larger_steps_take_longer():
+    spec = parse_spec({
+        "case": "position-steps", "runs": 3, "chunk": 3, "fixed": {"duration_s": 14.0},
+        "sample": {"step_north_m": {"grid": [1.0, 5.0, 20.0]}},
+    })  # fmt: skip
+    rows = engine.fly_chunk(spec, 0)
+    assert all(r["final_error_m"] < 0.3 and not r["crashed"] for r in rows)
+    assert rows[0]["settling_s"] < rows[2]["settling_s"]

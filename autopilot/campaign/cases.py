@@ -21,6 +21,11 @@ gains (``vehicle_registry``).
   horizontal error (RMS, largest, final) and altitude error (largest) after ``settle_s``,
   ``crashed`` (1 if it came within 0.3 m of the ground) and ``sensor_failure_injected`` (0
   where the world cannot simulate it: an IMU sensor switched off alone, as on PX4).
+- ``position-steps``: as ``hover-wind`` (the same world parameters), with the setpoint
+  stepping by ``step_north_m``, ``step_east_m``, ``step_up_m`` at ``step_at_s``; metrics
+  are the overshoot along the step (m), the settling time into ``settle_band_m`` of the
+  target (s; NaN if it never settles), the final miss (m), the largest altitude error
+  after the step (m), ``crashed`` and ``sensor_failure_injected``.
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
   5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
   run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
@@ -89,17 +94,19 @@ def _column(inputs: Rows, fixed: dict[str, float], case: Case, name: str) -> np.
 # -- hover-wind ---------------------------------------------------------------------------
 
 
-def _hover_wind_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
-                    threads: int = 1) -> FlightLog:  # fmt: skip
-    """``hover-wind``'s flight of one batch (module docstring)."""
+def _held_flight(case: Case, settings: dict[str, float], inputs: Rows, seeds: list[int],
+                 threads: int, target: Callable[[float], PositionSetpoint] | None = None,
+                 ) -> FlightLog:  # fmt: skip
+    """A batch under the position cascade in its runs' worlds (wind, gusts, mass, inertia,
+    sensor noise, failures: ``WORLD_PARAMETERS``), holding ``altitude_m`` above home, or
+    flying to ``target(t)`` (simulated s) where given, for ``duration_s``."""
     n = len(inputs)
-    s = {name: HOVER_WIND.setting(settings, name) for name in HOVER_WIND.settings}
-    p = {name: _column(inputs, settings, HOVER_WIND, name) for name in HOVER_WIND.parameters}
+    p = {name: _column(inputs, settings, case, name) for name in case.parameters}
     wind = np.stack((p["wind_north_mps"], p["wind_east_mps"], p["wind_down_mps"]), axis=1)
     gusts = np.repeat(p["gust_std_mps"][:, None], 3, axis=1)
     params = vehicle_registry()
     airframe = AirframeParams()
-    altitude = s["altitude_m"]
+    altitude = case.setting(settings, "altitude_m")
     config = LoopConfig(
         warm_start_estimator=True,
         derivative_on_estimate=form_of(int(params["PIDA_D_ON_EST"])),
@@ -112,17 +119,29 @@ def _hover_wind_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
     sim.world.scale_airframe(p["mass_scale"], p["inertia_scale"])
     sim.world.scale_sensor_noise(p["sensor_noise_scale"])
     hold = PositionSetpoint(np.tile([[0.0, 0.0, -altitude]], (n, 1)), np.zeros(n))
-    return _fly_with_failures(sim, s["duration_s"], hold, _failures(p))
+    flying = target or (lambda _t: hold)
+    return _fly_with_failures(sim, case.setting(settings, "duration_s"), flying, _failures(p))
+
+
+def _hover_wind_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                    threads: int = 1) -> FlightLog:  # fmt: skip
+    """``hover-wind``'s flight of one batch (module docstring)."""
+    return _held_flight(HOVER_WIND, settings, inputs, seeds, threads)
+
+
+def _injected(case: Case, settings: dict[str, float], inputs: Rows) -> list[bool]:
+    """Which runs' sensor failures the world simulates."""
+    sensor = _column(inputs, settings, case, "failed_sensor").astype(int)
+    kind = _column(inputs, settings, case, "sensor_failure").astype(int)
+    return [
+        s > 0 and Fault(k) in SUPPORTED[SENSORS[s - 1]] for s, k in zip(sensor, kind, strict=True)
+    ]
 
 
 def _hover_wind_metrics(log: FlightLog, settings: dict[str, float], inputs: Rows) -> Rows:
     """``hover-wind``'s metrics of a batch's log (module docstring)."""
     n = log.position.shape[0]
-    sensor = _column(inputs, settings, HOVER_WIND, "failed_sensor").astype(int)
-    kind = _column(inputs, settings, HOVER_WIND, "sensor_failure").astype(int)
-    injected = [
-        s > 0 and Fault(k) in SUPPORTED[SENSORS[s - 1]] for s, k in zip(sensor, kind, strict=True)
-    ]
+    injected = _injected(HOVER_WIND, settings, inputs)
     altitude = HOVER_WIND.setting(settings, "altitude_m")
     after = log.time_s >= min(HOVER_WIND.setting(settings, "settle_s"), log.time_s[-1])
     horizontal = np.hypot(log.position[:, after, 0], log.position[:, after, 1])
@@ -171,7 +190,8 @@ def _failures(p: dict[str, np.ndarray]) -> list[tuple[float, FailureInjection]]:
     return out
 
 
-def _fly_with_failures(sim: ClosedLoopSim, duration_s: float, hold: PositionSetpoint,
+def _fly_with_failures(sim: ClosedLoopSim, duration_s: float,
+                       target: Callable[[float], PositionSetpoint],
                        failures: list[tuple[float, FailureInjection]]) -> FlightLog:  # fmt: skip
     """``sim.run`` for ``duration_s`` with ``failures`` injected at their times (the run is
     cut there: a run cut anywhere is the same flight); a sensor failure the world cannot
@@ -180,7 +200,7 @@ def _fly_with_failures(sim: ClosedLoopSim, duration_s: float, hold: PositionSetp
     pending = [(when, f) for when, f in failures if 0.0 <= when < duration_s]
     for when in [*sorted({w for w, _ in pending}), duration_s]:
         if when > t:
-            logs.append(sim.run(when - t, lambda _t: hold))
+            logs.append(sim.run(when - t, target))
             t = when
         for at, failure in pending:
             if at == when:
@@ -209,23 +229,27 @@ def _cut_last(log: FlightLog) -> FlightLog:
     return FlightLog(**{f.name: cut(f.name) for f in fields(FlightLog)})
 
 
+#: The world of each run of the held-flight cases, with defaults and bounds.
+WORLD_PARAMETERS = {
+    "wind_north_mps": 0.0, "wind_east_mps": 0.0, "wind_down_mps": 0.0, "gust_std_mps": 0.0,
+    "mass_scale": 1.0, "inertia_scale": 1.0, "sensor_noise_scale": 1.0,
+    "failed_motor": -1.0, "failure_at_s": 5.0,
+    "failed_sensor": 0.0, "sensor_failure": 3.0, "sensor_failure_at_s": 5.0,
+}  # fmt: skip
+WORLD_RANGES = {
+    "wind_north_mps": (-50.0, 50.0), "wind_east_mps": (-50.0, 50.0),
+    "wind_down_mps": (-20.0, 20.0), "gust_std_mps": (0.0, 20.0),
+    "mass_scale": (0.5, 2.0), "inertia_scale": (0.5, 2.0), "sensor_noise_scale": (0.0, 10.0),
+    "failed_motor": (-1.0, 3.0), "failure_at_s": (0.0, 3600.0),
+    "failed_sensor": (0.0, 5.0), "sensor_failure": (1.0, 4.0),
+    "sensor_failure_at_s": (0.0, 3600.0),
+    "duration_s": (0.1, 3600.0), "altitude_m": (1.0, 500.0), "settle_s": (0.0, 3600.0),
+}  # fmt: skip
+
 HOVER_WIND = Case(
     name="hover-wind",
     settings={"duration_s": 20.0, "altitude_m": 10.0, "settle_s": 2.0},
-    parameters={
-        "wind_north_mps": 0.0,
-        "wind_east_mps": 0.0,
-        "wind_down_mps": 0.0,
-        "gust_std_mps": 0.0,
-        "failed_motor": -1.0,
-        "failure_at_s": 5.0,
-        "failed_sensor": 0.0,
-        "sensor_failure": 3.0,
-        "sensor_failure_at_s": 5.0,
-        "mass_scale": 1.0,
-        "inertia_scale": 1.0,
-        "sensor_noise_scale": 1.0,
-    },
+    parameters=dict(WORLD_PARAMETERS),
     metrics=(
         "rms_horizontal_error_m",
         "max_horizontal_error_m",
@@ -234,25 +258,90 @@ HOVER_WIND = Case(
         "crashed",
         "sensor_failure_injected",
     ),
-    ranges={
-        "failed_sensor": (0.0, 5.0),
-        "sensor_failure": (1.0, 4.0),
-        "sensor_failure_at_s": (0.0, 3600.0),
-        "mass_scale": (0.5, 2.0),
-        "inertia_scale": (0.5, 2.0),
-        "sensor_noise_scale": (0.0, 10.0),
-        "wind_north_mps": (-50.0, 50.0),
-        "wind_east_mps": (-50.0, 50.0),
-        "wind_down_mps": (-20.0, 20.0),
-        "gust_std_mps": (0.0, 20.0),
-        "failed_motor": (-1.0, 3.0),
-        "failure_at_s": (0.0, 3600.0),
-        "duration_s": (0.1, 3600.0),
-        "altitude_m": (1.0, 500.0),
-        "settle_s": (0.0, 3600.0),
-    },
+    ranges=dict(WORLD_RANGES),
     fly_log=_hover_wind_log,
     measure=_hover_wind_metrics,
+)
+
+
+# -- position-steps -----------------------------------------------------------------------
+
+
+def _step_target(settings: dict[str, float], inputs: Rows) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's position before and after its step, m NED, ``(N, 3)`` each."""
+    altitude = POSITION_STEPS.setting(settings, "altitude_m")
+    start = np.tile([0.0, 0.0, -altitude], (len(inputs), 1))
+    step = np.stack([_column(inputs, settings, POSITION_STEPS, name) for name in
+                     ("step_north_m", "step_east_m", "step_up_m")], axis=1)  # fmt: skip
+    step[:, 2] *= -1.0
+    return start, start + step
+
+
+def _position_steps_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
+                        threads: int = 1) -> FlightLog:  # fmt: skip
+    """``position-steps``'s flight of one batch (module docstring)."""
+    start, end = _step_target(settings, inputs)
+    step_at = POSITION_STEPS.setting(settings, "step_at_s")
+    zero = np.zeros(len(inputs))
+    before, after = PositionSetpoint(start, zero), PositionSetpoint(end, zero)
+    return _held_flight(POSITION_STEPS, settings, inputs, seeds, threads,
+                        lambda t: before if t < step_at else after)  # fmt: skip
+
+
+def _position_steps_metrics(log: FlightLog, settings: dict[str, float], inputs: Rows) -> Rows:
+    """``position-steps``'s metrics of a batch's log (module docstring)."""
+    start, end = _step_target(settings, inputs)
+    step_at = POSITION_STEPS.setting(settings, "step_at_s")
+    band = POSITION_STEPS.setting(settings, "settle_band_m")
+    injected = _injected(POSITION_STEPS, settings, inputs)
+    crashed = (-log.position[..., 2]).min(axis=1) < CRASH_HEIGHT_M
+    after = log.time_s >= step_at
+    t = log.time_s[after]
+    rows = []
+    for b in range(log.position.shape[0]):
+        path = log.position[b, after]
+        offset = end[b] - start[b]
+        length = float(np.linalg.norm(offset))
+        miss = np.linalg.norm(path - end[b], axis=1)
+        outside = np.flatnonzero(miss > band)
+        settled = outside.size == 0 or outside[-1] < miss.size - 1
+        settling = (
+            0.0 if outside.size == 0 else float(t[min(outside[-1] + 1, t.size - 1)] - step_at)
+        )
+        progress = (path - start[b]) @ (offset / length) if length > 0 else np.zeros(len(path))
+        rows.append({
+            "overshoot_m": float(max(0.0, progress.max() - length)) if length > 0 else 0.0,
+            "settling_s": settling if settled else float("nan"),
+            "final_error_m": float(miss[-1]),
+            "max_altitude_error_m": float(np.abs(path[:, 2] - end[b, 2]).max()),
+            "crashed": float(crashed[b]),
+            "sensor_failure_injected": float(injected[b]),
+        })  # fmt: skip
+    return rows
+
+
+POSITION_STEPS = Case(
+    name="position-steps",
+    settings={"duration_s": 15.0, "altitude_m": 10.0, "step_at_s": 2.0, "settle_band_m": 0.25},
+    parameters={"step_north_m": 5.0, "step_east_m": 0.0, "step_up_m": 0.0, **WORLD_PARAMETERS},
+    metrics=(
+        "overshoot_m",
+        "settling_s",
+        "final_error_m",
+        "max_altitude_error_m",
+        "crashed",
+        "sensor_failure_injected",
+    ),
+    ranges={
+        "step_north_m": (-200.0, 200.0),
+        "step_east_m": (-200.0, 200.0),
+        "step_up_m": (-5.0, 50.0),
+        "step_at_s": (0.0, 3600.0),
+        "settle_band_m": (0.01, 100.0),
+        **WORLD_RANGES,
+    },
+    fly_log=_position_steps_log,
+    measure=_position_steps_metrics,
 )
 
 
@@ -318,4 +407,4 @@ PAPER_STEPS = Case(
 )
 
 #: Every case by name.
-CASES: dict[str, Case] = {case.name: case for case in (HOVER_WIND, PAPER_STEPS)}
+CASES: dict[str, Case] = {c.name: c for c in (HOVER_WIND, POSITION_STEPS, PAPER_STEPS)}
