@@ -273,3 +273,52 @@ def test_position_steps_reach_their_targets_and_larger_steps_take_longer():
     rows = engine.fly_chunk(spec, 0)
     assert all(r["final_error_m"] < 0.3 and not r["crashed"] for r in rows)
     assert rows[0]["settling_s"] < rows[2]["settling_s"]
+
+
+def _square_plan(path):
+    """Take off to 10 m, a 20 m square's three corners, return (QGroundControl .plan)."""
+    import math
+
+    from common.geodesy import PX4_SITL_HOME, ned_to_geodetic
+    from groundstation.plan import Plan, PlanItem, save_plan
+
+    def at(north, east):
+        lat, lon, _ = ned_to_geodetic(np.array([north, east, 0.0]), PX4_SITL_HOME)
+        return round(float(lat) * 1e7), round(float(lon) * 1e7)
+
+    nan = math.nan
+    items = [PlanItem(22, 3, 0, nan, nan, nan, 0, 0, 10.0)]
+    for north, east in ((20, 0), (20, 20), (0, 20)):
+        items.append(PlanItem(16, 3, 0, 1.0, 0, nan, *at(north, east), 10.0))
+    items.append(PlanItem(20, 2, 0, 0, 0, 0, 0, 0, 0))
+    home = (PX4_SITL_HOME.lat_deg, PX4_SITL_HOME.lon_deg, PX4_SITL_HOME.alt_amsl_m)
+    save_plan(Plan(mission=items, home=home), path)
+
+
+@pytest.mark.slow
+def test_a_plan_mission_flown_by_the_flight_stack_in_each_runs_world(tmp_path):
+    _square_plan(tmp_path / "square.plan")
+    spec = parse_spec({
+        "case": "plan-mission", "runs": 3, "chunk": 3, "plan": "square.plan",
+        "fixed": {"failure_at_s": 30.0, "wind_east_mps": 3.0},
+        "sample": {"failed_motor": {"grid": [-1, 2]}, "gust_std_mps": {"uniform": [0, 1]}},
+    }, tmp_path)  # fmt: skip
+    calm, failed, windy = engine.fly_chunk(spec, 0)
+    assert (calm["failed_motor"], failed["failed_motor"], windy["failed_motor"]) == (-1, 2, -1)
+    for run in (calm, windy):
+        assert run["mission_complete"] == run["landed_disarmed"] == 1.0
+        assert run["items_reached"] == 5.0 and not run["failsafe"]
+        assert 60.0 < run["flight_time_s"] < 200.0
+    assert failed["mission_complete"] == 0.0 and failed["failsafe"] == 1.0
+
+
+def test_a_bad_plan_is_refused_before_anything_flies(tmp_path, capsys):
+    (tmp_path / "broken.plan").write_text('{"fileType": "Plan", "version": 1, "mission": 3}')
+    spec = tmp_path / "spec.toml"
+    spec.write_text('case = "plan-mission"\nruns = 2\nplan = "broken.plan"\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pida-campaign: error: plan: ") and err.count("\n") == 1
+    spec.write_text('case = "plan-mission"\nruns = 2\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "plan: missing" in capsys.readouterr().err

@@ -26,6 +26,8 @@ gains (``vehicle_registry``).
   are the overshoot along the step (m), the settling time into ``settle_band_m`` of the
   target (s; NaN if it never settles), the final miss (m), the largest altitude error
   after the step (m), ``crashed`` and ``sensor_failure_injected``.
+- ``plan-mission``: a QGroundControl ``.plan`` (the spec's ``plan``) flown by the flight
+  stack, each run one vehicle in its world (``autopilot.campaign.plan_mission``).
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
   5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
   run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
@@ -37,7 +39,7 @@ gains (``vehicle_registry``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -63,19 +65,25 @@ Rows = list[dict[str, float]]
 @dataclass(frozen=True)
 class Case:
     """A headless case (see the module docstring): ``fly_log`` flies a batch and returns
-    its log, ``measure`` turns the log into a metrics row per run."""
+    its log, ``measure`` turns the log into a metrics row per run; a case without a batch
+    log (``plan-mission``) has ``fly_runs`` instead. ``needs_plan``: the spec names a
+    ``.plan`` file."""
 
     name: str
     settings: dict[str, float]
     parameters: dict[str, float]
     metrics: tuple[str, ...]
     ranges: dict[str, tuple[float, float]]
-    fly_log: Callable[[dict[str, float], Rows, list[int], int], FlightLog]
-    measure: Callable[[FlightLog, dict[str, float], Rows], Rows]
+    fly_log: Callable[[dict[str, float], Rows, list[int], int], FlightLog] | None = None
+    measure: Callable[[FlightLog, dict[str, float], Rows], Rows] | None = None
+    fly_runs: Callable[[dict[str, float], Rows, list[int], int], Rows] | None = None
+    needs_plan: bool = False
 
     def fly(self, fixed: dict[str, float], inputs: Rows, seeds: list[int],
             threads: int = 1) -> Rows:  # fmt: skip
         """The metrics of one batch (module docstring)."""
+        if self.fly_runs is not None:
+            return self.fly_runs(fixed, inputs, seeds, threads)
         return self.measure(self.fly_log(fixed, inputs, seeds, threads), fixed, inputs)
 
     def setting(self, fixed: dict[str, float], name: str) -> float:
@@ -406,5 +414,46 @@ PAPER_STEPS = Case(
     measure=_paper_steps_metrics,
 )
 
+# -- plan-mission -------------------------------------------------------------------------
+
+
+def _fly_plan_missions(settings: dict, inputs: Rows, seeds: list[int], threads: int = 1) -> Rows:
+    """``plan-mission``: each run flown by the flight stack (``plan_mission``), in turn."""
+    from autopilot.campaign import plan_mission
+
+    del threads
+    items = plan_mission.mission_items(settings["plan"])
+    duration = PLAN_MISSION.setting(settings, "duration_s")
+    rows = []
+    for run, seed in zip(inputs, seeds, strict=True):
+        world = {name: _value(run, settings, PLAN_MISSION, name) for name in WORLD_PARAMETERS}
+        p = {name: np.array([value]) for name, value in world.items()}
+        failures = [(when, replace(f, vehicles=None)) for when, f in _failures(p)]
+        row = plan_mission.fly_run(items, world, seed, duration, failures)
+        row["sensor_failure_injected"] = float(_injected(PLAN_MISSION, settings, [run])[0])
+        rows.append(row)
+    return rows
+
+
+PLAN_MISSION = Case(
+    name="plan-mission",
+    settings={"duration_s": 600.0},
+    parameters=dict(WORLD_PARAMETERS),
+    metrics=(
+        "items_reached",
+        "mission_complete",
+        "landed_disarmed",
+        "flight_time_s",
+        "max_horizontal_error_m",
+        "failsafe",
+        "sensor_failure_injected",
+    ),
+    ranges={**WORLD_RANGES, "duration_s": (1.0, 36000.0)},
+    fly_runs=_fly_plan_missions,
+    needs_plan=True,
+)
+
 #: Every case by name.
-CASES: dict[str, Case] = {c.name: c for c in (HOVER_WIND, POSITION_STEPS, PAPER_STEPS)}
+CASES: dict[str, Case] = {
+    c.name: c for c in (HOVER_WIND, POSITION_STEPS, PAPER_STEPS, PLAN_MISSION)
+}

@@ -4,6 +4,7 @@
     runs = 1000                # how many
     seed = 7                   # runs are reproducible from (seed, run index) alone
     chunk = 250                # runs one task flies at once, as one batch (optional)
+    plan = "survey.plan"       # the plan-mission case's QGroundControl plan (beside the spec)
     metrics = ["rms_horizontal_error_m", "crashed"]   # what to keep (optional: all)
 
     [fixed]                    # the case's settings and parameters for every run
@@ -59,6 +60,7 @@ class CampaignSpec:
     seed: int
     chunk: int
     metrics: tuple[str, ...]
+    #: Settings and parameters for every run (and ``plan``: a plan-mission's .plan text).
     fixed: dict[str, float] = field(default_factory=dict)
     sampled: tuple[Sampled, ...] = ()
 
@@ -82,14 +84,15 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
-    return parse_spec(raw)
+    return parse_spec(raw, Path(path).parent)
 
 
-def parse_spec(raw: dict) -> CampaignSpec:
-    """A campaign from its parsed TOML table (``SpecError`` if it cannot run)."""
+def parse_spec(raw: dict, folder: Path | None = None) -> CampaignSpec:
+    """A campaign from its parsed TOML table (``SpecError`` if it cannot run); a ``plan``
+    path is read relative to ``folder`` (the spec's)."""
     from autopilot.campaign.cases import CASES
 
-    known = {"case", "runs", "seed", "chunk", "metrics", "fixed", "sample"}
+    known = {"case", "runs", "seed", "chunk", "metrics", "fixed", "sample", "plan"}
     for key in raw:
         if key not in known:
             raise SpecError(f"{key}: unknown key (expected one of {', '.join(sorted(known))})")
@@ -130,7 +133,32 @@ def parse_spec(raw: dict) -> CampaignSpec:
         sampled.append(_sampled(name, sample_raw[name], case.ranges.get(name)))
     for name, value in fixed.items():
         _within(f"fixed.{name}", (value,), case.ranges.get(name))
+    if case.needs_plan:
+        fixed["plan"] = _plan_text(raw.get("plan"), folder or Path.cwd(), case_name)
+    elif "plan" in raw:
+        raise SpecError(f"plan: only the plan-mission case flies a plan, not {case_name}")
     return CampaignSpec(case_name, runs, seed, chunk, tuple(metrics), fixed, tuple(sampled))
+
+
+def _plan_text(name: object, folder: Path, case_name: str) -> str:
+    """The ``.plan`` file's text, checked as an upload would check its items: carried in
+    the spec, so that workers elsewhere need not have the file."""
+    from autopilot.campaign.plan_mission import PlanRefusedError, mission_items
+
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"plan: missing (the {case_name} case flies a QGroundControl .plan file)")
+    path = folder / name
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(
+            f"plan: cannot read {path}: {getattr(exc, 'strerror', None) or exc}"
+        ) from None
+    try:
+        mission_items(text)
+    except PlanRefusedError as exc:
+        raise SpecError(f"plan: {exc}") from None
+    return text
 
 
 def _within(where: str, values: tuple[float, ...], bounds: tuple[float, float] | None) -> None:

@@ -72,6 +72,7 @@ from common.records import (
     SystemStatus,
     TrajectorySetpoint,
 )
+from sim.disturbance import DisturbanceParams
 
 __all__ = ["OffboardSetpoint", "Vehicle", "vehicle_registry"]
 
@@ -87,13 +88,15 @@ class Vehicle(VehicleActions):
         origin: GeoPoint = PX4_SITL_HOME,
         seed: int = 0,
         params: ParamRegistry | None = None,
+        disturbance: DisturbanceParams | None = None,
     ) -> None:
+        """``disturbance``: the world's wind, gusts and disturbance torque (default calm)."""
         self.params = params if params is not None else vehicle_registry()
         self.origin = origin
         #: What the MAVLink side left for the vehicle, and what the vehicle has for it.
         self.inbox = VehicleInbox()
         self.outbox = VehicleOutbox()
-        self.core = FlightCore(self.params, origin, seed=seed)
+        self.core = FlightCore(self.params, origin, seed=seed, disturbance=disturbance)
         self.battery = Battery()
         self.commander = Commander(self.params, self.outbox.log_messages)
         self.failsafes = Failsafes(self.params)
