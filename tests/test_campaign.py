@@ -233,8 +233,15 @@ def test_ctrl_c_keeps_the_finished_chunks_and_resume_flies_the_rest(tmp_path):
     path = tmp_path / "long.toml"
     path.write_text(WIND.format(runs=160, chunk=4, duration=60.0))
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "autopilot.campaign.cli", "run", str(path), "--out",
-               str(out), "--quiet", "--workers", "1", "--no-plots"]  # fmt: skip
+    # As from a terminal: Ctrl-C raises KeyboardInterrupt even where this test runs with
+    # SIGINT ignored (a background job), which a child would inherit.
+    start = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler);"
+        " sys.argv = ['pida-campaign', *sys.argv[1:]];"
+        " runpy.run_module('autopilot.campaign.cli', run_name='__main__')"
+    )
+    command = [sys.executable, "-c", start, "run", str(path), "--out", str(out), "--quiet",
+               "--workers", "1", "--no-plots"]  # fmt: skip
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     chunks = out / "chunks"
     deadline = time.monotonic() + 120
@@ -243,7 +250,7 @@ def test_ctrl_c_keeps_the_finished_chunks_and_resume_flies_the_rest(tmp_path):
         time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "finished chunks kept" in err
+    assert proc.returncode == 130 and "finished chunks kept" in err, err[:3000]
     kept = {p.name for p in chunks.glob("*.parquet")}
     assert 2 <= len(kept) < 40
     spec = load_spec(path)

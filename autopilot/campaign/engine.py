@@ -134,20 +134,18 @@ def run_campaign(
         task = ray.remote(num_cpus=1)(fly_chunk)
         spec_ref = ray.put(spec)
         refs = {task.remote(spec_ref, c): c for c in todo}
-        try:
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1)
-                for ref in ready:
-                    chunk = refs.pop(ref)
-                    write_chunk(out_dir, chunk, ray.get(ref))
-                    flown.append(chunk)
-                    done_runs += len(spec.chunks[chunk])
-                    if progress is not None:
-                        progress(done_runs, spec.runs, time.monotonic() - t0)
-        except KeyboardInterrupt:
-            for ref in refs:
-                ray.cancel(ref, force=True)
-            raise
+        # Ctrl-C (KeyboardInterrupt) leaves this loop with the finished chunks written; the
+        # driver's end stops its tasks (and a local Ray's shutdown its workers). Cancelling
+        # them one by one instead raced with their completion inside Ray.
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1)
+            for ref in ready:
+                chunk = refs.pop(ref)
+                write_chunk(out_dir, chunk, ray.get(ref))
+                flown.append(chunk)
+                done_runs += len(spec.chunks[chunk])
+                if progress is not None:
+                    progress(done_runs, spec.runs, time.monotonic() - t0)
     finally:
         if started:
             ray.shutdown()
