@@ -207,7 +207,10 @@ def format_report(m: dict) -> str:
     return "\n".join(lines)
 
 
-def run(out: Path, speed_factor: float, seed: int, as_json: bool) -> int:
+def run(out: Path, speed_factor: float, seed: int, as_json: bool,
+        vehicle_args: list[str] | None = None) -> int:  # fmt: skip
+    """Fly the scenario on a fresh ``pida-sitl --world paper-room`` (with ``vehicle_args``
+    besides), write its metrics, plots and logs under ``out``; 0 if it held."""
     out.mkdir(parents=True, exist_ok=True)
     log_dir = out / "log"
     for old in [*log_dir.glob("*.tlog"), *log_dir.glob("*-vision.npz")]:
@@ -216,8 +219,9 @@ def run(out: Path, speed_factor: float, seed: int, as_json: bool) -> int:
     t0 = time.monotonic()
     vehicle = start_vehicle(
         speed_factor,
-        ["--world", "paper-room", "--log-dir", str(log_dir), "--seed", str(seed)],
-    )
+        ["--world", "paper-room", "--log-dir", str(log_dir), "--seed", str(seed),
+         *(vehicle_args or [])],
+    )  # fmt: skip
     say(vehicle.ready_line)
     state, error = None, None
     try:

@@ -28,6 +28,8 @@ gains (``vehicle_registry``).
   after the step (m), ``crashed`` and ``sensor_failure_injected``.
 - ``plan-mission``: a QGroundControl ``.plan`` (the spec's ``plan``) flown by the flight
   stack, each run one vehicle in its world (``autopilot.campaign.plan_mission``).
+- ``paper-approach``: the paper's vision approach, a ``pida-sitl`` process per run, any
+  vehicle parameter sampled (``autopilot.campaign.paper_approach_case``).
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
   5 m climb at 2 s from 50 m, the roll-channel white noise from 1 s) under gains of the
   run's own: any ``PIDA_*`` gain parameter may be sampled within its registry range (the
@@ -453,7 +455,40 @@ PLAN_MISSION = Case(
     needs_plan=True,
 )
 
+# -- paper-approach -----------------------------------------------------------------------
+
+
+def _fly_approaches(settings: dict, inputs: Rows, seeds: list[int], threads: int = 1) -> Rows:
+    from autopilot.campaign import paper_approach_case
+
+    return paper_approach_case.fly_runs(settings, inputs, seeds, threads)
+
+
+def _approach_case() -> Case:
+    from autopilot.campaign.paper_approach_case import registry_parameters
+
+    values, ranges = registry_parameters()
+    return Case(
+        name="paper-approach",
+        settings={"speed_factor": 1000.0},
+        parameters=values,
+        metrics=(
+            "held",
+            "final_distance_m",
+            "height_error_m",
+            "arrival_time_s",
+            "holding_time_s",
+            "max_target_lost_s",
+            "speed_factor",
+        ),
+        ranges={**ranges, "speed_factor": (0.1, 10000.0)},
+        fly_runs=_fly_approaches,
+    )
+
+
+PAPER_APPROACH = _approach_case()
+
 #: Every case by name.
 CASES: dict[str, Case] = {
-    c.name: c for c in (HOVER_WIND, POSITION_STEPS, PAPER_STEPS, PLAN_MISSION)
+    c.name: c for c in (HOVER_WIND, POSITION_STEPS, PAPER_STEPS, PLAN_MISSION, PAPER_APPROACH)
 }
