@@ -329,3 +329,21 @@ def test_a_bad_plan_is_refused_before_anything_flies(tmp_path, capsys):
     spec.write_text('case = "plan-mission"\nruns = 2\n')
     assert main(["run", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     assert "plan: missing" in capsys.readouterr().err
+
+
+def test_held_flights_and_plan_missions_take_the_runs_own_vehicle_parameters(tmp_path):
+    hover = parse_spec({
+        "case": "hover-wind", "runs": 2, "chunk": 2,
+        "fixed": {"duration_s": 6.0, "mass_scale": 1.5},  # it sags until the loop catches up
+        "sample": {"PIDA_ALT_KP": {"grid": [0.8, 4.28]}},
+    })  # fmt: skip
+    soft, stiff = engine.fly_chunk(hover, 0)
+    assert soft["max_altitude_error_m"] > 1.5 * stiff["max_altitude_error_m"]
+    _square_plan(tmp_path / "square.plan")
+    plan = parse_spec({
+        "case": "plan-mission", "runs": 2, "chunk": 2, "plan": "square.plan",
+        "sample": {"MPC_XY_CRUISE": {"grid": [3.0, 10.0]}},
+    }, tmp_path)  # fmt: skip
+    slow, fast = engine.fly_chunk(plan, 0)
+    assert slow["mission_complete"] == fast["mission_complete"] == 1.0
+    assert fast["flight_time_s"] < slow["flight_time_s"] - 5.0

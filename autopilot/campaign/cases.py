@@ -27,7 +27,8 @@ gains (``vehicle_registry``).
   target (s; NaN if it never settles), the final miss (m), the largest altitude error
   after the step (m), ``crashed`` and ``sensor_failure_injected``.
 - ``plan-mission``: a QGroundControl ``.plan`` (the spec's ``plan``) flown by the flight
-  stack, each run one vehicle in its world (``autopilot.campaign.plan_mission``).
+  stack, each run one vehicle in its world with any vehicle parameter of its own
+  (``autopilot.campaign.plan_mission``).
 - ``paper-approach``: the paper's vision approach, a ``pida-sitl`` process per run, any
   vehicle parameter sampled (``autopilot.campaign.paper_approach_case``).
 - ``paper-steps``: the paper's scenario 1 (Sec. V: 10 deg roll, pitch and yaw steps and a
@@ -46,7 +47,6 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from autopilot.closed_loop import ClosedLoopSim, FlightLog, LoopConfig, PositionSetpoint
-from autopilot.control.attitude_altitude import gains_from_params
 from autopilot.control.pida import PIDAGains
 from autopilot.control.position import PositionGains
 from autopilot.params.airframe import vehicle_registry
@@ -108,8 +108,9 @@ def _held_flight(case: Case, settings: dict[str, float], inputs: Rows, seeds: li
                  threads: int, target: Callable[[float], PositionSetpoint] | None = None,
                  ) -> FlightLog:  # fmt: skip
     """A batch under the position cascade in its runs' worlds (wind, gusts, mass, inertia,
-    sensor noise, failures: ``WORLD_PARAMETERS``), holding ``altitude_m`` above home, or
-    flying to ``target(t)`` (simulated s) where given, for ``duration_s``."""
+    sensor noise, failures: ``WORLD_PARAMETERS``) with their ``PIDA_*`` gains, holding
+    ``altitude_m`` above home, or flying to ``target(t)`` (simulated s) where given, for
+    ``duration_s``."""
     n = len(inputs)
     p = {name: _column(inputs, settings, case, name) for name in case.parameters}
     wind = np.stack((p["wind_north_mps"], p["wind_east_mps"], p["wind_down_mps"]), axis=1)
@@ -123,7 +124,10 @@ def _held_flight(case: Case, settings: dict[str, float], inputs: Rows, seeds: li
         disturbance=DisturbanceParams(channel=None, wind_ned=wind, gust_std=gusts),
     )
     start = initial_state(n, airframe, position=(0.0, 0.0, -altitude))
-    sim = ClosedLoopSim(start, gains_from_params(params), airframe, config,
+    names = [[gain_param_name(ch, t) for t in GAIN_TERMS] for ch in CHANNELS]
+    gains = np.array([[[_value(run, settings, case, name) for name in row] for row in names]
+                      for run in inputs])  # fmt: skip
+    sim = ClosedLoopSim(start, PIDAGains.from_matrix(gains), airframe, config,
                         PositionGains.from_params(params), threads=threads,
                         vehicle_seeds=seeds)  # fmt: skip
     sim.world.scale_airframe(p["mass_scale"], p["inertia_scale"])
@@ -239,6 +243,19 @@ def _cut_last(log: FlightLog) -> FlightLog:
     return FlightLog(**{f.name: cut(f.name) for f in fields(FlightLog)})
 
 
+def _gain_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """The ``PIDA_*`` gains: the vehicle's values and the registry's ranges."""
+    params = vehicle_registry()
+    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
+    ranges = {}
+    for name in names:
+        d = params.definition(name)
+        ranges[name] = (float(d.min), float(d.max))
+    return {name: float(params[name]) for name in names}, ranges
+
+
+_GAINS, _GAIN_RANGES = _gain_parameters()
+
 #: The world of each run of the held-flight cases, with defaults and bounds.
 WORLD_PARAMETERS = {
     "wind_north_mps": 0.0, "wind_east_mps": 0.0, "wind_down_mps": 0.0, "gust_std_mps": 0.0,
@@ -259,7 +276,7 @@ WORLD_RANGES = {
 HOVER_WIND = Case(
     name="hover-wind",
     settings={"duration_s": 20.0, "altitude_m": 10.0, "settle_s": 2.0},
-    parameters=dict(WORLD_PARAMETERS),
+    parameters={**WORLD_PARAMETERS, **_GAINS},
     metrics=(
         "rms_horizontal_error_m",
         "max_horizontal_error_m",
@@ -268,7 +285,7 @@ HOVER_WIND = Case(
         "crashed",
         "sensor_failure_injected",
     ),
-    ranges=dict(WORLD_RANGES),
+    ranges={**WORLD_RANGES, **_GAIN_RANGES},
     fly_log=_hover_wind_log,
     measure=_hover_wind_metrics,
 )
@@ -333,7 +350,13 @@ def _position_steps_metrics(log: FlightLog, settings: dict[str, float], inputs: 
 POSITION_STEPS = Case(
     name="position-steps",
     settings={"duration_s": 15.0, "altitude_m": 10.0, "step_at_s": 2.0, "settle_band_m": 0.25},
-    parameters={"step_north_m": 5.0, "step_east_m": 0.0, "step_up_m": 0.0, **WORLD_PARAMETERS},
+    parameters={
+        "step_north_m": 5.0,
+        "step_east_m": 0.0,
+        "step_up_m": 0.0,
+        **WORLD_PARAMETERS,
+        **_GAINS,
+    },
     metrics=(
         "overshoot_m",
         "settling_s",
@@ -349,6 +372,7 @@ POSITION_STEPS = Case(
         "step_at_s": (0.0, 3600.0),
         "settle_band_m": (0.01, 100.0),
         **WORLD_RANGES,
+        **_GAIN_RANGES,
     },
     fly_log=_position_steps_log,
     measure=_position_steps_metrics,
@@ -356,17 +380,6 @@ POSITION_STEPS = Case(
 
 
 # -- paper-steps --------------------------------------------------------------------------
-
-
-def _gain_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
-    """The ``PIDA_*`` gains: the vehicle's values and the registry's ranges."""
-    params = vehicle_registry()
-    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
-    ranges = {}
-    for name in names:
-        d = params.definition(name)
-        ranges[name] = (float(d.min), float(d.max))
-    return {name: float(params[name]) for name in names}, ranges
 
 
 def _paper_steps_log(settings: dict[str, float], inputs: Rows, seeds: list[int],
@@ -401,7 +414,6 @@ def _paper_steps_metrics(log: FlightLog, settings: dict[str, float], inputs: Row
     return rows
 
 
-_GAINS, _GAIN_RANGES = _gain_parameters()
 PAPER_STEPS = Case(
     name="paper-steps",
     settings={"duration_s": paper_steps.DURATION_S},
@@ -431,16 +443,31 @@ def _fly_plan_missions(settings: dict, inputs: Rows, seeds: list[int], threads: 
         world = {name: _value(run, settings, PLAN_MISSION, name) for name in WORLD_PARAMETERS}
         p = {name: np.array([value]) for name, value in world.items()}
         failures = [(when, replace(f, vehicles=None)) for when, f in _failures(p)]
-        row = plan_mission.fly_run(items, world, seed, duration, failures)
+        registry = {name: value for name, value in {**settings, **run}.items()
+                    if name in _REGISTRY_VALUES}  # fmt: skip
+        row = plan_mission.fly_run(items, world, seed, duration, failures, registry)
         row["sensor_failure_injected"] = float(_injected(PLAN_MISSION, settings, [run])[0])
         rows.append(row)
     return rows
 
 
+def _registry() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """Every vehicle parameter: its value and its range."""
+    params = vehicle_registry()
+    values = {name: float(params[name]) for name in params}
+    ranges = {}
+    for name in params:
+        d = params.definition(name)
+        ranges[name] = (float(d.min), float(d.max))
+    return values, ranges
+
+
+_REGISTRY_VALUES, _REGISTRY_RANGES = _registry()
+
 PLAN_MISSION = Case(
     name="plan-mission",
     settings={"duration_s": 600.0},
-    parameters=dict(WORLD_PARAMETERS),
+    parameters={**WORLD_PARAMETERS, **_REGISTRY_VALUES},
     metrics=(
         "items_reached",
         "mission_complete",
@@ -450,7 +477,7 @@ PLAN_MISSION = Case(
         "failsafe",
         "sensor_failure_injected",
     ),
-    ranges={**WORLD_RANGES, "duration_s": (1.0, 36000.0)},
+    ranges={**WORLD_RANGES, **_REGISTRY_RANGES, "duration_s": (1.0, 36000.0)},
     fly_runs=_fly_plan_missions,
     needs_plan=True,
 )
@@ -465,9 +492,7 @@ def _fly_approaches(settings: dict, inputs: Rows, seeds: list[int], threads: int
 
 
 def _approach_case() -> Case:
-    from autopilot.campaign.paper_approach_case import registry_parameters
-
-    values, ranges = registry_parameters()
+    values, ranges = _REGISTRY_VALUES, _REGISTRY_RANGES
     return Case(
         name="paper-approach",
         settings={"speed_factor": 1000.0},

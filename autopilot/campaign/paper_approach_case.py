@@ -26,17 +26,6 @@ from pathlib import Path
 from autopilot.params.airframe import vehicle_registry
 
 
-def registry_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
-    """Every vehicle parameter: its value and its range."""
-    params = vehicle_registry()
-    values, ranges = {}, {}
-    for name in params:
-        d = params.definition(name)
-        values[name] = float(params[name])
-        ranges[name] = (float(d.min), float(d.max))
-    return values, ranges
-
-
 def fly_runs(settings: dict, inputs: list[dict[str, float]], seeds: list[int],
              threads: int = 1) -> list[dict[str, float]]:  # fmt: skip
     """Each run's approach and figures (module docstring)."""

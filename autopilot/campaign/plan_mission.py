@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.params.airframe import vehicle_registry
 from autopilot.services.mission_check import check_item, check_plan
 from autopilot.services.mission_store import MissionItem, MissionState
 from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
@@ -67,12 +68,15 @@ def mission_items(plan_text: str) -> dict[int, list[MissionItem]]:
 
 
 def fly_run(items: dict[int, list[MissionItem]], world: dict[str, float], seed: int,
-            duration_s: float, failures: list) -> dict[str, float]:  # fmt: skip
+            duration_s: float, failures: list,
+            params: dict[str, float] | None = None) -> dict[str, float]:  # fmt: skip
     """One run's flight and metrics (module docstring); ``failures`` as (time, injection)
-    for this vehicle (``vehicles`` ignored)."""
+    for this vehicle (``vehicles`` ignored); ``params`` set over the vehicle's."""
     wind = (world["wind_north_mps"], world["wind_east_mps"], world["wind_down_mps"])
     disturbance = DisturbanceParams(channel=None, wind_ned=wind, gust_std=world["gust_std_mps"])
-    v = Vehicle(seed=seed, disturbance=disturbance)
+    registry = vehicle_registry()
+    registry.update(params or {})
+    v = Vehicle(seed=seed, params=registry, disturbance=disturbance)
     v.core.world.scale_airframe(world["mass_scale"], world["inertia_scale"])
     v.core.world.scale_sensor_noise(world["sensor_noise_scale"])
     for mission_type, stored in items.items():
