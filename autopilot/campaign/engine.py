@@ -105,8 +105,12 @@ def start_ray(address: str | None, num_cpus: int | None = None):
     if address is None:
         cpus = num_cpus or os.cpu_count() or 1
         ray.init(num_cpus=cpus, _node_ip_address="127.0.0.1", **options)
-    else:
+        return ray, True
+    try:
         ray.init(address=address, **options)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise SpecError(f"--address {address}: no Ray cluster to join ({first})") from None
     return ray, True
 
 
