@@ -161,6 +161,7 @@ def test_the_vehicle_and_the_campaign_command_start_without_ray():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_a_run_is_the_same_flight_in_any_chunk():
     small, large = _spec(runs=6, chunk=2), _spec(runs=6, chunk=5)
     a = [row for c in range(3) for row in engine.fly_chunk(small, c)]
@@ -168,6 +169,7 @@ def test_a_run_is_the_same_flight_in_any_chunk():
     assert [{**r, "chunk": 0} for r in a] == [{**r, "chunk": 0} for r in b]
 
 
+@pytest.mark.slow
 def test_a_stopped_motor_brings_the_hover_down_and_only_that_run():
     spec = parse_spec({
         "case": "hover-wind", "runs": 4, "chunk": 4,
@@ -180,6 +182,7 @@ def test_a_stopped_motor_brings_the_hover_down_and_only_that_run():
     assert rows[0]["max_altitude_error_m"] < 0.5
 
 
+@pytest.mark.slow
 def test_paper_steps_with_sampled_gains_within_the_registry_ranges():
     spec = parse_spec({
         "case": "paper-steps", "runs": 3, "chunk": 3, "fixed": {"duration_s": 5.0},
@@ -194,6 +197,7 @@ def test_paper_steps_with_sampled_gains_within_the_registry_ranges():
                     "sample": {"PIDA_ROLL_KP": {"uniform": [0.5, 300.0]}}})  # fmt: skip
 
 
+@pytest.mark.slow
 def test_mass_inertia_and_sensor_noise_scale_per_run():
     spec = parse_spec({
         "case": "hover-wind", "runs": 4, "chunk": 4, "seed": 2, "fixed": {"duration_s": 6.0},
@@ -208,6 +212,7 @@ def test_mass_inertia_and_sensor_noise_scale_per_run():
     assert rows[(0.0, 1.6)]["max_altitude_error_m"] > 2 * quiet["max_altitude_error_m"]
 
 
+@pytest.mark.slow
 def test_the_worst_runs_flown_again_give_the_metrics_of_the_table(tmp_path, local_ray):
     spec = _spec(runs=12, chunk=4, duration=3.0)
     out = tmp_path / "out"
@@ -260,6 +265,7 @@ def test_ctrl_c_keeps_the_finished_chunks_and_resume_flies_the_rest(tmp_path):
     assert table["run"] == list(range(160))
 
 
+@pytest.mark.slow
 def test_sensor_failures_at_a_time_and_the_ones_the_world_cannot_simulate():
     spec = parse_spec({
         "case": "hover-wind", "runs": 3, "chunk": 3,
@@ -272,6 +278,7 @@ def test_sensor_failures_at_a_time_and_the_ones_the_world_cannot_simulate():
     assert garbage["rms_horizontal_error_m"] > 2 * off["rms_horizontal_error_m"]
 
 
+@pytest.mark.slow
 def test_position_steps_reach_their_targets_and_larger_steps_take_longer():
     spec = parse_spec({
         "case": "position-steps", "runs": 3, "chunk": 3, "fixed": {"duration_s": 14.0},
@@ -331,6 +338,7 @@ def test_a_bad_plan_is_refused_before_anything_flies(tmp_path, capsys):
     assert "plan: missing" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_held_flights_and_plan_missions_take_the_runs_own_vehicle_parameters(tmp_path):
     hover = parse_spec({
         "case": "hover-wind", "runs": 2, "chunk": 2,
