@@ -211,7 +211,11 @@ class VehicleControllers:
 
 def setpoint_rows(sp: TrajectorySetpoints, n: int) -> np.ndarray:
     """``sp`` as ``track_vehicle``'s setpoint rows (N, ``SP_SIZE``)."""
-    rows = np.empty((n, SP_SIZE))
+    return setpoint_rows_into(sp, np.empty((n, SP_SIZE)))
+
+
+def setpoint_rows_into(sp: TrajectorySetpoints, rows: np.ndarray) -> np.ndarray:
+    """``setpoint_rows`` written into ``rows`` (N, ``SP_SIZE``), which it returns."""
     rows[:, SP_POSITION : SP_POSITION + 3] = sp.position_ned
     rows[:, SP_YAW] = sp.yaw
     rows[:, SP_VELOCITY_NE : SP_VELOCITY_NE + 2] = sp.velocity_ne

@@ -35,18 +35,9 @@ from autopilot.control.controllers import (
     IDLE_THRUST_FRACTION,
     RATE_LEASH_RAD,
     VehicleControllers,
+    setpoint_rows_into,
 )
-from autopilot.control.position import (
-    SP_ACCEL_DOWN,
-    SP_ACCEL_NE,
-    SP_HORIZONTAL,
-    SP_POSITION,
-    SP_SIZE,
-    SP_VELOCITY_DOWN,
-    SP_VELOCITY_NE,
-    SP_YAW,
-    PositionGains,
-)
+from autopilot.control.position import SP_SIZE, PositionGains
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.estimation import Estimator, VehicleEstimate
 from autopilot.params.definitions import derivative_on_estimate
@@ -243,14 +234,7 @@ class FlightCore:
                 c.track_attitude_setpoint(target)
             return
         c.set_modes(_ALTITUDE_MODE)
-        sp, row = self.setpoint, self._setpoint_row[0]
-        row[SP_POSITION : SP_POSITION + 3] = sp.position_ned
-        row[SP_YAW] = sp.yaw
-        row[SP_VELOCITY_NE : SP_VELOCITY_NE + 2] = sp.velocity_ne
-        row[SP_ACCEL_NE : SP_ACCEL_NE + 2] = 0.0 if sp.accel_ne is None else sp.accel_ne
-        row[SP_VELOCITY_DOWN] = sp.velocity_down
-        row[SP_ACCEL_DOWN] = sp.accel_down
-        row[SP_HORIZONTAL] = sp.horizontal
+        setpoint_rows_into(self.setpoint, self._setpoint_row)
         c.track_setpoint_rows(self.estimate, self._setpoint_row)
 
     def advance(self, n_steps: int = 1) -> None:
