@@ -148,6 +148,18 @@ def free_instance() -> int:
     raise RuntimeError("no free SITL instance among 1..9")
 
 
+def free_instance_run(count: int) -> int:
+    """The first of ``count`` consecutive SITL instances within 1..9 whose ports are all
+    free, tried in random order (instances above 9 share the API client port 14549, as in
+    PX4 SITL, so a run of them keeps below it)."""
+    firsts = list(range(INSTANCES.start, INSTANCES.stop - count + 1))
+    random.shuffle(firsts)
+    for first in firsts:
+        if all(udp_port_free(p) for i in range(count) for p in instance_ports(first + i)):
+            return first
+    raise RuntimeError(f"no {count} consecutive free SITL instances among 1..9")
+
+
 def start_vehicle(
     speed_factor: float = 10.0, extra: list[str] | None = None, instance: int | None = None
 ) -> SitlVehicle:

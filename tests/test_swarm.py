@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import math
 import queue
-import random
 import signal
 import socket
 import subprocess
@@ -16,23 +15,12 @@ import time
 import pytest
 
 from groundstation.mavlink_client import MavlinkClient, mavlink, mavutil
-from groundstation.sitl import instance_ports, udp_port_free
+from groundstation.sitl import free_instance_run, instance_ports, udp_port_free
 
 # mavsdk_grpc locates its bundled mavsdk_server with a deprecated importlib call.
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 COUNT = 3
-
-
-def _free_base(count: int) -> int:
-    """A first instance in 1..9 whose ``count`` instances all have free ports (instances
-    above 9 share API client port 14549, as in PX4 SITL, so a test keeps below it)."""
-    bases = list(range(1, 11 - count))
-    random.shuffle(bases)
-    for base in bases:
-        if all(udp_port_free(p) for i in range(count) for p in instance_ports(base + i)):
-            return base
-    raise RuntimeError("no free run of instances")
 
 
 def _start_swarm(*args: str) -> subprocess.Popen:
@@ -64,7 +52,7 @@ def _read_until(proc: subprocess.Popen, text: str, timeout_s: float = 90.0) -> l
 
 
 def test_swarm_starts_vehicles_with_own_ids_ports_and_homes_and_stops_them():
-    base = _free_base(COUNT)
+    base = free_instance_run(COUNT)
     proc = _start_swarm(str(COUNT), "--first-instance", str(base), "--speed-factor", "5",
                         "--ephemeral-params")  # fmt: skip
     try:
@@ -94,7 +82,7 @@ def test_swarm_starts_vehicles_with_own_ids_ports_and_homes_and_stops_them():
 
 
 def test_swarm_refuses_a_taken_instance_and_stops_the_others():
-    base = _free_base(2)
+    base = free_instance_run(2)
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("0.0.0.0", instance_ports(base + 1)[0]))
     try:

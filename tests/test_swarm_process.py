@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import random
-
 import numpy as np
 import pytest
 
@@ -12,7 +10,7 @@ from autopilot.vehicle.swarm import home_of
 from autopilot.vehicle.swarm_process import SwarmProcess
 from common.flight_mode import FlightMode
 from common.geodesy import PX4_SITL_HOME
-from groundstation.sitl import instance_ports, udp_port_free
+from groundstation.sitl import free_instance_run, instance_ports, udp_port_free
 
 COUNT = 3
 FAILURE_UNIT_GPS = 3  # MAV_CMD_INJECT_FAILURE units: FAILURE_UNIT_SENSOR_GPS
@@ -20,19 +18,10 @@ FAILURE_UNIT_MOTOR = 101
 FAILURE_OFF = 1
 
 
-def _free_base(count: int) -> int:
-    bases = list(range(1, 11 - count))
-    random.shuffle(bases)
-    for base in bases:
-        if all(udp_port_free(p) for i in range(count) for p in instance_ports(base + i)):
-            return base
-    raise RuntimeError("no free run of instances")
-
-
 def _fly(inject: bool) -> dict[int, np.ndarray]:
     """Three vehicles take off to 5 m and hold; with ``inject``, vehicle 1's motor 1 fails
     at 8 s. Each vehicle's true positions every 0.5 s, to 14 s."""
-    base = _free_base(COUNT)
+    base = free_instance_run(COUNT)
     hosts = [
         VehicleHost(instance=base + k, home=home_of(PX4_SITL_HOME, k, 3.0), seed=k)
         for k in range(COUNT)
@@ -73,7 +62,7 @@ def test_a_failure_in_one_vehicle_leaves_the_others_trajectories_unchanged():
 
 
 def test_a_vehicle_that_raises_is_stopped_alone():
-    base = _free_base(2)
+    base = free_instance_run(2)
     hosts = [VehicleHost(instance=base + k, seed=k) for k in range(2)]
     swarm = SwarmProcess(hosts, speed_factor=1e6, prog="test")
 
