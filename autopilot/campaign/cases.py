@@ -243,18 +243,23 @@ def _cut_last(log: FlightLog) -> FlightLog:
     return FlightLog(**{f.name: cut(f.name) for f in fields(FlightLog)})
 
 
-def _gain_parameters() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
-    """The ``PIDA_*`` gains: the vehicle's values and the registry's ranges."""
+def _registry() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """Every vehicle parameter: its value and its range."""
     params = vehicle_registry()
-    names = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
+    values = {name: float(params[name]) for name in params}
     ranges = {}
-    for name in names:
+    for name in params:
         d = params.definition(name)
         ranges[name] = (float(d.min), float(d.max))
-    return {name: float(params[name]) for name in names}, ranges
+    return values, ranges
 
 
-_GAINS, _GAIN_RANGES = _gain_parameters()
+_REGISTRY_VALUES, _REGISTRY_RANGES = _registry()
+
+_GAIN_NAMES = [gain_param_name(ch, t) for ch in CHANNELS for t in GAIN_TERMS]
+#: The ``PIDA_*`` gains: the vehicle's values and the registry's ranges.
+_GAINS = {name: _REGISTRY_VALUES[name] for name in _GAIN_NAMES}
+_GAIN_RANGES = {name: _REGISTRY_RANGES[name] for name in _GAIN_NAMES}
 
 #: The world of each run of the held-flight cases, with defaults and bounds.
 WORLD_PARAMETERS = {
@@ -450,19 +455,6 @@ def _fly_plan_missions(settings: dict, inputs: Rows, seeds: list[int], threads: 
         rows.append(row)
     return rows
 
-
-def _registry() -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
-    """Every vehicle parameter: its value and its range."""
-    params = vehicle_registry()
-    values = {name: float(params[name]) for name in params}
-    ranges = {}
-    for name in params:
-        d = params.definition(name)
-        ranges[name] = (float(d.min), float(d.max))
-    return values, ranges
-
-
-_REGISTRY_VALUES, _REGISTRY_RANGES = _registry()
 
 PLAN_MISSION = Case(
     name="plan-mission",

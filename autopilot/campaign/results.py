@@ -153,7 +153,6 @@ def plot_worst(spec: CampaignSpec, table, out_dir: Path, k: int = 5) -> list[Pat
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    from groundstation.flight_plots import save_figure
+
+    return save_figure(plt, fig, path, dpi=100)
