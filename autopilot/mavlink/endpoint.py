@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.mavlink import offboard, telemetry
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.link import Address, UdpLink
+from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
 from autopilot.services.vehicle_link import TopicSnapshot, VehicleServices, VehicleTopics
@@ -66,9 +67,11 @@ class MavlinkEndpoint:
         self,
         services: VehicleServices,
         instance: int = 0,
-        remote_host: str = "127.0.0.1",
+        options: LinkOptions | None = None,
         on_packet: Callable[[bytes, bool], None] | None = None,
     ) -> None:
+        options = LinkOptions() if options is None else options
+        self.options = options
         self.services = services
         self._live_topics = services.topics
         #: What messages are built from: the live topics, or one tick's snapshot of them.
@@ -83,7 +86,13 @@ class MavlinkEndpoint:
         try:
             for name, (local, remote) in link_ports(instance).items():
                 self.links[name] = UdpLink(
-                    name, local, (remote_host, remote), self.sysid, on_packet=on_packet
+                    name,
+                    local,
+                    (options.remote_host, remote),
+                    self.sysid,
+                    bind_host=options.bind_host,
+                    on_packet=on_packet,
+                    impairment=options.impairment,
                 )
         except OSError:
             self.close()
@@ -261,9 +270,9 @@ class MavlinkEndpoint:
                 handled += 1
                 try:
                     self._dispatch(msg, addr, link)
-                except (ValueError, TypeError, OverflowError, AttributeError):
+                except Exception as exc:
                     # A message whose fields make no sense (NaN where an int is needed...)
-                    continue
+                    link.report_once(f"{msg.get_type()} not handled", exc)
         return handled
 
     def _for_us(self, msg) -> bool:

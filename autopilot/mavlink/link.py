@@ -23,10 +23,15 @@ datagram never spoils the next good one.
 from __future__ import annotations
 
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mavlink.impairment import ImpairedChannel
+from autopilot.mavlink.link_options import Impairment
 
 #: A peer not heard from for this long (wall clock) gets no more telemetry, s.
 PEER_TIMEOUT_S = 10.0
@@ -64,8 +69,9 @@ class UdpLink:
         remote: Address,
         sysid: int,
         compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
-        bind_host: str = "0.0.0.0",
+        bind_host: str = "127.0.0.1",
         on_packet: Callable[[bytes, bool], None] | None = None,
+        impairment: Impairment | None = None,
     ) -> None:
         self.name = name
         self.remote = remote
@@ -96,6 +102,16 @@ class UdpLink:
         self.packets_sent = 0
         self.packets_received = 0
         self.send_errors = 0
+        #: Loss and delay applied to this link's datagrams both ways (None: none).
+        self.impaired = ImpairedChannel(impairment) if impairment is not None else None
+        #: What has been reported on stderr already (one line per kind of failure).
+        self._reported: set[str] = set()
+
+    def report_once(self, what: str, exc: BaseException) -> None:
+        """One line on stderr the first time ``what`` fails on this link."""
+        if what not in self._reported:
+            self._reported.add(what)
+            print(f"pida-sitl: {self.name} link: {what}: {exc!r}", file=sys.stderr)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -109,17 +125,7 @@ class UdpLink:
         """Every valid message waiting on the socket, with the address it came from."""
         out: list[tuple[mavlink.MAVLink_message, Address]] = []
         now = time.monotonic()
-        for _ in range(MAX_DATAGRAMS_PER_POLL):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except ConnectionRefusedError:
-                # A refusal reported for an earlier datagram: nothing to read.
-                self._read_refusals()
-                continue
-            except OSError:
-                continue
+        for data, addr in self._datagrams(now):
             for msg in self._parse(data):
                 if msg.get_srcSystem() == 0:
                     continue
@@ -129,6 +135,31 @@ class UdpLink:
                     self.on_packet(msg.get_msgbuf(), False)
                 out.append((msg, addr))
         return out
+
+    def _datagrams(self, now: float) -> list[tuple[bytes, Address]]:
+        """The datagrams waiting on the socket (at most ``MAX_DATAGRAMS_PER_POLL``), as the
+        impairment (if any) lets them through by ``now``."""
+        if self.impaired is not None:
+            self._flush_impaired(now)
+        got: list[tuple[bytes, Address]] = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                got.append(self.sock.recvfrom(65535))
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                # A refusal reported for an earlier datagram: nothing to read.
+                self._read_refusals()
+            except OSError:
+                continue
+        if self.impaired is None:
+            return got
+        return self.impaired.inbound(got, now)
+
+    def _flush_impaired(self, now: float) -> None:
+        """Send the delayed datagrams now due."""
+        for buf, addr in self.impaired.outbound_due(now):
+            self._sendto(buf, addr)
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         parser = self._parser
@@ -191,7 +222,12 @@ class UdpLink:
     ) -> None:
         """Pack ``msg`` (MAVLink 2, next sequence number) and send it to ``to``, to
         ``addresses``, or to all destinations."""
-        buf = msg.pack(self.mav)
+        try:
+            buf = msg.pack(self.mav)
+        except (struct.error, OverflowError, ValueError, TypeError) as exc:
+            # A value its field cannot carry: this message is dropped, never the vehicle.
+            self.report_once(f"{msg.get_type()} not sent", exc)
+            return
         self.mav.seq = (self.mav.seq + 1) % 256
         if to is not None:
             addresses = [to]
@@ -203,6 +239,14 @@ class UdpLink:
             self.on_packet(buf, True)
 
     def _send_to(self, buf: bytes, addr: Address) -> None:
+        if self.impaired is not None:
+            now = time.monotonic()
+            self.impaired.outbound(buf, addr, now)
+            self._flush_impaired(now)
+            return
+        self._sendto(buf, addr)
+
+    def _sendto(self, buf: bytes, addr: Address) -> None:
         for _attempt in range(2):
             try:
                 self.sock.sendto(buf, addr)

@@ -115,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from autopilot.mavlink.endpoint import link_ports
+    from autopilot.mavlink.link_options import LinkOptions
     from autopilot.params.persistence import default_param_file
     from autopilot.params.registry import ParamError
     from autopilot.vehicle.process import SitlProcess
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             home=args.home,
             seed=args.seed,
             log_dir=args.log_dir,
-            remote_host=args.remote_host,
+            link_options=LinkOptions(remote_host=args.remote_host),
             params_file=None
             if args.ephemeral_params
             else (args.params or default_param_file(args.instance)),

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from autopilot.mavlink.endpoint import MavlinkEndpoint
+from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
 from autopilot.services.vehicle_link import VehicleServices
@@ -34,7 +35,7 @@ class VehicleHost:
         home: GeoPoint = PX4_SITL_HOME,
         seed: int = 0,
         log_dir: Path | None = None,
-        remote_host: str = "127.0.0.1",
+        link_options: LinkOptions | None = None,
         params_file: Path | None = None,
         world: str | None = None,
         load_params: str | Path | None = None,
@@ -78,7 +79,7 @@ class VehicleHost:
             self.endpoint = MavlinkEndpoint(
                 services,
                 instance,
-                remote_host,
+                link_options,
                 on_packet=self.tlog.write if self.tlog is not None else None,
             )
         except OSError:

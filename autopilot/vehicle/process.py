@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from autopilot.mavlink.link_options import LinkOptions
 from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.host import VehicleHost
 from autopilot.vehicle.scheduler import LockstepScheduler
@@ -40,14 +41,14 @@ class SitlProcess:
         home: GeoPoint = PX4_SITL_HOME,
         seed: int = 0,
         log_dir: Path | None = None,
-        remote_host: str = "127.0.0.1",
+        link_options: LinkOptions | None = None,
         params_file: Path | None = None,
         world: str | None = None,
         load_params: str | Path | None = None,
     ) -> None:
         self.instance = instance
         self.host = host = VehicleHost(
-            instance, home, seed, log_dir, remote_host, params_file, world, load_params
+            instance, home, seed, log_dir, link_options, params_file, world, load_params
         )
         self.vehicle = host.vehicle
         self.endpoint = host.endpoint
