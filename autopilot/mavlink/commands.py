@@ -7,7 +7,8 @@ re-entering the current mode is simply ACCEPTED). Unset parameters arrive as NaN
 "default". A command nobody knows is UNSUPPORTED.
 
 The link's own requests (message intervals, message requests) are answered here at once,
-the message asked for right after its ACK, as PX4 sends it. Every other command becomes a
+the message asked for right after its ACK, to the requester only, as PX4 sends it. Every
+other command becomes a
 ``common.records.VehicleCommand`` in the flight stack's inbox, as PX4's mavlink receiver
 publishes ``vehicle_command`` for its commander; the flight stack answers at its next
 navigation tick with a ``VehicleCommandAck``, which ``send_acks`` turns into COMMAND_ACK.
@@ -92,7 +93,7 @@ class LinkRequests:
             return Result.TEMPORARILY_REJECTED, None
         if not ep.can_build(msg_id):
             return Result.UNSUPPORTED, None
-        return Result.ACCEPTED, lambda: ep.send_message_id(msg_id, link)
+        return Result.ACCEPTED, lambda: ep.send_message_id(msg_id, link, to=_requester(cmd))
 
     def _request_flight_information(self, cmd: VehicleCommand, link) -> Answer:
         """The legacy request MAVSDK's ``info.get_flight_information()`` sends."""
@@ -107,7 +108,12 @@ class LinkRequests:
         if cmd.params[0] != 1.0:
             return Result.ACCEPTED, None
         ep = self.endpoint
-        return Result.ACCEPTED, lambda: ep.send_message_id(msg_id, link)
+        return Result.ACCEPTED, lambda: ep.send_message_id(msg_id, link, to=_requester(cmd))
+
+
+def _requester(cmd: VehicleCommand):
+    """The address a command came from (what its answer goes to)."""
+    return cmd.reply_to[1]
 
 
 __all__ = ["LinkRequests", "decode", "set_mode_command"]

@@ -22,6 +22,7 @@ import struct
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -31,6 +32,7 @@ from autopilot.mavlink.link import Address, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
+from autopilot.mavlink.signing import VehicleSigning, read_key_file
 from autopilot.services.vehicle_link import TopicSnapshot, VehicleServices, VehicleTopics
 from common.records import FollowTarget, ManualControlSetpoint, VehicleCommand
 
@@ -81,6 +83,12 @@ class MavlinkEndpoint:
         self.instance = instance
         self.sysid = instance + 1
         self.links: dict[str, UdpLink] = {}
+        key = None if options.signing_key_file is None else read_key_file(options.signing_key_file)
+        state_file = None
+        if options.signing_state_dir is not None:
+            state_file = Path(options.signing_state_dir) / f"signing-{instance}.bin"
+        #: MAVLink 2 signing, shared by both links (``autopilot.mavlink.signing``).
+        self.signing = VehicleSigning(state_file, key, link_id=instance % 256)
         #: Message ids that once failed to pack (reported once on stderr).
         self._unsendable: set[int] = set()
         try:
@@ -93,6 +101,7 @@ class MavlinkEndpoint:
                     bind_host=options.bind_host,
                     on_packet=on_packet,
                     impairment=options.impairment,
+                    signing=self.signing,
                 )
         except OSError:
             self.close()
@@ -112,13 +121,20 @@ class MavlinkEndpoint:
         self.commands_received = 0
         self._signature: tuple | None = None
         self._mission_progress: tuple | None = None
-        self._last_heartbeat_wall_s = time.monotonic()
+        #: Wall time (monotonic s) of the last heartbeat sent on each link.
+        self._heartbeat_wall_s = dict.fromkeys(self.links, time.monotonic())
         #: Stream messages built this tick, sent on every link that streams them.
         self._built: dict[int, object] = {}
 
     def close(self) -> None:
         for link in self.links.values():
             link.close()
+        self.signing.close()
+
+    def flush(self) -> None:
+        """Send what the links have queued."""
+        for link in self.links.values():
+            link.flush()
 
     def fileno_list(self) -> list[int]:
         return [link.fileno() for link in self.links.values()]
@@ -146,6 +162,8 @@ class MavlinkEndpoint:
         to: Address | None = None,
         addresses: list[Address] | None = None,
     ) -> None:
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT and to is None:
+            self._heartbeat_wall_s[link.name] = time.monotonic()
         msg = self._built.get(msg_id) if addresses is not None else None
         if msg is None:
             msg = self.build(msg_id, link)
@@ -164,7 +182,8 @@ class MavlinkEndpoint:
     def send_heartbeats(self) -> None:
         """One heartbeat on every link (also sent before the first simulation step)."""
         for link in self.links.values():
-            link.send(telemetry.heartbeat(link.mav, self.topics))
+            self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
+        self.flush()
 
     def _state_signature(self) -> tuple:
         return self.topics.status_signature
@@ -190,6 +209,8 @@ class MavlinkEndpoint:
         self.params.tick()
         self.missions.tick()
         self._send_mission_progress()
+        self.signing.checkpoint()
+        self.flush()
 
     def _send_state_and_streams(self, sim_s: float, wall_s: float) -> None:
         signature = self._state_signature()
@@ -198,10 +219,12 @@ class MavlinkEndpoint:
             for link in self.links.values():
                 for msg_id in _STATE_MESSAGES:
                     self.send_message_id(msg_id, link)
-            self._last_heartbeat_wall_s = wall_s
-        elif wall_s - self._last_heartbeat_wall_s > 1.0:
-            self.send_heartbeats()
-            self._last_heartbeat_wall_s = wall_s
+        else:
+            # At least one a wall second on each link, also when the simulation runs
+            # slower than real time (the stream is at 1 Hz of simulated time).
+            for link in self.links.values():
+                if wall_s - self._heartbeat_wall_s[link.name] > 1.0:
+                    self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
         home_version = self.topics.home_version
         if home_version and home_version != self._home_version_sent:
             self._home_version_sent = home_version
@@ -270,9 +293,10 @@ class MavlinkEndpoint:
                 handled += 1
                 try:
                     self._dispatch(msg, addr, link)
-                except Exception as exc:
+                except Exception as exc:  # one message fails, never the vehicle
                     # A message whose fields make no sense (NaN where an int is needed...)
                     link.report_once(f"{msg.get_type()} not handled", exc)
+            link.flush()
         return handled
 
     def _for_us(self, msg) -> bool:
@@ -289,11 +313,13 @@ class MavlinkEndpoint:
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(decode(msg, (link.name, addr, src)), link)
         elif kind == "PARAM_REQUEST_LIST":
-            self.params.request_list(self._param_reply(link, addr))
+            self.params.request_list(self._param_reply(link, addr), (link.name, addr))
         elif kind == "PARAM_REQUEST_READ":
-            self.params.request_read(msg, self._param_reply(link, addr))
+            self.params.request_read(
+                msg, self._param_reply(link, addr), self._param_error(link, addr, src)
+            )
         elif kind == "PARAM_SET":
-            self.params.set(msg, self._param_broadcast)
+            self.params.set(msg, self._param_broadcast, self._param_error(link, addr, src))
         elif kind == "SET_MODE":
             self._set_mode_message(msg, (link.name, addr, src))
         elif kind == "PING" and msg.target_system == 0:
@@ -301,6 +327,8 @@ class MavlinkEndpoint:
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, addr, link)
         elif kind == "MANUAL_CONTROL":
+            if msg.target != self.sysid:
+                return  # PX4 takes sticks addressed to it only (a blank message has 0)
             inbox.manual = ManualControlSetpoint(
                 now, msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0
             )
@@ -319,6 +347,10 @@ class MavlinkEndpoint:
             )
         elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
             inbox.gcs_heartbeats += 1
+        elif kind == "SETUP_SIGNING" and msg.target_system == self.sysid:
+            said = self.signing.setup(msg, self.topics.vehicle_status.armed)
+            if said is not None:
+                self.outbox.say(4 if " not " in said else 6, said)
         # HEARTBEAT from ground stations, REQUEST_DATA_STREAM (legacy; the default streams
         # stay on) and anything else need no answer.
 
@@ -329,7 +361,7 @@ class MavlinkEndpoint:
             self.inbox.submit(cmd)
             return
         result, follow_up = self.link_requests.answer(cmd, link)
-        self._send_ack(cmd, int(result))
+        self._send_ack(cmd, int(result), heartbeat=False)
         if follow_up is not None:
             follow_up()
 
@@ -341,9 +373,12 @@ class MavlinkEndpoint:
                              ack_as=mavlink.MAVLINK_MSG_ID_SET_MODE)  # fmt: skip
         self._send_ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
 
-    def _send_ack(self, cmd: VehicleCommand, result: int, progress: int = 0) -> None:
-        """COMMAND_ACK for ``cmd`` to its sender; then the status texts and a heartbeat, so
-        that what the command said and a changed mode reach the client right after it."""
+    def _send_ack(
+        self, cmd: VehicleCommand, result: int, progress: int = 0, heartbeat: bool = True
+    ) -> None:
+        """COMMAND_ACK for ``cmd`` to its sender; then the status texts and (for what the
+        flight stack answered) a heartbeat, so that what the command said and a changed
+        mode reach the client right after it."""
         name, addr, (sysid, compid) = cmd.reply_to
         link = self.links[name]
         link.send(
@@ -357,7 +392,8 @@ class MavlinkEndpoint:
             addr,
         )
         self._send_status_texts()
-        link.send(telemetry.heartbeat(link.mav, self.topics), addr)
+        if heartbeat:
+            link.send(telemetry.heartbeat(link.mav, self.topics), addr)
 
     def send_acks(self) -> None:
         """The flight stack's answers to the commands it took (and what follows them)."""
@@ -378,6 +414,13 @@ class MavlinkEndpoint:
             link.send(self.params.value_message(link.mav, name), addr)
 
         return reply
+
+    def _param_error(self, link: UdpLink, addr: Address, src: tuple[int, int]):
+        def error(name: str, index: int, code: int) -> None:
+            param_id = name.encode("ascii", "replace")[:16]
+            link.send(link.mav.param_error_encode(*src, param_id, index, code), addr)
+
+        return error
 
     def _param_broadcast(self, name: str) -> None:
         for link in self.links.values():

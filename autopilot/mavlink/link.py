@@ -26,17 +26,31 @@ import socket
 import struct
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.impairment import ImpairedChannel
 from autopilot.mavlink.link_options import Impairment
+from autopilot.mavlink.signing import SignedFrameParser, VehicleSigning
 
 #: A peer not heard from for this long (wall clock) gets no more telemetry, s.
 PEER_TIMEOUT_S = 10.0
 #: Datagrams read per ``receive`` call at most, so a flood cannot stall the simulation.
 MAX_DATAGRAMS_PER_POLL = 256
+#: Datagrams of one address handled per ``receive`` call at most; the rest of a burst is
+#: dropped unparsed, so one flooding peer cannot crowd the others out.
+MAX_DATAGRAMS_PER_PEER = 64
+#: Peers kept at most; a new one replaces the one heard least recently.
+MAX_PEERS = 8
+#: Bytes per wall second the link sends at most: PX4 SITL starts its UDP links with
+#: ``mavlink start -r 4000000``.
+LINK_RATE_BYTES_S = 4_000_000
+#: Messages waiting to be sent at most; beyond it the oldest are dropped.
+MAX_QUEUED = 1024
+#: Messages sent per ``flush`` at most (the rest waits for the next one).
+MAX_SENDS_PER_FLUSH = 256
 
 #: A default remote that refused a datagram counts as not listening for this long (wall
 #: clock), s; it is probed again before that ends.
@@ -72,6 +86,7 @@ class UdpLink:
         bind_host: str = "127.0.0.1",
         on_packet: Callable[[bytes, bool], None] | None = None,
         impairment: Impairment | None = None,
+        signing: VehicleSigning | None = None,
     ) -> None:
         self.name = name
         self.remote = remote
@@ -96,11 +111,21 @@ class UdpLink:
         self._refusals_read_at = -float("inf")
         self.local_port = local_port
         self.mav = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
-        self._parser = mavlink.MAVLink(_NullFile(), srcSystem=sysid, srcComponent=compid)
+        self._parser = SignedFrameParser(_NullFile(), srcSystem=sysid, srcComponent=compid)
         self._parser.robust_parsing = True
+        if signing is not None:
+            signing.attach(self.mav, self._parser)
         self.peers: dict[Address, float] = {}
+        #: What waits to be sent, first in first out: (message, addresses) or, for a
+        #: message to every destination, (message, None).
+        self.queue: deque[tuple[mavlink.MAVLink_message, list[Address] | None]] = deque()
+        self._budget_bytes = float(LINK_RATE_BYTES_S) / 10
+        self._budget_at = time.monotonic()
         self.packets_sent = 0
         self.packets_received = 0
+        #: Datagrams dropped unread by the per-peer bound, and queued messages dropped.
+        self.datagrams_dropped = 0
+        self.queue_dropped = 0
         self.send_errors = 0
         #: Loss and delay applied to this link's datagrams both ways (None: none).
         self.impaired = ImpairedChannel(impairment) if impairment is not None else None
@@ -117,7 +142,10 @@ class UdpLink:
         return self.sock.fileno()
 
     def close(self) -> None:
-        self.sock.close()
+        try:
+            self.flush()
+        finally:
+            self.sock.close()
 
     # -- receiving ------------------------------------------------------------------------
 
@@ -125,16 +153,28 @@ class UdpLink:
         """Every valid message waiting on the socket, with the address it came from."""
         out: list[tuple[mavlink.MAVLink_message, Address]] = []
         now = time.monotonic()
+        per_peer: dict[Address, int] = {}
         for data, addr in self._datagrams(now):
+            n = per_peer.get(addr, 0) + 1
+            per_peer[addr] = n
+            if n > MAX_DATAGRAMS_PER_PEER:
+                self.datagrams_dropped += 1
+                continue
             for msg in self._parse(data):
                 if msg.get_srcSystem() == 0:
                     continue
-                self.peers[addr] = now
+                self._heard(addr, now)
                 self.packets_received += 1
                 if self.on_packet is not None:
                     self.on_packet(msg.get_msgbuf(), False)
                 out.append((msg, addr))
         return out
+
+    def _heard(self, addr: Address, now: float) -> None:
+        peers = self.peers
+        if addr not in peers and len(peers) >= MAX_PEERS:
+            del peers[min(peers, key=peers.__getitem__)]
+        peers[addr] = now
 
     def _datagrams(self, now: float) -> list[tuple[bytes, Address]]:
         """The datagrams waiting on the socket (at most ``MAX_DATAGRAMS_PER_POLL``), as the
@@ -220,23 +260,49 @@ class UdpLink:
         to: Address | None = None,
         addresses: list[Address] | None = None,
     ) -> None:
-        """Pack ``msg`` (MAVLink 2, next sequence number) and send it to ``to``, to
-        ``addresses``, or to all destinations."""
+        """Queue ``msg`` for ``to``, for ``addresses``, or for all destinations (resolved
+        when sent); ``flush`` packs and sends it (MAVLink 2, next sequence number, signed
+        when signing is on)."""
+        if to is not None:
+            addresses = [to]
+        queue = self.queue
+        if len(queue) >= MAX_QUEUED:
+            queue.popleft()
+            self.queue_dropped += 1
+        queue.append((msg, addresses))
+
+    def flush(self) -> None:
+        """Send what is queued, within the link's byte rate and ``MAX_SENDS_PER_FLUSH``."""
+        queue = self.queue
+        if not queue:
+            return
+        now = time.monotonic()
+        cap = LINK_RATE_BYTES_S / 10  # at most a tenth of a second's worth at once
+        budget = min(self._budget_bytes + (now - self._budget_at) * LINK_RATE_BYTES_S, cap)
+        self._budget_at = now
+        sent = 0
+        while queue and budget > 0 and sent < MAX_SENDS_PER_FLUSH:
+            msg, addresses = queue.popleft()
+            budget -= self._send_now(msg, addresses)
+            sent += 1
+        self._budget_bytes = budget
+
+    def _send_now(self, msg: mavlink.MAVLink_message, addresses: list[Address] | None) -> int:
+        """Pack and send ``msg``; the bytes sent."""
         try:
             buf = msg.pack(self.mav)
         except (struct.error, OverflowError, ValueError, TypeError) as exc:
             # A value its field cannot carry: this message is dropped, never the vehicle.
             self.report_once(f"{msg.get_type()} not sent", exc)
-            return
+            return 0
         self.mav.seq = (self.mav.seq + 1) % 256
-        if to is not None:
-            addresses = [to]
-        elif addresses is None:
+        if addresses is None:
             addresses = self.destinations()
         for addr in addresses:
             self._send_to(buf, addr)
         if self.on_packet is not None:
             self.on_packet(buf, True)
+        return len(buf) * len(addresses)
 
     def _send_to(self, buf: bytes, addr: Address) -> None:
         if self.impaired is not None:

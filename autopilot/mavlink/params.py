@@ -6,14 +6,20 @@ cast); every PARAM_SET is answered by a PARAM_VALUE carrying the value now in fo
 parameter's own type; PARAM_REQUEST_LIST streams every parameter with ``param_count`` and
 its ``param_index``. A PARAM_SET that the registry refuses (wrong type, out of range, not a
 number) leaves the value unchanged; the echo then shows the old value and a STATUSTEXT says
-why. Unknown names get no answer, as with PX4.
+why. An unknown name (in a PARAM_SET, or a PARAM_REQUEST_READ by name or index) is
+answered with PARAM_ERROR DOES_NOT_EXIST to its sender, as PX4 (v1.16 on) does.
+
+One list transfer per requester: a repeated PARAM_REQUEST_LIST restarts that requester's
+list (PX4 restarts its list), and all transfers together send ``LIST_BURST`` values per
+tick, so that any number of requests costs the same.
 """
 
 from __future__ import annotations
 
 import math
 import struct
-from collections import deque
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -43,16 +49,18 @@ def param_name(raw: str | bytes) -> str:
 class ParamService:
     """Answers PARAM_REQUEST_LIST / _READ and PARAM_SET for one vehicle."""
 
-    #: PARAM_VALUEs sent per tick while a list is streaming.
+    #: PARAM_VALUEs sent per tick while lists are streaming (all transfers together).
     LIST_BURST = 25
+    #: List transfers kept at most (a new requester beyond it ends the oldest transfer).
+    MAX_LISTS = 8
 
     def __init__(self, registry: ParamRegistry, on_change=None, say=None) -> None:
         self.registry = registry
         self.names = list(registry)
         self.on_change = on_change or (lambda name: None)
         self.say = say or (lambda severity, text: None)
-        # (reply function, next index) of each list transfer in progress.
-        self._lists: deque[list] = deque()
+        #: requester -> [reply function, next index] of each list transfer in progress.
+        self._lists: OrderedDict[Hashable, list] = OrderedDict()
 
     def value_message(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_message:
         d = self.registry.definition(name)
@@ -64,24 +72,34 @@ class ParamService:
             self.names.index(name),
         )
 
-    def request_list(self, reply) -> None:
-        self._lists = deque(t for t in self._lists if t[0] is not reply)
-        self._lists.append([reply, 0])
+    def request_list(self, reply: Callable[[str], None], requester: Hashable) -> None:
+        """Start (or restart) ``requester``'s list, sent through ``reply``."""
+        lists = self._lists
+        lists.pop(requester, None)
+        if len(lists) >= self.MAX_LISTS:
+            lists.popitem(last=False)
+        lists[requester] = [reply, 0]
 
-    def request_read(self, msg, reply) -> None:
+    def request_read(self, msg, reply, error=None) -> None:
         index = int(msg.param_index)
+        name = param_name(msg.param_id)
         if index >= 0:
             if index < len(self.names):
                 reply(self.names[index])
+            elif error is not None:
+                error(name, index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
-        name = param_name(msg.param_id)
         if name in self.registry:
             reply(name)
+        elif error is not None:
+            error(name, index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
 
-    def set(self, msg, broadcast) -> None:
+    def set(self, msg, broadcast, error=None) -> None:
         name = param_name(msg.param_id)
         if name not in self.registry:
-            self.say(4, f"Parameter {name} unknown")
+            if error is not None:
+                error(name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            self.say(4, f"Parameter {name} unknown"[:50])
             return
         d = self.registry.definition(name)
         if int(msg.param_type) != d.type.value:
@@ -100,13 +118,18 @@ class ParamService:
         broadcast(name)
 
     def tick(self) -> None:
-        """Send the next burst of every list transfer in progress."""
-        for _ in range(len(self._lists)):
-            transfer = self._lists.popleft()
+        """Send the next ``LIST_BURST`` values of the transfers in progress, in turn."""
+        lists = self._lists
+        budget = self.LIST_BURST
+        names = self.names
+        while lists and budget > 0:
+            requester, transfer = lists.popitem(last=False)
             reply, start = transfer
-            end = min(start + self.LIST_BURST, len(self.names))
-            for name in self.names[start:end]:
+            share = max(budget // (len(lists) + 1), 1)
+            end = min(start + share, len(names))
+            for name in names[start:end]:
                 reply(name)
-            if end < len(self.names):
+            budget -= end - start
+            if end < len(names):
                 transfer[1] = end
-                self._lists.append(transfer)
+                lists[requester] = transfer

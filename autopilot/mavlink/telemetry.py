@@ -25,6 +25,10 @@ from common.rotation import quat_from_euler, rotate_to_body
 
 #: Most messages of one stream per wall-clock second on one link.
 WALL_RATE_CAP_HZ = 50.0
+#: The shortest wall interval between two messages of a stream: a fifth under the cap's
+#: period, since the MAVLink task's wall times jitter about it (at exactly the period, a
+#: 50 Hz stream at speed factor 1 lost every other message).
+MIN_WALL_INTERVAL_S = 0.8 / WALL_RATE_CAP_HZ
 
 #: What SYS_STATUS reports as present and enabled (plus the RC receiver while
 #: MANUAL_CONTROL arrives).
@@ -680,7 +684,7 @@ class Stream:
         self.next_sim_s += self.interval_s
         if self.next_sim_s <= sim_s:
             self.next_sim_s = sim_s + self.interval_s
-        if wall_s - self.last_wall_s < 1.0 / WALL_RATE_CAP_HZ:
+        if wall_s - self.last_wall_s < MIN_WALL_INTERVAL_S:
             return False
         self.last_wall_s = wall_s
         return True
@@ -726,7 +730,7 @@ class StreamTable:
             return []
         names = []
         earliest = math.inf
-        min_wall_interval = 1.0 / WALL_RATE_CAP_HZ
+        min_wall_interval = MIN_WALL_INTERVAL_S
         for s in self.streams.values():
             interval = s.interval_s
             if interval is None:
