@@ -1,6 +1,6 @@
 """``pida-gcs``: a command-line ground station for one vehicle.
 
-    pida-gcs [--instance N | --url URL --sysid S] COMMAND ...
+    pida-gcs [--instance N | --url URL --sysid S] [--signing-key FILE] COMMAND ...
 
     status [--watch]              mode, armed, landed state, position, battery, health
     arm | disarm [--force]
@@ -37,6 +37,7 @@ import struct
 import sys
 import time
 
+from common.signing_key import SigningKeyError, read_key_file
 from groundstation import approach_cli, autotune_cli, mission_cli, offboard_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
@@ -456,6 +457,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--url", help="pymavlink URL instead of the instance's GCS link")
     p.add_argument("--sysid", type=int, help="vehicle system id (default instance + 1)")
     p.add_argument("--timeout", type=float, default=120.0, help="wall seconds for --wait")
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="sign every frame with this MAVLink 2 key (32 bytes, or 64 hex digits)",
+    )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("status")
     s.add_argument("--watch", action="store_true")
@@ -517,7 +523,12 @@ def main(argv: list[str] | None = None) -> int:
     url = args.url or f"udpout:127.0.0.1:{18570 + args.instance}"
     sysid = args.sysid if args.sysid is not None else args.instance + 1
     try:
-        client = MavlinkClient(url, sysid, ids=(255, 190), connect_timeout=5.0)
+        key = None if args.signing_key is None else read_key_file(args.signing_key)
+    except SigningKeyError as exc:
+        sys.stderr.write(f"{PROG}: error: {exc}\n")
+        return 2
+    try:
+        client = MavlinkClient(url, sysid, ids=(255, 190), connect_timeout=5.0, signing_key=key)
     except TimeoutError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
         return EXIT_TIMEOUT

@@ -16,6 +16,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.signing_key import now_timestamp
+
 MAVSDK_ID = (245, 190)
 #: Sends of one command before giving up. Besides a lost datagram, this covers an ACK
 #: dropped because the socket's receive buffer filled while the caller was not reading.
@@ -39,7 +41,8 @@ def float_as_int(value: float) -> int:
 class MavlinkClient:
     """``url`` is a pymavlink URL: ``udpin:0.0.0.0:14540`` listens (the vehicle talks
     first), ``udpout:127.0.0.1:18570`` sends (this client then heartbeats once a second,
-    as a ground station does, so that the vehicle learns where to reply)."""
+    as a ground station does, so that the vehicle learns where to reply). With a
+    ``signing_key`` (32 bytes) every frame sent is MAVLink 2 signed."""
 
     def __init__(
         self,
@@ -47,10 +50,16 @@ class MavlinkClient:
         target_system: int,
         ids: tuple[int, int] = MAVSDK_ID,
         connect_timeout: float = 10.0,
+        signing_key: bytes | None = None,
     ) -> None:
         self.conn = mavutil.mavlink_connection(
             url, source_system=ids[0], source_component=ids[1], dialect="common"
         )
+        if signing_key is not None:
+            # Sign everything sent; accept only the vehicle's signed frames.
+            self.conn.setup_signing(
+                signing_key, sign_outgoing=True, initial_timestamp=now_timestamp()
+            )
         self.target = target_system
         self.sim_ms = 0
         self.last: dict[str, object] = {}

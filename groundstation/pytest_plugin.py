@@ -12,6 +12,9 @@ Installed with the package (entry point ``pytest11``), so any project's tests ca
 
   Defaults: one vehicle at ``--sitl-speed-factor`` (10), PX4's default home, default
   parameters. ``params`` is a ``{NAME: value}`` dict or a parameter file path.
+  ``signing_key=bytes(32)-like key`` starts signed vehicles (``--signing-key``): each
+  has ``.signing_key``, for ``MavlinkClient(..., signing_key=)`` or pymavlink's
+  ``setup_signing``.
   Each vehicle logs MAVLink to a ``.tlog``; when the test fails, its tlog and a plot of
   its flight (trajectory, attitude) are kept under ``--sitl-artifacts`` (default
   ``sitl-artifacts/`` beside the ``--junitxml`` report, else in the rootdir), one folder
@@ -117,7 +120,7 @@ def _param_args(params, folder: Path, k: int) -> list[str]:
 def sitl(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
     marker = request.node.get_closest_marker("sitl")
     options = dict(marker.kwargs) if marker else {}
-    unknown = set(options) - {"speed_factor", "count", "home", "params"}
+    unknown = set(options) - {"speed_factor", "count", "home", "params", "signing_key"}
     if unknown:
         raise pytest.UsageError(f"sitl marker: unknown options {sorted(unknown)}")
     speed = float(options.get("speed_factor", request.config.getoption("--sitl-speed-factor")))
@@ -131,8 +134,14 @@ def sitl(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
             extra += _param_args(options.get("params"), work, k)
             if "home" in options:
                 extra += ["--home", str(options["home"])]
+            key = options.get("signing_key")
+            if key is not None:
+                key_file = work / f"vehicle{k}.key"
+                key_file.write_text(bytes(key).hex() + "\n")
+                extra += ["--signing-key", str(key_file)]
             vehicle = start_vehicle(speed, extra)
             vehicle.tlog_dir = log_dir
+            vehicle.signing_key = None if key is None else bytes(key)
             fleet.append(vehicle)
         yield fleet
     finally:

@@ -53,6 +53,8 @@ class SitlVehicle:
     stderr_lines: list[str] = field(default_factory=list)
     #: Where its ``.tlog`` goes, when it was started with ``--log-dir``.
     tlog_dir: Path | None = None
+    #: The MAVLink 2 signing key it was started with (``--signing-key``), if any.
+    signing_key: bytes | None = None
 
     @property
     def sysid(self) -> int:

@@ -32,9 +32,10 @@ from autopilot.mavlink.link import Address, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
-from autopilot.mavlink.signing import VehicleSigning, read_key_file
+from autopilot.mavlink.signing import VehicleSigning
 from autopilot.services.vehicle_link import TopicSnapshot, VehicleServices, VehicleTopics
 from common.records import FollowTarget, ManualControlSetpoint, VehicleCommand
+from common.signing_key import read_key_file
 
 API_LOCAL_PORT = 14580
 API_REMOTE_PORT = 14540
@@ -48,6 +49,9 @@ _STATE_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_FENCE_STATUS,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT,
 )
+
+#: The signing key and last timestamp, in the vehicle's state folder (PX4: mavlink/).
+SIGNING_STATE_FILE = "mavlink-signing-key.bin"
 
 #: STATUSTEXT carries at most 50 characters per chunk.
 STATUSTEXT_CHUNK = 50
@@ -86,7 +90,7 @@ class MavlinkEndpoint:
         key = None if options.signing_key_file is None else read_key_file(options.signing_key_file)
         state_file = None
         if options.signing_state_dir is not None:
-            state_file = Path(options.signing_state_dir) / f"signing-{instance}.bin"
+            state_file = Path(options.signing_state_dir) / SIGNING_STATE_FILE
         #: MAVLink 2 signing, shared by both links (``autopilot.mavlink.signing``).
         self.signing = VehicleSigning(state_file, key, link_id=instance % 256)
         #: Message ids that once failed to pack (reported once on stderr).

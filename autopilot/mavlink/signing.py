@@ -31,11 +31,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-KEY_BYTES = 32
-#: Seconds between 1970-01-01 and 2015-01-01 UTC, the signing timestamps' epoch.
-SIGNING_EPOCH_UNIX_S = 1420070400
-#: Timestamp units per second (10 us).
-TICKS_PER_S = 100_000
+from common.signing_key import KEY_BYTES, TICKS_PER_S, now_timestamp
+
 #: Wall seconds between two writes of the last timestamp while signing is on.
 CHECKPOINT_S = 10.0
 #: Accepted unsigned while signing is on (PX4's allowlist).
@@ -47,36 +44,6 @@ UNSIGNED_ALLOWED = frozenset(
         mavlink.MAVLINK_MSG_ID_COLLISION,
     }
 )
-
-
-class SigningKeyError(ValueError):
-    """A key file that holds no usable key."""
-
-
-def now_timestamp(unix_s: float | None = None) -> int:
-    """The signing timestamp of ``unix_s`` (default: now), in 10 us since 2015."""
-    unix_s = time.time() if unix_s is None else unix_s
-    return max(int((unix_s - SIGNING_EPOCH_UNIX_S) * TICKS_PER_S), 0)
-
-
-def read_key_file(path: str | Path) -> bytes:
-    """A 32-byte key from ``path``: 32 raw bytes, or 64 hexadecimal digits (a line)."""
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise SigningKeyError(f"cannot read signing key {path}: {exc.strerror}") from None
-    if len(data) == KEY_BYTES:
-        return data
-    text = data.decode("ascii", errors="replace").strip()
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != KEY_BYTES:
-        raise SigningKeyError(
-            f"signing key {path}: expected 32 bytes or 64 hex digits, got {len(data)} bytes"
-        )
-    return key
 
 
 class VehicleSigning:

@@ -9,6 +9,11 @@ to 14550), with MAVLink system id N+1. One line on stdout says when it is ready;
 SIGTERM stops it cleanly and a last line on stderr reports the speed factor achieved. Bad
 options or a port in use end it at once with exit status 2 and a one-line message.
 
+The links bind 127.0.0.1 unless ``--bind ADDR`` opens them (``0.0.0.0``: every interface);
+the ready line says which. ``--signing-key FILE`` starts with that MAVLink 2 signing key;
+without it a key provisioned by ``SETUP_SIGNING`` is kept beside the parameter file (see
+``autopilot.mavlink.signing``), and the ready line says whether signing is on.
+
 Parameters persist as PX4 SITL's do: read at start from the instance's parameter file
 (``--params FILE``, or ``autopilot.params.persistence.default_param_file(N)``) and written
 back atomically after every change; ``--ephemeral-params`` starts from the defaults and
@@ -28,6 +33,7 @@ import errno
 import math
 import signal
 import sys
+from pathlib import Path
 
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 
@@ -72,6 +78,15 @@ def _instance(text: str) -> int:
     return value
 
 
+def _bind_address(text: str) -> str:
+    import ipaddress
+
+    try:
+        return str(ipaddress.IPv4Address(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an IPv4 address: {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="A PX4-compatible SITL quadcopter flying the PIDA stack.")
     p.add_argument("--instance", type=_instance, default=0, help="SITL instance N (0..99)")
@@ -104,6 +119,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to first")
     p.add_argument(
+        "--bind",
+        default="127.0.0.1",
+        metavar="ADDR",
+        type=_bind_address,
+        help="local address the links bind (default 127.0.0.1; 0.0.0.0 opens them to the network)",
+    )
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing key (32 bytes, or 64 hex digits): sign everything, refuse "
+        "unsigned frames",
+    )
+    p.add_argument(
         "--world",
         default=None,
         choices=("paper-room", "office", "empty-room"),
@@ -119,7 +148,17 @@ def main(argv: list[str] | None = None) -> int:
     from autopilot.params.persistence import default_param_file
     from autopilot.params.registry import ParamError
     from autopilot.vehicle.process import SitlProcess
+    from common.signing_key import SigningKeyError
 
+    params_file = (
+        None if args.ephemeral_params else (args.params or default_param_file(args.instance))
+    )
+    options = LinkOptions(
+        remote_host=args.remote_host,
+        bind_host=args.bind,
+        signing_key_file=args.signing_key,
+        signing_state_dir=None if params_file is None else Path(params_file).parent,
+    )
     try:
         proc = SitlProcess(
             instance=args.instance,
@@ -127,14 +166,12 @@ def main(argv: list[str] | None = None) -> int:
             home=args.home,
             seed=args.seed,
             log_dir=args.log_dir,
-            link_options=LinkOptions(remote_host=args.remote_host),
-            params_file=None
-            if args.ephemeral_params
-            else (args.params or default_param_file(args.instance)),
+            link_options=options,
+            params_file=params_file,
             world=args.world,
             load_params=args.load_params,
         )
-    except ParamError as exc:
+    except (ParamError, SigningKeyError) as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
         return 2
     except OSError as exc:
@@ -156,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{PROG}: ready: instance {args.instance}, sysid {args.instance + 1}, "
         f"API udp {api_local}->{api_remote} (MAVSDK: udpin://0.0.0.0:{api_remote}), "
-        f"GCS udp {gcs_local}->{gcs_remote}, speed factor {args.speed_factor:g}",
+        f"GCS udp {gcs_local}->{gcs_remote}, speed factor {args.speed_factor:g}, "
+        f"links on {args.bind}{' (open to the network)' if args.bind != '127.0.0.1' else ''}, "
+        f"signing {'on' if proc.endpoint.signing.active else 'off'}",
         flush=True,
     )
     proc.run()
