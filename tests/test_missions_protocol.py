@@ -1,15 +1,19 @@
 """The mission protocol on the wire, with raw pymavlink against a real pida-sitl process:
 what MAVSDK's transfer client relies on (re-requests, repeated items and counts, errors
 that leave the stored plan alone, timeouts) and what QGC's plans contain (every frame,
-fence and rally items), plus MISSION_SET_CURRENT / MISSION_CURRENT."""
+fence and rally items), plus MISSION_SET_CURRENT / MISSION_CURRENT; legacy MISSION_ITEMs
+that MISSION_ITEM_INT could not carry back, uploads from two partners at once, and a
+client on a lossy link (its own sends and the vehicle's replies dropped, deterministically)."""
 
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import pytest
 
+from autopilot.mavlink.mission import PROTOCOL_TIMEOUT_S, RETRY_S
 from groundstation.mavlink_client import MAVSDK_ID, MavlinkClient, mavlink, px4_mode
 from groundstation.pytest_plugin import start_vehicle
 
@@ -176,39 +180,224 @@ def test_partial_upload_times_out_and_keeps_the_old_mission(client):
     requests = 0
     t0 = time.monotonic()
     while True:
-        msg = client.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
+        msg = client.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], PROTOCOL_TIMEOUT_S + 2.0)
         assert msg is not None
         if msg.get_type() == "MISSION_ACK":
             break
         assert msg.seq == 1
         requests += 1
+    # As PX4: asked again every RETRY_S until the client has been silent for the protocol
+    # timeout (a loaded machine may skip a few of the retries, never the timeout).
     assert msg.type == mavlink.MAV_MISSION_ERROR
-    assert requests == 6  # the first request and five retries
-    assert time.monotonic() - t0 >= 2.0
+    assert requests >= PROTOCOL_TIMEOUT_S / RETRY_S / 2
+    assert time.monotonic() - t0 >= PROTOCOL_TIMEOUT_S - 0.1
     assert [_fields(m) for m in _download(client)] == [_fields(m) for m in old]
+    client.recv("__none__", 0.3)
+    assert any("timed out" in t for t in client.texts), client.texts
 
 
-def test_second_client_is_denied_while_an_upload_runs(vehicle, client):
+def _connection(vehicle, port: int, ids=(255, 190)):
+    """Another client: its own UDP socket (address), sending to the vehicle's ``port``."""
     from pymavlink import mavutil
 
-    other = mavutil.mavlink_connection(
-        f"udpout:127.0.0.1:{14580 + vehicle.instance}",
-        source_system=255,
-        source_component=190,
-        dialect="common",
+    return mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{port}", source_system=ids[0], source_component=ids[1], dialect="common"
     )
+
+
+def _recv(conn, kind: str, timeout: float = 2.0, cond=None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.1)
+        if msg is not None and (cond is None or cond(msg)):
+            return msg
+    return None
+
+
+@pytest.mark.parametrize(
+    ("who", "link"),
+    [("other ids", "api"), ("same ids, other address", "api"), ("same ids, GCS link", "gcs")],
+)
+def test_second_partner_is_refused_while_an_upload_runs(vehicle, client, who, link):
+    """As PX4: MISSION_ACK ERROR to the second partner's COUNT, its items dropped, and the
+    first upload goes on to store only the first partner's items."""
+    port = (14580 if link == "api" else 18570) + vehicle.instance
+    ids = (255, 190) if who == "other ids" else MAVSDK_ID
+    other = _connection(vehicle, port, ids)
     try:
+        mine = [_item(client, s, z=40.0) for s in range(2)]
         client.conn.mav.mission_count_send(client.target, 1, 2, 0)
         assert _request(client).seq == 0
         other.mav.mission_count_send(vehicle.sysid, 1, 1, 0)
-        deadline = time.monotonic() + 2.0
-        ack = None
-        while ack is None and time.monotonic() < deadline:
-            ack = other.recv_match(type="MISSION_ACK", blocking=True, timeout=0.1)
-        assert ack is not None and ack.type == mavlink.MAV_MISSION_DENIED
+        ack = _recv(other, "MISSION_ACK")
+        assert ack is not None and ack.type == mavlink.MAV_MISSION_ERROR
+        # Its download request and clear are ignored while the upload runs (as PX4's).
+        other.mav.mission_request_list_send(vehicle.sysid, 1, 0)
+        other.mav.mission_clear_all_send(vehicle.sysid, 1, 0)
+        assert _recv(other, "MISSION_COUNT", 0.3) is None
+        assert _recv(other, "MISSION_ACK", 0.3) is None
+        # The other partner's items (as if answering the requests) are never taken.
+        theirs = _item(client, 0, z=99.0)
+        other.mav.send(theirs)
+        client.conn.mav.send(mine[0])
+        # (the vehicle asked for item 0 again while the other partner was being refused)
+        assert client.recv("MISSION_REQUEST_INT", 2.0, lambda m: m.seq == 1) is not None
+        other.mav.send(_item(client, 1, z=99.0))
+        client.conn.mav.send(mine[1])
+        assert _ack(client).type == mavlink.MAV_MISSION_ACCEPTED
+        assert [m.z for m in _download(client)] == [40.0, 40.0]
+        client.recv("__none__", 0.3)
+        assert any("another upload" in t for t in client.texts), client.texts
     finally:
         other.close()
-    client.conn.mav.mission_ack_send(client.target, 1, mavlink.MAV_MISSION_OPERATION_CANCELLED, 0)
+
+
+def _float32(value: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+def _legacy(client, seq, command, frame, x, y, z=math.nan, params=(1, 7.5, -1, 0)):
+    """A float MISSION_ITEM (x, y: degrees, or plain numbers in frame 2)."""
+    return mavlink.MAVLink_mission_item_message(
+        client.target, 1, seq, frame, command, int(seq == 0), 1, *params, x, y, z, 0
+    )
+
+
+def test_legacy_items_are_stored_in_dege7_or_as_plain_numbers(client):
+    items = [
+        _legacy(client, 0, 16, 3, 47.397742, 8.545594, 12.0, params=(0, 1, 0, math.nan)),
+        _legacy(client, 1, 178, 2, 3.0, -4.0),
+    ]
+    assert _upload(client, items).type == mavlink.MAV_MISSION_ACCEPTED
+    got = _download(client)
+    as_sent = [round(_float32(v) * 1e7) for v in (47.397742, 8.545594)]  # float32 degrees
+    assert [(m.x, m.y) for m in got] == [tuple(as_sent), (3, -4)]
+    assert got[1].param2 == 7.5 and math.isnan(got[1].z)
+
+
+@pytest.mark.parametrize(
+    ("frame", "x", "y", "expected"),
+    [
+        (2, 1e30, 0.0, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # plain number beyond int32
+        (3, 500.0, 8.5, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # 500 deg: 5e9 degE7
+        (3, 47.4, -300.0, mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        (2, 0.0, math.nan, mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        (2, math.inf, 0.0, mavlink.MAV_MISSION_INVALID_PARAM5_X),
+    ],
+)
+def test_legacy_item_that_mission_item_int_cannot_carry_is_refused(client, frame, x, y, expected):
+    old = [_item(client, s) for s in range(2)]
+    assert _upload(client, old).type == mavlink.MAV_MISSION_ACCEPTED
+    new = [_item(client, 0), _legacy(client, 1, 178, frame, x, y)]  # DO_CHANGE_SPEED
+    client.texts.clear()
+    assert _upload(client, new).type == expected
+    # The vehicle still answers, and a download returns the plan that was there.
+    assert [_fields(m) for m in _download(client)] == [_fields(m) for m in old]
+    assert client.recv("HEARTBEAT", 2.0) is not None
+    client.recv("__none__", 0.3)
+    assert any("rejected" in t for t in client.texts), client.texts
+
+
+class _LossyClient:
+    """A pymavlink client on a lossy link: the sends and the replies named in ``drop`` as
+    (message type, seq or None, occurrence) are lost; the rest pass. Like MAVProxy, it
+    sends its last message again when nothing comes for ``step_s``."""
+
+    def __init__(self, client, drop: set[tuple[str, int | None, int]], step_s: float = 0.6):
+        self.client = client
+        self.drop = set(drop)
+        self.step_s = step_s
+        self.seen: dict[tuple[str, int | None], int] = {}
+        self.dropped: list[tuple[str, int | None, int]] = []
+        self.sent: list[tuple[str, int | None]] = []
+
+    def _lost(self, msg) -> bool:
+        key = (msg.get_type(), getattr(msg, "seq", None))
+        self.seen[key] = n = self.seen.get(key, 0) + 1
+        if (*key, n) in self.drop:
+            self.dropped.append((*key, n))
+            return True
+        return False
+
+    def send(self, msg) -> None:
+        self.sent.append((msg.get_type(), getattr(msg, "seq", None)))
+        if not self._lost(msg):
+            self.client.conn.mav.send(msg)
+
+    def recv(self, kinds, cond=None):
+        deadline = time.monotonic() + self.step_s
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.client.recv(kinds, left, cond)
+            if msg is not None and not self._lost(msg):
+                return msg
+        return None
+
+    def upload(self, items, mission_type=0, tries=5):
+        c = self.client
+        last = mavlink.MAVLink_mission_count_message(c.target, 1, len(items), mission_type)
+        self.send(last)
+        silent = 0
+        while silent <= tries:
+            kinds = ["MISSION_REQUEST_INT", "MISSION_ACK"]
+            msg = self.recv(kinds, lambda m: m.mission_type == mission_type)
+            if msg is None:
+                silent += 1
+                self.send(last)
+            elif msg.get_type() == "MISSION_ACK":
+                return msg
+            else:
+                last = items[msg.seq]
+                self.send(last)
+        return None
+
+    def download(self, mission_type=0, tries=10):
+        c = self.client
+
+        def ask(request, kind, cond):
+            for _ in range(tries):
+                self.send(request)
+                msg = self.recv(kind, cond)
+                if msg is not None:
+                    return msg
+            raise AssertionError(f"no {kind} through the lossy link")
+
+        listing = mavlink.MAVLink_mission_request_list_message(c.target, 1, mission_type)
+        count = ask(listing, "MISSION_COUNT", lambda m: m.mission_type == mission_type)
+        items = []
+        for seq in range(count.count):
+            request = mavlink.MAVLink_mission_request_int_message(c.target, 1, seq, mission_type)
+            items.append(ask(request, "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s))
+        self.send(mavlink.MAVLink_mission_ack_message(c.target, 1, 0, mission_type))
+        return items
+
+
+def test_upload_and_download_over_a_lossy_link(client):
+    items = [_item(client, s, z=20.0 + s) for s in range(5)]
+    lossy = _LossyClient(
+        client,
+        {
+            ("MISSION_COUNT", None, 1),  # the vehicle never hears the first COUNT
+            ("MISSION_REQUEST_INT", 1, 1),  # the vehicle's first request for item 1 is lost
+            ("MISSION_ITEM_INT", 3, 1),  # the client's first item 3 is lost
+            ("MISSION_ACK", None, 1),  # and the vehicle's ACK: the client sends item 4 again
+        },
+    )
+    ack = lossy.upload(items)
+    assert ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED
+    assert len(lossy.dropped) == 4, lossy.dropped
+    assert lossy.sent.count(("MISSION_ITEM_INT", 4)) >= 2  # the ACK came for a repeat
+    # A repeat of any other item once the upload is over is an error, as on PX4.
+    client.conn.mav.send(items[2])
+    ack = client.recv("MISSION_ACK", 3.0, lambda m: m.type != mavlink.MAV_MISSION_ACCEPTED)
+    assert ack is not None and ack.type == mavlink.MAV_MISSION_ERROR
+
+    lossy = _LossyClient(
+        client,
+        {("MISSION_REQUEST_LIST", None, 1), ("MISSION_COUNT", None, 1), ("MISSION_ITEM_INT", 2, 1)},
+    )
+    got = lossy.download()
+    assert [_fields(m) for m in got] == [_fields(m) for m in items]
+    assert len(lossy.dropped) == 3, lossy.dropped
 
 
 def test_set_current_echoes_mission_current_with_total_and_state(client):

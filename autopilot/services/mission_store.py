@@ -3,17 +3,21 @@
 The MAVLink mission protocol writes them (``autopilot.mavlink.mission``), the mission
 executor and the geofence read them. Items are kept exactly as uploaded (MAVLink
 MISSION_ITEM_INT fields), so a download returns them unchanged; ``mission_check`` decides
-what may be stored.
+what may be flown, ``unsendable`` what a MISSION_ITEM_INT could not carry back. A host
+that keeps the plans on disk (``autopilot.services.dataman``) is told of every change
+through ``MissionStore.on_change``.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 
-from autopilot.services.mission_check import FRAME_MISSION
+from autopilot.services.mission_check import FRAME_MISSION, MissionResult, Rejection
 from common.geodesy import GeoPoint, geodetic_to_ned
 
 
@@ -61,6 +65,34 @@ class MissionItem:
         )
 
 
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+FLOAT32_MAX = 3.4028234663852886e38
+_FLOAT_FIELDS = (
+    ("param1", MissionResult.INVALID_PARAM1),
+    ("param2", MissionResult.INVALID_PARAM2),
+    ("param3", MissionResult.INVALID_PARAM3),
+    ("param4", MissionResult.INVALID_PARAM4),
+    ("z", MissionResult.INVALID_PARAM7),
+)
+
+
+def unsendable(item: MissionItem) -> Rejection | None:
+    """Why ``item`` could not be sent back in a MISSION_ITEM_INT (x, y: int32; params and
+    z: finite float32, or NaN), with the MISSION_ACK result PX4 gives for that field; None
+    if it can."""
+    for name, value, result in (
+        ("x", item.x, MissionResult.INVALID_PARAM5_X),
+        ("y", item.y, MissionResult.INVALID_PARAM6_Y),
+    ):
+        if not (isinstance(value, int) and INT32_MIN <= value <= INT32_MAX):
+            return Rejection(result, item.seq, f"item {item.seq}: {name} {value} out of range")
+    for name, result in _FLOAT_FIELDS:
+        value = getattr(item, name)
+        if not (math.isnan(value) or abs(value) <= FLOAT32_MAX):
+            return Rejection(result, item.seq, f"item {item.seq}: {name} {value:g}")
+    return None
+
+
 class MissionStore:
     """The three plans, by MAVLink mission type (0 mission, 1 geofence, 2 rally)."""
 
@@ -70,12 +102,16 @@ class MissionStore:
         self.version = 0
         #: Incremented on every change of each plan, by mission type.
         self.versions: dict[int, int] = {0: 0, 1: 0, 2: 0}
+        #: Called with the mission type after each change (the host saves the plans).
+        self.on_change: Callable[[int], None] | None = None
 
     def replace(self, mission_type: int, items: list[MissionItem]) -> None:
         self.plans[mission_type] = list(items)
         self.versions[mission_type] = self.versions.get(mission_type, 0) + 1
         if mission_type == 0:
             self.version += 1
+        if self.on_change is not None:
+            self.on_change(mission_type)
 
     def items(self, mission_type: int = 0) -> list[MissionItem]:
         return self.plans.get(mission_type, [])

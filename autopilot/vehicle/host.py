@@ -2,7 +2,8 @@
 
 ``VehicleHost`` is everything of one SITL instance but the pacing: the ``Vehicle``, its
 ``MavlinkEndpoint`` on the instance's two UDP links (binding raises ``OSError`` if a port is
-taken), the parameter file it persists to, its ``.tlog`` and, with a ``world``, its camera
+taken), the parameter file it persists to and the plans file beside it
+(``autopilot.services.dataman``), its ``.tlog`` and, with a ``world``, its camera
 and perception (``autopilot.vehicle.vision_task``). A ``pida-sitl`` process hosts one
 (``autopilot.vehicle.process.SitlProcess``); a ``pida-swarm`` process hosts many on one
 scheduler (``autopilot.vehicle.swarm_process``). The scheduler calls its ticks in
@@ -18,6 +19,7 @@ from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
+from autopilot.services.dataman import PlanFile, plans_file_for
 from autopilot.services.vehicle_link import VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.topics import PublishedTopics
@@ -49,6 +51,12 @@ class VehicleHost:
             self.param_file.load()
         self.vehicle = Vehicle(origin=home, seed=seed, params=params)
         self.vehicle.save_params = self.save_params
+        # The plans persist with the parameters (PX4's dataman), beside their file.
+        self.plan_file: PlanFile | None = None
+        if params_file is not None:
+            self.plan_file = PlanFile(plans_file_for(Path(params_file)))
+            self.plan_file.load(self.vehicle.missions)
+            self.vehicle.missions.on_change = self.save_plans
         self.unix_start_s = time.time()
         self.tlog: TlogWriter | None = None
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
@@ -105,6 +113,17 @@ class VehicleHost:
         except OSError as exc:
             self.vehicle.commander.say(
                 Severity.ERROR, f"Parameters not saved to {self.param_file.path}: {exc.strerror}"
+            )
+
+    def save_plans(self, _mission_type: int = 0) -> None:
+        """Rewrite the plans file (if any) after a plan changed."""
+        if self.plan_file is None:
+            return
+        try:
+            self.plan_file.save(self.vehicle.missions)
+        except OSError as exc:
+            self.vehicle.commander.say(
+                Severity.ERROR, f"Plans not saved to {self.plan_file.path}: {exc.strerror}"
             )
 
     # -- what the scheduler calls ---------------------------------------------------------
