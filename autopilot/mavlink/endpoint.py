@@ -117,7 +117,10 @@ class MavlinkEndpoint:
         self.link_requests = LinkRequests(self)
         self.missions = MissionService(self, services.missions)
         self.params = ParamService(
-            services.params, on_change=services.on_param_change, say=services.outbox.say
+            services.params,
+            on_change=services.on_param_change,
+            say=services.outbox.say,
+            save=services.save_params,
         )
         self.unix_start_s = time.time()
         self._home_version_sent = 0
@@ -142,6 +145,16 @@ class MavlinkEndpoint:
 
     def fileno_list(self) -> list[int]:
         return [link.fileno() for link in self.links.values()]
+
+    def next_release_s(self) -> float | None:
+        """Wall time (monotonic s) a datagram held by a link's impairment is next due,
+        either way (None: none held); ``poll`` then delivers it."""
+        times = [
+            t
+            for link in self.links.values()
+            if link.impaired is not None and (t := link.impaired.next_due()) is not None
+        ]
+        return min(times) if times else None
 
     # -- outbound -------------------------------------------------------------------------
 

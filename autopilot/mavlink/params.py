@@ -10,14 +10,21 @@ why. An unknown name (in a PARAM_SET, or a PARAM_REQUEST_READ by name or index) 
 answered with PARAM_ERROR DOES_NOT_EXIST to its sender, as PX4 (v1.16 on) does.
 
 One list transfer per requester: a repeated PARAM_REQUEST_LIST restarts that requester's
-list (PX4 restarts its list), and all transfers together send ``LIST_BURST`` values per
-tick, so that any number of requests costs the same.
+list (PX4 restarts its list), and all transfers together send at most ``LIST_BURST``
+values per tick and ``LIST_RATE_HZ`` per wall second (PX4 paces its list by the link's
+bandwidth, not by the simulation), so that any number of requests costs the same.
+
+A change is written to disk (``save``) before its echo goes out, so an acknowledged value
+survives a kill; changes that come faster than ``SAVE_INTERVAL_S`` apart are written
+together, their echoes held until then, so that a flood of PARAM_SETs costs a few writes
+a second instead of one each.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 
@@ -53,12 +60,22 @@ class ParamService:
     LIST_BURST = 25
     #: List transfers kept at most (a new requester beyond it ends the oldest transfer).
     MAX_LISTS = 8
+    #: PARAM_VALUEs of lists sent per wall second at most (all transfers together).
+    LIST_RATE_HZ = 2000.0
+    #: Shortest wall time between two writes of the parameters, s.
+    SAVE_INTERVAL_S = 0.1
 
-    def __init__(self, registry: ParamRegistry, on_change=None, say=None) -> None:
+    def __init__(self, registry: ParamRegistry, on_change=None, say=None, save=None) -> None:
         self.registry = registry
         self.names = list(registry)
         self.on_change = on_change or (lambda name: None)
         self.say = say or (lambda severity, text: None)
+        self.save = save or (lambda: None)
+        #: Echoes of changes not yet written, by parameter name.
+        self._unsaved: dict[str, Callable[[str], None]] = {}
+        self._saved_at = -math.inf
+        self._list_tokens = float(self.LIST_BURST)
+        self._list_tokens_at = time.monotonic()
         #: requester -> [reply function, next index] of each list transfer in progress.
         self._lists: OrderedDict[Hashable, list] = OrderedDict()
 
@@ -113,14 +130,40 @@ class ParamService:
                 self.registry.set(name, value)
                 if self.registry[name] != old:
                     self.on_change(name)
+                    self._unsaved[name] = broadcast
+                    self._save_due()
+                    return
             except ParamError as exc:
                 self.say(4, f"Parameter not set: {exc}"[:50])
+        if name in self._unsaved:
+            return  # its echo follows the write
         broadcast(name)
 
+    def _save_due(self) -> None:
+        """Write the unsaved changes and send their echoes, unless the last write was less
+        than ``SAVE_INTERVAL_S`` ago (then ``tick`` does it)."""
+        now = time.monotonic()
+        if not self._unsaved or now - self._saved_at < self.SAVE_INTERVAL_S:
+            return
+        self._saved_at = now
+        self.save()
+        unsaved, self._unsaved = self._unsaved, {}
+        for name, broadcast in unsaved.items():
+            broadcast(name)
+
     def tick(self) -> None:
-        """Send the next ``LIST_BURST`` values of the transfers in progress, in turn."""
+        """Write changes held back, then send the next values of the list transfers in
+        progress, in turn (see module docstring)."""
+        self._save_due()
         lists = self._lists
-        budget = self.LIST_BURST
+        if not lists:
+            return
+        now = time.monotonic()
+        tokens = self._list_tokens + (now - self._list_tokens_at) * self.LIST_RATE_HZ
+        self._list_tokens = min(tokens, float(self.LIST_BURST))
+        self._list_tokens_at = now
+        budget = int(self._list_tokens)
+        self._list_tokens -= budget
         names = self.names
         while lists and budget > 0:
             requester, transfer = lists.popitem(last=False)

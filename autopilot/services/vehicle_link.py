@@ -159,8 +159,9 @@ class VehicleOutbox:
 class VehicleServices:
     """Everything the MAVLink side of one vehicle is given: its published ``topics``, its
     ``inbox`` and ``outbox``, its parameters (with ``on_param_change`` called with the name
-    of each one a client sets), its stored plans (``missions``), and the offboard thrust
-    (0..1) that holds a hover."""
+    of each one a client sets, and ``save_params`` to write them to disk, which may take
+    milliseconds), its stored plans (``missions``), and the offboard thrust (0..1) that
+    holds a hover."""
 
     topics: VehicleTopics
     inbox: VehicleInbox
@@ -169,3 +170,4 @@ class VehicleServices:
     missions: MissionStore
     on_param_change: Callable[[str], None]
     hover_thrust: float
+    save_params: Callable[[], None] = lambda: None
