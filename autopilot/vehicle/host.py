@@ -80,7 +80,8 @@ class VehicleHost:
             outbox=v.outbox,
             params=v.params,
             missions=v.missions,
-            on_param_change=self.param_changed,
+            on_param_change=self.vehicle.on_param_changed,
+            save_params=self.save_params,
             hover_thrust=HOVER_THRUST,
         )
         try:
@@ -98,11 +99,6 @@ class VehicleHost:
     @property
     def sysid(self) -> int:
         return self.instance + 1
-
-    def param_changed(self, name: str) -> None:
-        """A client set ``name``: the vehicle takes it, then the file (if any) is rewritten."""
-        self.vehicle.on_param_changed(name)
-        self.save_params()
 
     def save_params(self) -> None:
         """Rewrite the parameter file (if any) with the changed parameters."""
