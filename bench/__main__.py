@@ -8,6 +8,7 @@ from bench import (
     approach_speed,
     campaign_overhead,
     closed_loop_speed,
+    flood,
     motor_noise,
     sdsa_validation,
     speed_and_scale,
@@ -32,6 +33,8 @@ def main() -> int:
     motor_noise.main([])
     print()
     campaign_overhead.main([])
+    print()
+    flood.main([])
     return 0
 
 
