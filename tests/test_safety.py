@@ -738,3 +738,113 @@ def test_armable_agrees_with_health_through_boot_gps_loss_and_battery_threshold(
     assert not f.v.armable and f.v.health().failures()
     f.v.params.set("BAT_LOW_THR", 0.25)
     assert f.v.armable and not f.v.health().failures()
+
+
+# -- commands and inputs the vehicle refuses -------------------------------------------------
+
+
+def _command(v: Vehicle, command: int, *params: float, lat=math.nan, lon=math.nan, alt=math.nan):
+    """The MAV_RESULT of a COMMAND_LONG carried out at once (params 1-4, then 5-7)."""
+    from autopilot.vehicle.command_handler import handle_command
+    from common.records import VehicleCommand
+
+    p = (*params, *(math.nan,) * (4 - len(params)))
+    return handle_command(v, VehicleCommand(command, p, lat, lon, alt)).result
+
+
+TERMINATE, ARM, SET_HOME = 185, 400, 179  # MAV_CMD_DO_FLIGHTTERMINATION, ..._ARM_DISARM, ...
+ACCEPTED, TEMPORARILY_REJECTED, DENIED = 0, 1, 2
+
+
+def test_flight_termination_is_latched_until_reboot():
+    """PX4: termination is never cleared (failsafe framework), and every arming after it
+    fails the "Flight termination active" check, answered TEMPORARILY_REJECTED."""
+    f = Flight()
+    f.run(3.0)
+    assert _command(f.v, TERMINATE, 1.0) == DENIED  # disarmed: nothing to terminate
+    f.run(0.1)
+    assert not f.v.terminated and f.said("Flight termination denied: disarmed")
+    f.hover(5.0)
+    assert _command(f.v, TERMINATE, 1.0) == ACCEPTED
+    assert not f.v.armed and f.v.system_status is SystemStatus.FLIGHT_TERMINATION
+    assert _command(f.v, TERMINATE, 1.0) == ACCEPTED  # a retransmission
+    f.run(4.0)
+    assert f.height < 0.3  # fell
+    assert _command(f.v, TERMINATE, 0.0) == DENIED  # no lifting it
+    for force in (0.0, 21196.0):
+        assert _command(f.v, ARM, 1.0, force) == TEMPORARILY_REJECTED
+    f.run(0.1)
+    assert f.said("Preflight Fail: Flight termination active")
+    assert not f.v.armed and not f.v.armable
+    assert f.v.system_status is SystemStatus.FLIGHT_TERMINATION
+
+
+def test_set_home_refuses_a_home_out_of_reach():
+    f = Flight(SYS_FAILURE_EN=1)
+    f.run(3.0)
+    lat0, lon0, alt0 = f.v.geodetic
+    assert f.v.inject_failure(FAILURE_GPS, OFF, 0).accepted
+    assert f.run_until(lambda: not f.v.core.estimate.position_valid[0], 3.0)
+    assert _command(f.v, SET_HOME, 1.0) == TEMPORARILY_REJECTED  # no position estimate
+    assert f.v.inject_failure(FAILURE_GPS, OK, 0).accepted
+    assert f.run_until(lambda: f.v.core.estimate.position_valid[0], 5.0)
+    near = (lat0 + 0.01, lon0, alt0 + 20.0)  # 1.1 km north
+    assert _command(f.v, SET_HOME, 0.0, lat=near[0], lon=near[1], alt=near[2]) == ACCEPTED
+    assert f.v.home.lat_deg == pytest.approx(near[0]) and f.v.home_ned[0] > 1000.0
+    for lat, lon, alt in (
+        (lat0 + 9.0, lon0, alt0),  # 1000 km north
+        (lat0, lon0, 1e6),  # 1000 km up: an altitude MAVLink carries
+        (lat0, math.nan, alt0),
+        (91.0, lon0, alt0),
+    ):
+        assert _command(f.v, SET_HOME, 0.0, lat=lat, lon=lon, alt=alt) == DENIED, (lat, alt)
+        assert f.v.home.lat_deg == pytest.approx(near[0])
+    f.run(0.1)
+    assert f.said("Set home denied: 1001 km from the vehicle")
+    assert f.said("Set home denied: 1000 km from the vehicle")
+    assert f.said("Set home denied: invalid position")
+
+
+def test_follow_me_ignores_invalid_target_fixes_and_follows_the_last_valid_one():
+    from autopilot.flight_tasks.follow_me import fix_problem
+
+    f = Flight(FLW_TGT_DST=4.0, FLW_TGT_HT=8.0, FLW_TGT_FA=180.0)
+    f.hover(8.0)
+    assert f.v.set_mode(FlightMode.APPROACH).accepted  # no camera: follow-me
+    lat0, lon0, _ = f.v.geodetic
+    ground = f.v.home.alt_amsl_m
+    target = (lat0 + 20.0 / 111_195.0, lon0, ground)  # standing 20 m north
+    bad = (
+        (*target, (1e30, 0.0, 0.0)),
+        (*target, (math.nan, 0.0, 0.0)),
+        (target[0], target[1], 1e5, None),
+        (target[0], target[1], math.inf, None),
+        (91.0, lon0, ground, None),
+        (lat0 - 20.0 / 111_195.0, lon0, ground, (0.0, 200.0, 0.0)),
+    )
+    k = 0
+
+    def send(v):
+        nonlocal k
+        k += 1
+        if k % 5 == 0:
+            v.follow_target_fix(*target, (0.0, 0.0, 0.0))
+        else:
+            v.follow_target_fix(*bad[k % len(bad)])
+
+    f.run(15.0, each=send)
+    n, e, _ = f.v.core.truth_position_ned
+    assert math.hypot(n - 16.0, e) < 0.5 and abs(f.height - 8.0) < 0.5
+    assert f.v.follow_me.latest.velocity_ned.tolist() == [0.0, 0.0, 0.0]
+    # Said, but not 600 times: once, and again 10 s later.
+    ignored = [t for t in f.texts if t.startswith("Follow-me: target fix ignored")]
+    assert ignored[0] == "Follow-me: target fix ignored, velocity not finite"
+    assert len(ignored) == 2
+    reasons = [fix_problem(*fix) for fix in bad]
+    assert reasons[0] == "velocity 1e+30 m/s" and reasons[2] == "altitude 100000 m"
+    assert reasons[4] == "position off the earth" and reasons[5] == "velocity 200 m/s"
+    # Only invalid fixes from now on: the last valid one times out and the vehicle holds.
+    f.run(5.0, each=lambda v: v.follow_target_fix(*bad[0]))
+    assert f.said("Follow-me: target lost, holding") and f.v.mode is FlightMode.APPROACH
+    n, e, _ = f.v.core.truth_position_ned
+    assert math.hypot(n - 16.0, e) < 0.5

@@ -13,7 +13,11 @@ decisions of ``Failsafes``, ``Safety`` watches two conditions of its own, as PX4
 
 ``system_status`` is HEARTBEAT.system_status: CRITICAL while a failsafe holds, EMERGENCY
 with the attitude lost or the battery at its emergency level, FLIGHT_TERMINATION after a
-termination (until the next arming).
+termination.
+
+A flight termination is latched until the process restarts (PX4: "permanent until after
+reboot", docs flight_termination.md; ``failsafe/framework.cpp``: "Terminate never
+clears"): every arming after it is refused (``arming_refusal``).
 """
 
 from __future__ import annotations
@@ -26,10 +30,12 @@ import numpy as np
 from autopilot.commander.commander import Commander, Outcome
 from autopilot.commander.failsafe import Action, BatteryLevel, Decision, Failsafes
 from common.flight_mode import FlightMode
-from common.records import Severity, SystemStatus
+from common.records import Result, Severity, SystemStatus
 
 #: Tilt (rad) beyond which the attitude counts as lost (PX4's FD_FAIL_R / FD_FAIL_P).
 ATTITUDE_FAILURE_TILT = math.radians(60.0)
+#: The arming check that fails once a termination is latched (PX4's systemCheck.cpp).
+TERMINATION_ACTIVE = "Preflight Fail: Flight termination active"
 #: What a mode already does, as a failsafe action: a milder action does not replace it.
 _MODE_ACTIONS = {FlightMode.RTL: Action.RTL, FlightMode.LAND: Action.LAND}
 _FAILSAFE_MODES = {
@@ -72,9 +78,18 @@ class Safety:
         return SystemStatus.ACTIVE
 
     def armed(self) -> None:
-        """The vehicle was armed: a termination or attitude failure of before is over."""
-        self.terminated = False
+        """The vehicle was armed: an attitude failure of before is over."""
         self.attitude_failure = False
+
+    def arming_refusal(self) -> Outcome | None:
+        """Why arming is refused now (a latched termination: even forced, as PX4 runs the
+        arming checks for every external command), queued as a status text; None if not.
+
+        PX4's commander answers an arming its checks refuse TEMPORARILY_REJECTED."""
+        if not self.terminated:
+            return None
+        self.commander.say(Severity.CRITICAL, TERMINATION_ACTIVE)
+        return Outcome(Result.TEMPORARILY_REJECTED, TERMINATION_ACTIVE)
 
     def take_over(self) -> None:
         """A pilot's command flies the vehicle from now on: a failsafe action under way no
@@ -133,7 +148,8 @@ class Safety:
             self._enter(mode)
 
     def terminate(self) -> Outcome:
-        """Flight termination (PX4): motors off at once, wherever the vehicle is."""
+        """Flight termination (PX4): motors off at once, wherever the vehicle is; latched
+        (see module docstring)."""
         self.commander.say(Severity.EMERGENCY, "Flight termination")
         self.terminated = True
         return self.commander.disarm(landed=True, force=True, why="flight termination")

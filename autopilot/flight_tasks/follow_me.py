@@ -17,7 +17,15 @@ walking target is followed without falling behind. The target's course is that o
 velocity when it moves faster than ``COURSE_SPEED_MIN``; a target that has not moved yet
 gets the course that puts the follow point on the vehicle's side of it, so following
 starts without a detour. Without a fix for ``TARGET_TIMEOUT_S`` the vehicle holds at the
-last follow point.
+last follow point; the fixes come at a ground station's wall-clock pace, so the timeout
+stretches with the speed factor, as the offboard one does.
+
+A fix that cannot be a target's is ignored (``fix_problem``): a position off the earth,
+an altitude no ground lies at, a velocity not finite or beyond ``TARGET_SPEED_MAX``. The
+vehicle follows on with the last valid fix, or holds once that is ``TARGET_TIMEOUT_S`` old.
+PX4's target estimator likewise fuses only finite measurements (TargetEstimator.cpp,
+``measurement_can_be_fused``); the bounds are this project's, as finite is not enough to
+keep 1e30 m/s out.
 
 The vehicle flies to the follow point at up to ``FLW_TGT_MAX_VEL`` (and ``MPC_XY_VEL_MAX``).
 
@@ -34,6 +42,7 @@ import numpy as np
 from autopilot.estimation.complementary import VehicleEstimate
 from autopilot.flight_tasks import Setpoint, TaskContext, here
 from autopilot.navigator.navigator import Phase
+from common.geodesy import valid_position
 from common.records import Severity
 
 #: A target not heard from for this long (s) is lost; the vehicle holds.
@@ -42,6 +51,32 @@ TARGET_TIMEOUT_S = 3.0
 MIN_HEIGHT_M = 1.0
 #: Below this speed (m/s) the target's course is not updated from its velocity.
 COURSE_SPEED_MIN = 0.5
+#: Fastest target (m/s) a fix may report: well above anything a multicopter follows
+#: (PX4 caps FLW_TGT_MAX_VEL at 20 m/s), far below a corrupt value.
+TARGET_SPEED_MAX = 100.0
+#: Altitudes (m AMSL) a target may be at: the earth's surface lies between the shore of
+#: the Dead Sea (-430 m) and the top of Everest (8849 m).
+TARGET_ALT_RANGE_M = (-500.0, 9000.0)
+#: Invalid fixes are announced at most once in this long (s), however many arrive.
+REJECT_NOTICE_S = 10.0
+
+
+def fix_problem(lat_deg: float, lon_deg: float, alt_amsl_m: float, velocity_ned) -> str | None:
+    """Why a FOLLOW_TARGET at ``lat_deg``/``lon_deg`` (deg), ``alt_amsl_m`` (m AMSL),
+    moving at ``velocity_ned`` (NED m/s, None: not given) cannot be a target's; None if it
+    can."""
+    if not valid_position(lat_deg, lon_deg, alt_amsl_m):
+        return "position off the earth"
+    low, high = TARGET_ALT_RANGE_M
+    if not low <= alt_amsl_m <= high:
+        return f"altitude {alt_amsl_m:.0f} m"
+    if velocity_ned is not None:
+        v = np.asarray(velocity_ned, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            return "velocity not finite"
+        if float(np.linalg.norm(v)) > TARGET_SPEED_MAX:
+            return f"velocity {float(np.linalg.norm(v)):.3g} m/s"
+    return None
 
 
 @dataclass(frozen=True)
@@ -77,11 +112,21 @@ class FollowMe:
         self._used: TargetFix | None = None
         self._lost = False
         self._last_point: np.ndarray | None = None
+        self._last_notice_s = -math.inf
 
     def target_fix(self, fix: TargetFix) -> None:
         """A FOLLOW_TARGET arrived (kept while not following, as PX4 does)."""
-        if np.all(np.isfinite(fix.position_ned)):
+        v = fix.velocity_ned
+        if np.all(np.isfinite(fix.position_ned)) and (v is None or np.all(np.isfinite(v))):
             self.latest = fix
+
+    def reject(self, time_s: float) -> bool:
+        """An invalid FOLLOW_TARGET (see ``fix_problem``) arrived at ``time_s`` (s): whether
+        to announce it (none was in the last ``REJECT_NOTICE_S``)."""
+        if time_s - self._last_notice_s < REJECT_NOTICE_S:
+            return False
+        self._last_notice_s = time_s
+        return True
 
     def start(self) -> None:
         self.active = True
@@ -94,11 +139,13 @@ class FollowMe:
     def stop(self) -> None:
         self.active = False
 
-    def step(self, time_s: float, position_ned, home_ned) -> FollowCommand:
+    def step(
+        self, time_s: float, position_ned, home_ned, timeout_s: float = TARGET_TIMEOUT_S
+    ) -> FollowCommand:
         """The follow point for the vehicle at ``position_ned`` (NED m), home at
-        ``home_ned`` (NED m)."""
+        ``home_ned`` (NED m); a fix older than ``timeout_s`` (s) is lost."""
         fix = self.latest
-        fresh = fix is not None and time_s - fix.time_s <= TARGET_TIMEOUT_S
+        fresh = fix is not None and time_s - fix.time_s <= timeout_s
         if not fresh:
             if self._estimate is None or self._lost:
                 return FollowCommand(self._last_point, None)
@@ -176,7 +223,8 @@ class FollowMeTask:
     def _follow(self, pos: np.ndarray) -> None:
         ctx = self.ctx
         _, home_ned = ctx.home()
-        cmd = self.follow_me.step(ctx.now(), pos, home_ned)
+        timeout = TARGET_TIMEOUT_S * max(ctx.time_scale(), 1.0)
+        cmd = self.follow_me.step(ctx.now(), pos, home_ned, timeout)
         for text in cmd.events:
             ctx.say(Severity.WARNING if "lost" in text else Severity.INFO, text)
         if cmd.point_ned is not None:

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from autopilot.commander.commander import ACCEPTED, Outcome
+from autopilot.commander.home import home_too_far
 from autopilot.flight_tasks.orbit import known_yaw_behaviour, resolve_orbit
 from autopilot.navigator.navigator import Phase
 from common.flight_mode import FlightMode
@@ -41,6 +42,9 @@ class VehicleActions:
 
     def arm(self, force: bool = False) -> Outcome:
         was_armed = self.commander.armed
+        refusal = None if was_armed else self.safety.arming_refusal()
+        if refusal is not None:
+            return refusal
         if not (was_armed or force) and self.failsafes.breach and int(self.params["GF_ACTION"]):
             return self.commander.refuse(Result.DENIED, "Arming denied: outside the geofence")
         outcome = self.commander.arm(self.health(), self.land_detector.landed, force)
@@ -202,13 +206,26 @@ class VehicleActions:
         return ACCEPTED
 
     def set_home(self, use_current: bool, lat: float, lon: float, alt_amsl: float) -> Outcome:
+        """DO_SET_HOME: home here (``use_current``) or at ``lat``/``lon`` (deg) and
+        ``alt_amsl`` (m AMSL), answered as PX4's commander does: TEMPORARILY_REJECTED
+        without a position estimate, DENIED for a position not finite or off the earth;
+        DENIED too for one out of the vehicle's reach (``home_too_far``)."""
+        if not (use_current or valid_position(lat, lon, alt_amsl)):
+            return self.commander.refuse(Result.DENIED, "Set home denied: invalid position")
+        est = self.core.estimate
+        if not bool(est.position_valid[0]):
+            return self.commander.refuse(
+                Result.TEMPORARILY_REJECTED, "Set home denied: no position estimate"
+            )
+        here = est.position_ned[0]
         if use_current:
-            if not bool(self.core.estimate.position_valid[0]):
-                return Outcome(Result.DENIED, "Set home denied: no position estimate")
-            self.home_position.set_here(self.core.estimate.position_ned[0])
+            self.home_position.set_here(here)
             return ACCEPTED
-        if not valid_position(lat, lon, alt_amsl):
-            return Outcome(Result.DENIED, "Set home denied: invalid position")
+        distance = home_too_far(geodetic_to_ned(lat, lon, alt_amsl, self.origin), here)
+        if distance is not None:
+            return self.commander.refuse(
+                Result.DENIED, f"Set home denied: {distance / 1000:.0f} km from the vehicle"
+            )
         self.home_position.set_at(lat, lon, alt_amsl)
         return ACCEPTED
 
@@ -297,5 +314,11 @@ class VehicleActions:
         return None
 
     def terminate(self) -> Outcome:
-        """Flight termination (PX4): motors off at once, wherever the vehicle is."""
+        """Flight termination (PX4): motors off at once, wherever the vehicle is, latched
+        until the process restarts. Denied disarmed, as PX4's commander does (nothing to
+        terminate); a retransmission after the termination is answered ACCEPTED again."""
+        if self.safety.terminated:
+            return ACCEPTED
+        if not self.commander.armed:
+            return self.commander.refuse(Result.DENIED, "Flight termination denied: disarmed")
         return self.safety.terminate()

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commander.commander import ACCEPTED, Outcome
+from autopilot.commander.safety import TERMINATION_ACTIVE
 from common.flight_mode import FlightMode
 from common.records import Result, Severity, VehicleCommand, VehicleCommandAck
 
@@ -127,7 +128,8 @@ def _orbit(v: Vehicle, cmd: VehicleCommand) -> Outcome:
 
 
 def _set_home(v: Vehicle, cmd: VehicleCommand) -> Outcome:
-    return v.set_home(cmd.params[0] == 1.0, cmd.lat, cmd.lon, _altitude_amsl(v, cmd))
+    """MAV_CMD_DO_SET_HOME: param1 > 0.5 (as PX4 reads it) here, else at the position."""
+    return v.set_home(cmd.params[0] > 0.5, cmd.lat, cmd.lon, _altitude_amsl(v, cmd))
 
 
 def _mission_start(v: Vehicle, cmd: VehicleCommand) -> Outcome:
@@ -153,12 +155,16 @@ def _set_mission_current(v: Vehicle, cmd: VehicleCommand) -> VehicleCommandAck:
 
 
 def _terminate(v: Vehicle, cmd: VehicleCommand) -> Outcome:
-    return ACCEPTED if cmd.params[0] < 0.5 else v.terminate()
+    """MAV_CMD_DO_FLIGHTTERMINATION: param1 > 0.5 terminates; anything else is DENIED, as
+    PX4's commander answers it (a termination, once latched, cannot be lifted)."""
+    return v.terminate() if cmd.params[0] > 0.5 else _deny()
 
 
 def _run_prearm_checks(v: Vehicle, _cmd: VehicleCommand) -> Outcome:
     for why in v.health().failures():
         v.commander.say(Severity.WARNING, f"Preflight fail: {why}")
+    if v.terminated:
+        v.commander.say(Severity.CRITICAL, TERMINATION_ACTIVE)
     return ACCEPTED
 
 

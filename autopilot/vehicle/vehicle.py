@@ -33,7 +33,7 @@ from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.safety import Safety
 from autopilot.flight_tasks import FlightTask, TaskContext
 from autopilot.flight_tasks.approach import ApproachMode, ApproachTask
-from autopilot.flight_tasks.follow_me import FollowMe, FollowMeTask, TargetFix
+from autopilot.flight_tasks.follow_me import FollowMe, FollowMeTask, TargetFix, fix_problem
 from autopilot.flight_tasks.hold import HoldTask
 from autopilot.flight_tasks.land import LandTask
 from autopilot.flight_tasks.manual import ManualTask
@@ -54,13 +54,7 @@ from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, FlightCore, Motors
 from common.flight_mode import FlightMode
-from common.geodesy import (
-    PX4_SITL_HOME,
-    GeoPoint,
-    geodetic_to_ned,
-    ned_point_to_geodetic,
-    valid_position,
-)
+from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_point_to_geodetic
 from common.records import (
     BreachType,
     Health,
@@ -289,7 +283,10 @@ class Vehicle(VehicleActions):
 
     @property
     def armable(self) -> bool:
-        """``health()`` reports no failure (the same checks, without the record)."""
+        """``health()`` reports no failure (the same checks, without the record) and no
+        flight termination is latched."""
+        if self.safety.terminated:
+            return False
         est = self.core.estimate
         if not (
             est.attitude_valid[0]
@@ -547,12 +544,16 @@ class Vehicle(VehicleActions):
     ) -> None:
         """A FOLLOW_TARGET arrived (at ``time_s``, s; None: now): the target at
         ``lat``/``lon`` (deg), ``alt_amsl`` (m), moving at ``velocity_ned`` (m/s, None if
-        unknown)."""
-        if not valid_position(lat, lon, alt_amsl):
+        unknown). An invalid one is ignored (``follow_me.fix_problem``) and announced, at
+        most every ``follow_me.REJECT_NOTICE_S``."""
+        when = self.time_s if time_s is None else time_s
+        problem = fix_problem(lat, lon, alt_amsl, velocity_ned)
+        if problem is not None:
+            if self.follow_me.reject(when):
+                self.commander.say(Severity.WARNING, f"Follow-me: target fix ignored, {problem}")
             return
         ned = geodetic_to_ned(lat, lon, alt_amsl, self.origin)
         vel = None if velocity_ned is None else np.asarray(velocity_ned, float)
-        when = self.time_s if time_s is None else time_s
         self.follow_me.target_fix(TargetFix(when, np.asarray(ned, float), vel))
 
     def on_param_changed(self, name: str) -> None:
