@@ -11,6 +11,7 @@ import pytest
 from mavlink_helpers import gcs_client, take_off
 from mavsdk_helpers import SimClock, classic_system, classic_take_off
 from mavsdk_helpers import first as _first
+from vehicle_time import within
 
 from groundstation.mavlink_client import mavlink
 
@@ -92,8 +93,9 @@ def test_follow_me_follows_a_walking_target_and_holds_when_it_is_lost(sitl_facto
         tn, te = walking.position(t)
         assert math.hypot(n - tn, e - (te - 4.0)) < 1.0, (track[-1], (tn, te))
         assert abs((yaw - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi) < math.radians(15)
-        # It stops sending: the vehicle says so and holds.
-        lost = client.recv("STATUSTEXT", 20.0, lambda m: "target lost" in m.text)
+        # It stops sending: TARGET_TIMEOUT_S of wall clock (60 s of vehicle time) later,
+        # the vehicle says so and holds.
+        lost = within(client, "STATUSTEXT", 80.0, lambda m: "target lost" in m.text)
         assert lost is not None and lost.text == "Follow-me: target lost, holding"
         client.wait_sim(6.0)
         lp = client.recv("LOCAL_POSITION_NED", 2.0)

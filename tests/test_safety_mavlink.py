@@ -10,6 +10,9 @@ station sees when the vehicle fails safe.
   UNSUPPORTED for a failure the vehicle does not simulate; restoring with FAILURE_TYPE_OK;
 - SET_ATTITUDE_TARGET with body rates (type_mask 0x80, as MAVSDK's set_attitude_rate):
   the vehicle turns at the commanded yaw rate.
+
+Streams and waits are in the vehicle's time (``vehicle_time``), so that a loaded machine,
+which runs the vehicle slower than its speed factor, changes nothing but the wall time.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from vehicle_time import heartbeat_within, stream, within
 
 from groundstation.mavlink_client import MavlinkClient, int_as_float, mavlink, px4_mode
 
@@ -32,21 +36,17 @@ INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 @pytest.fixture
 def client(sitl_factory):
     vehicle = sitl_factory(speed_factor=SPEED_FACTOR)
-    c = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
-    assert c.wait_armable() is not None
+    c = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid, connect_timeout=60.0)
+    assert c.wait_armable(60.0) is not None
     yield c
     c.close()
-
-
-def _autopilot_heartbeat(c: MavlinkClient, cond, timeout: float = 10.0):
-    return c.wait_heartbeat(cond, timeout)
 
 
 def _take_off(c: MavlinkClient, height: float) -> None:
     c.param_set("MIS_TAKEOFF_ALT", height, REAL32)
     assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
     assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan).result == 0
-    assert _autopilot_heartbeat(c, lambda m: m.custom_mode == HOLD, 30) is not None
+    assert heartbeat_within(c, lambda m: m.custom_mode == HOLD, 60.0) is not None
 
 
 def test_offboard_loss_lands_and_reports_critical(client):
@@ -61,18 +61,16 @@ def test_offboard_loss_lands_and_reports_critical(client):
 
     setpoint()
     assert c.set_mode(6).result == mavlink.MAV_RESULT_ACCEPTED
-    end = c.sim_s + 3.0
-    while c.sim_s < end:  # 20 Hz of wall time, as MAVSDK streams
-        setpoint()
-        c.recv("__never__", 0.05)
+    stream(c, setpoint, 3.0)
     assert c.last["HEARTBEAT"].custom_mode == OFFBOARD
     assert c.last["HEARTBEAT"].system_status == mavlink.MAV_STATE_ACTIVE
-    # The stream stops.
-    landing = _autopilot_heartbeat(c, lambda m: m.custom_mode == LAND, 10)
+    # The stream stops: COM_OF_LOSS_T (1 s of wall clock, 10 s of vehicle time) later, the
+    # vehicle lands.
+    landing = heartbeat_within(c, lambda m: m.custom_mode == LAND, 2.0 * SPEED_FACTOR)
     assert landing is not None and landing.system_status == mavlink.MAV_STATE_CRITICAL
-    c.recv("STATUSTEXT", 0.5)
+    within(c, "STATUSTEXT", 1.0)
     assert any("Offboard control lost: landing" in t for t in c.texts)
-    assert _autopilot_heartbeat(c, lambda m: not m.base_mode & ARMED, 40) is not None
+    assert heartbeat_within(c, lambda m: not m.base_mode & ARMED, 60.0) is not None
 
 
 def test_data_link_loss_returns(client):
@@ -88,14 +86,14 @@ def test_data_link_loss_returns(client):
 
     gcs_heartbeat()
     _take_off(c, 5.0)
-    for _ in range(20):  # connected for a while: 1 Hz of wall time, as ground stations
-        gcs_heartbeat()
-        c.recv("__never__", 0.1)
+    # Connected for a while: 1 Hz, as ground stations, of vehicle time and of wall time.
+    stream(c, gcs_heartbeat, 20.0, every_s=1.0, every_wall_s=1.0)
     assert c.last["HEARTBEAT"].custom_mode == HOLD
-    # Heartbeats stop: after COM_DL_LOSS_T (wall-clock seconds, as they arrive) it returns.
-    rtl = _autopilot_heartbeat(c, lambda m: m.custom_mode == RTL, 20)
+    # Heartbeats stop: after COM_DL_LOSS_T (wall-clock seconds, as they arrive: 50 s of
+    # vehicle time) it returns.
+    rtl = heartbeat_within(c, lambda m: m.custom_mode == RTL, 5.0 * SPEED_FACTOR + 10.0)
     assert rtl is not None and rtl.system_status == mavlink.MAV_STATE_CRITICAL
-    c.recv("STATUSTEXT", 0.5)
+    within(c, "STATUSTEXT", 1.0)
     assert any("Failsafe: data link lost: returning" in t for t in c.texts)
 
 
@@ -108,7 +106,7 @@ def test_geofence_breach_in_sys_status_and_fence_status(client):
     c.param_set("GF_ACTION", int_as_float(1), INT32)  # warn only
     c.param_set("GF_MAX_HOR_DIST", 10.0, REAL32)
     _take_off(c, 4.0)
-    inside = c.recv("SYS_STATUS", 3, lambda m: m.onboard_control_sensors_present & fence)
+    inside = within(c, "SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_present & fence)
     assert inside is not None and inside.onboard_control_sensors_health & fence
 
     pos = c.recv("GLOBAL_POSITION_INT")
@@ -118,21 +116,21 @@ def test_geofence_breach_in_sys_status_and_fence_status(client):
         north, pos.lon, pos.alt * 1e-3,
     )  # fmt: skip
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    breached = c.recv("SYS_STATUS", 20, lambda m: not m.onboard_control_sensors_health & fence)
+    breached = within(c, "SYS_STATUS", 20.0, lambda m: not m.onboard_control_sensors_health & fence)
     assert breached is not None
-    status = c.recv("FENCE_STATUS", 5, lambda m: m.breach_status == 1)
+    status = within(c, "FENCE_STATUS", 5.0, lambda m: m.breach_status == 1)
     assert status is not None
     assert status.breach_type == mavlink.FENCE_BREACH_BOUNDARY and status.breach_count == 1
-    c.recv("STATUSTEXT", 0.5)
+    within(c, "STATUSTEXT", 1.0)
     assert any("Geofence boundary breached" in t for t in c.texts)
     # Warn only: the vehicle flies on to its target, then is brought back inside.
-    assert c.recv("LOCAL_POSITION_NED", 20, lambda m: m.x > 19.0) is not None
+    assert within(c, "LOCAL_POSITION_NED", 20.0, lambda m: m.x > 19.0) is not None
     ack = c.command_int(
         mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_FRAME_GLOBAL_INT, (nan, 1, nan, nan),
         pos.lat, pos.lon, pos.alt * 1e-3,
     )  # fmt: skip
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    back = c.recv("SYS_STATUS", 20, lambda m: m.onboard_control_sensors_health & fence)
+    back = within(c, "SYS_STATUS", 20.0, lambda m: m.onboard_control_sensors_health & fence)
     assert back is not None
     assert (
         c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_FENCE_STATUS).result == 0
@@ -150,16 +148,16 @@ def test_inject_failure_gated_and_restored(client):
     assert c.command(inject, mag, slow, 0).result == mavlink.MAV_RESULT_UNSUPPORTED
     assert c.command(inject, 101, 1, 7).result == mavlink.MAV_RESULT_UNSUPPORTED  # no motor 7
     assert c.command(inject, 4, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED  # GPS off
-    assert c.recv("GPS_RAW_INT", 3, lambda m: m.fix_type == 0) is not None
-    c.recv("STATUSTEXT", 0.5)
+    assert within(c, "GPS_RAW_INT", 10.0, lambda m: m.fix_type == 0) is not None
+    within(c, "STATUSTEXT", 1.0)
     assert any("Failure injected: gps off" in t for t in c.texts)
     assert c.command(inject, 4, ok, 0).result == mavlink.MAV_RESULT_ACCEPTED
-    assert c.recv("GPS_RAW_INT", 3, lambda m: m.fix_type >= 3) is not None
+    assert within(c, "GPS_RAW_INT", 10.0, lambda m: m.fix_type >= 3) is not None
     # Battery "wrong": the pack reads at the critical level.
     assert c.command(inject, 100, 4, 0).result == mavlink.MAV_RESULT_ACCEPTED
-    assert c.recv("BATTERY_STATUS", 5, lambda m: m.battery_remaining <= 7) is not None
+    assert within(c, "BATTERY_STATUS", 10.0, lambda m: m.battery_remaining <= 7) is not None
     assert c.command(inject, 100, ok, 0).result == mavlink.MAV_RESULT_ACCEPTED
-    assert c.recv("SYS_STATUS", 3, lambda m: m.battery_remaining > 50) is not None
+    assert within(c, "SYS_STATUS", 10.0, lambda m: m.battery_remaining > 50) is not None
 
 
 def test_attitude_rate_setpoints_turn_the_vehicle(client):
@@ -174,10 +172,7 @@ def test_attitude_rate_setpoints_turn_the_vehicle(client):
     rates()
     assert c.set_mode(6).result == mavlink.MAV_RESULT_ACCEPTED
     start = c.recv("ATTITUDE")
-    start_s = c.sim_s
-    while c.sim_s - start_s < 3.0:
-        rates()
-        c.recv("__never__", 0.05)
+    stream(c, rates, 3.0)
     now = c.recv("ATTITUDE")
     turned = (now.yaw - start.yaw + math.pi) % (2 * math.pi) - math.pi
     elapsed = (now.time_boot_ms - start.time_boot_ms) * 1e-3
