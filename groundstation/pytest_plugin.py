@@ -15,8 +15,9 @@ Installed with the package (entry point ``pytest11``), so any project's tests ca
   ``signing_key=bytes(32)-like key`` starts signed vehicles (``--signing-key``): each
   has ``.signing_key``, for ``MavlinkClient(..., signing_key=)`` or pymavlink's
   ``setup_signing``.
-  Each vehicle logs MAVLink to a ``.tlog``; when the test fails, its tlog and a plot of
-  its flight (trajectory, attitude) are kept under ``--sitl-artifacts`` (default
+  Each vehicle logs MAVLink to a ``.tlog`` and its inbound traffic to a ``.replay`` log;
+  when the test fails, both and a plot of its flight (trajectory, attitude) are kept
+  under ``--sitl-artifacts`` (default
   ``sitl-artifacts/`` beside the ``--junitxml`` report, else in the rootdir), one folder
   per test, and the terminal summary says where.
 - ``sitl_factory``: call it (``sitl_factory(speed_factor=20, extra=[...])``) to start
@@ -94,6 +95,8 @@ def _keep(vehicle: SitlVehicle, folder: Path) -> list[Path]:
     kept = []
     for tlog in sorted(Path(vehicle.tlog_dir).glob("*.tlog")):
         kept.append(Path(shutil.copy2(tlog, folder / tlog.name)))
+    for log in sorted(Path(vehicle.tlog_dir).glob("*.replay")):
+        shutil.copy2(log, folder / log.name)  # pida-sitl --replay re-flies it exactly
     if kept:
         try:
             from groundstation.flight_log import read_tlog
@@ -161,7 +164,10 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     if kept:
         terminalreporter.section("pida-sitl: flights of failed tests")
         for nodeid, folder in kept:
-            terminalreporter.write_line(f"{nodeid}: tlog and plots in {folder}")
+            terminalreporter.write_line(
+                f"{nodeid}: tlog, plots and replay log in {folder} "
+                f"(re-fly: pida-sitl --replay {folder}/vehicle0/*.replay)"
+            )
 
 
 @pytest.fixture

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
 pytestmark = pytest.mark.slow
@@ -45,9 +48,16 @@ def test_sitl_fixture_options_and_artifacts_of_a_failed_test(pytester):
     )
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(
-        ["*flights of failed tests*", "*test_that_fails: tlog and plots in*"]
+        ["*flights of failed tests*", "*test_that_fails: tlog, plots and replay log in*"]
     )
     (folder,) = [p for p in artifacts.iterdir() if "test_that_fails" in p.name]
     kept = {p.suffix for p in (folder / "vehicle0").iterdir()}
-    assert {".tlog", ".png"} <= kept
+    assert {".tlog", ".png", ".replay"} <= kept
+    # The failing test's flight re-flies exactly from what was kept.
+    (log,) = (folder / "vehicle0").glob("*.replay")
+    again = subprocess.run(
+        [sys.executable, "-m", "autopilot.vehicle.cli", "--replay", str(log)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert again.returncode == 0 and "tlog identical" in again.stdout, again.stdout
     assert not [p for p in artifacts.iterdir() if "two_vehicles" in p.name]

@@ -28,11 +28,19 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import offboard, telemetry
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
-from autopilot.mavlink.link import Address, UdpLink
+from autopilot.mavlink.link import Address, ReplayLink, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
 from autopilot.mavlink.signing import VehicleSigning
+from autopilot.mavlink.timeline import (
+    CLOSE,
+    HEARTBEATS,
+    POLL,
+    TICK,
+    MavlinkTimeline,
+    ReplayTimeline,
+)
 from autopilot.services.vehicle_link import TopicSnapshot, VehicleServices, VehicleTopics
 from common.records import FollowTarget, ManualControlSetpoint, VehicleCommand
 from common.signing_key import read_key_file
@@ -75,8 +83,13 @@ class MavlinkEndpoint:
         instance: int = 0,
         options: LinkOptions | None = None,
         on_packet: Callable[[bytes, bool], None] | None = None,
+        timeline: MavlinkTimeline | None = None,
     ) -> None:
         options = LinkOptions() if options is None else options
+        #: The wall clock and sockets as this side sees them, recorded or replayed.
+        self.timeline = MavlinkTimeline() if timeline is None else timeline
+        #: The simulation step now (the process sets it to its scheduler's).
+        self.step: Callable[[], int] = lambda: 0
         self.options = options
         self.services = services
         self._live_topics = services.topics
@@ -97,16 +110,19 @@ class MavlinkEndpoint:
         self._unsendable: set[int] = set()
         try:
             for name, (local, remote) in link_ports(instance).items():
-                self.links[name] = UdpLink(
-                    name,
-                    local,
-                    (options.remote_host, remote),
-                    self.sysid,
-                    bind_host=options.bind_host,
-                    on_packet=on_packet,
-                    impairment=options.impairment,
-                    signing=self.signing,
-                )
+                if isinstance(self.timeline, ReplayTimeline):
+                    link = ReplayLink(
+                        name, (options.remote_host, remote), self.sysid, self.timeline,
+                        on_packet=on_packet, signing=self.signing,
+                    )  # fmt: skip
+                else:
+                    link = UdpLink(
+                        name, local, (options.remote_host, remote), self.sysid,
+                        bind_host=options.bind_host, on_packet=on_packet,
+                        impairment=options.impairment, signing=self.signing,
+                        timeline=self.timeline,
+                    )  # fmt: skip
+                self.links[name] = link
         except OSError:
             self.close()
             raise
@@ -121,6 +137,7 @@ class MavlinkEndpoint:
             on_change=services.on_param_change,
             say=services.outbox.say,
             save=services.save_params,
+            clock=self.timeline.now,
         )
         self.unix_start_s = time.time()
         self._home_version_sent = 0
@@ -128,14 +145,29 @@ class MavlinkEndpoint:
         self.commands_received = 0
         self._signature: tuple | None = None
         self._mission_progress: tuple | None = None
-        #: Wall time (monotonic s) of the last heartbeat sent on each link.
-        self._heartbeat_wall_s = dict.fromkeys(self.links, time.monotonic())
+        #: Wall time (monotonic s) of the last heartbeat sent on each link (from the
+        #: first call on).
+        self._heartbeat_wall_s: dict[str, float] = {}
         #: Stream messages built this tick, sent on every link that streams them.
         self._built: dict[int, object] = {}
 
+    def _begin(self, kind: bytes, speed_factor: float = 0.0) -> float:
+        """Open one call on the timeline (see ``autopilot.mavlink.timeline``); its wall
+        time."""
+        now = self.timeline.begin(kind, self.step(), list(self.links.values()), speed_factor)
+        if not self._heartbeat_wall_s:
+            self._heartbeat_wall_s = dict.fromkeys(self.links, now)
+        return now
+
     def close(self) -> None:
-        for link in self.links.values():
-            link.close()
+        if self.links:
+            self._begin(CLOSE)
+        try:
+            for link in self.links.values():
+                link.close()
+        finally:
+            self.timeline.end()
+            self.timeline.finish(self.step())
         self.signing.close()
 
     def flush(self) -> None:
@@ -180,7 +212,7 @@ class MavlinkEndpoint:
         addresses: list[Address] | None = None,
     ) -> None:
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT and to is None:
-            self._heartbeat_wall_s[link.name] = time.monotonic()
+            self._heartbeat_wall_s[link.name] = self.timeline.now()
         msg = self._built.get(msg_id) if addresses is not None else None
         if msg is None:
             msg = self.build(msg_id, link)
@@ -198,14 +230,18 @@ class MavlinkEndpoint:
 
     def send_heartbeats(self) -> None:
         """One heartbeat on every link (also sent before the first simulation step)."""
-        for link in self.links.values():
-            self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
-        self.flush()
+        self._begin(HEARTBEATS)
+        try:
+            for link in self.links.values():
+                self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
+            self.flush()
+        finally:
+            self.timeline.end()
 
     def _state_signature(self) -> tuple:
         return self.topics.status_signature
 
-    def tick(self, wall_s: float | None = None) -> None:
+    def tick(self, speed_factor: float = 0.0) -> None:
         """Send what is due at the vehicle's simulated time.
 
         Beyond the streams: a change of arming, mode, landed state or armability is sent at
@@ -213,7 +249,13 @@ class MavlinkEndpoint:
         heartbeats), and a heartbeat goes out at least once a wall-clock second, so that a
         client does not time the vehicle out when it runs slower than real time.
         """
-        wall_s = time.monotonic() if wall_s is None else wall_s
+        wall_s = self._begin(TICK, speed_factor)
+        try:
+            self._tick(wall_s)
+        finally:
+            self.timeline.end()
+
+    def _tick(self, wall_s: float) -> None:
         sim_s = self.topics.time_s
         self.send_acks()
         self._send_status_texts()
@@ -304,6 +346,13 @@ class MavlinkEndpoint:
 
     def poll(self) -> int:
         """Read and answer everything waiting on the links; returns the messages handled."""
+        self._begin(POLL)
+        try:
+            return self._poll()
+        finally:
+            self.timeline.end()
+
+    def _poll(self) -> int:
         handled = 0
         for link in self.links.values():
             for msg, addr in link.receive():

@@ -25,7 +25,6 @@ from __future__ import annotations
 import socket
 import struct
 import sys
-import time
 from collections import deque
 from collections.abc import Callable
 
@@ -34,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.mavlink.impairment import ImpairedChannel
 from autopilot.mavlink.link_options import Impairment
 from autopilot.mavlink.signing import SignedFrameParser, VehicleSigning
+from autopilot.mavlink.timeline import MavlinkTimeline
 
 #: A peer not heard from for this long (wall clock) gets no more telemetry, s.
 PEER_TIMEOUT_S = 10.0
@@ -66,6 +66,8 @@ _IP_RECVERR = 11
 _MSG_ERRQUEUE = 0x2000
 
 Address = tuple[str, int]
+#: What pymavlink's parser returns for what is not a message of the dialect.
+_NOT_MESSAGES = (mavlink.MAVLink_bad_data, mavlink.MAVLink_unknown)
 
 
 class _NullFile:
@@ -87,12 +89,15 @@ class UdpLink:
         on_packet: Callable[[bytes, bool], None] | None = None,
         impairment: Impairment | None = None,
         signing: VehicleSigning | None = None,
+        timeline: MavlinkTimeline | None = None,
     ) -> None:
         self.name = name
         self.remote = remote
         self.sysid = sysid
         self.compid = compid
         self.on_packet = on_packet  # (raw bytes, sent?) for the telemetry log
+        #: The wall clock and where accepted datagrams are recorded (``timeline``).
+        self.timeline = MavlinkTimeline() if timeline is None else timeline
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((bind_host, local_port))
@@ -120,7 +125,7 @@ class UdpLink:
         #: message to every destination, (message, None).
         self.queue: deque[tuple[mavlink.MAVLink_message, list[Address] | None]] = deque()
         self._budget_bytes = float(LINK_RATE_BYTES_S) / 10
-        self._budget_at = time.monotonic()
+        self._budget_at = self.timeline.now()
         self.packets_sent = 0
         self.packets_received = 0
         #: Datagrams dropped unread by the per-peer bound, and queued messages dropped.
@@ -128,7 +133,7 @@ class UdpLink:
         self.queue_dropped = 0
         self.send_errors = 0
         #: Loss and delay applied to this link's datagrams both ways (None: none).
-        self.impaired = ImpairedChannel(impairment) if impairment is not None else None
+        self.impaired = ImpairedChannel(impairment, name) if impairment is not None else None
         #: What has been reported on stderr already (one line per kind of failure).
         self._reported: set[str] = set()
 
@@ -152,7 +157,7 @@ class UdpLink:
     def receive(self) -> list[tuple[mavlink.MAVLink_message, Address]]:
         """Every valid message waiting on the socket, with the address it came from."""
         out: list[tuple[mavlink.MAVLink_message, Address]] = []
-        now = time.monotonic()
+        now = self.timeline.now()
         per_peer: dict[Address, int] = {}
         for data, addr in self._datagrams(now):
             n = per_peer.get(addr, 0) + 1
@@ -160,10 +165,12 @@ class UdpLink:
             if n > MAX_DATAGRAMS_PER_PEER:
                 self.datagrams_dropped += 1
                 continue
-            for msg in self._parse(data):
-                if msg.get_srcSystem() == 0:
-                    continue
-                self._heard(addr, now)
+            accepted = [m for m in self._parse(data) if m.get_srcSystem() != 0]
+            if not accepted:
+                continue
+            self.timeline.received(self.name, addr, b"".join(m.get_msgbuf() for m in accepted))
+            self._heard(addr, now)
+            for msg in accepted:
                 self.packets_received += 1
                 if self.on_packet is not None:
                     self.on_packet(msg.get_msgbuf(), False)
@@ -211,13 +218,14 @@ class UdpLink:
         parser.buf_index = 0
         parser.expected_length = mavlink.HEADER_LEN_V1 + 2
         parser.have_prefix_error = False
-        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+        # An unknown message id has no CRC extra to check its frame against: noise.
+        return [m for m in msgs if not isinstance(m, _NOT_MESSAGES)]
 
     # -- sending --------------------------------------------------------------------------
 
     def destinations(self) -> list[Address]:
         """The default remote and every peer heard recently."""
-        now = time.monotonic()
+        now = self.timeline.now()
         for addr, heard in list(self.peers.items()):
             if now - heard > PEER_TIMEOUT_S:
                 del self.peers[addr]
@@ -225,7 +233,7 @@ class UdpLink:
 
     def remote_refusing(self, now: float | None = None) -> bool:
         """The default remote refused a datagram lately and is not a peer heard lately."""
-        now = time.monotonic() if now is None else now
+        now = self.timeline.now() if now is None else now
         if now - self.refused_at > REFUSED_HOLD_S:
             return False
         heard = self.peers.get(self.remote)
@@ -234,7 +242,7 @@ class UdpLink:
     def has_receiver(self) -> bool:
         """Someone receives what this link streams: a peer heard lately, or a default
         remote that does not refuse."""
-        now = time.monotonic()
+        now = self.timeline.now()
         if not self.remote_refusing(now):
             return True
         return any(now - heard <= PEER_TIMEOUT_S for heard in self.peers.values())
@@ -248,7 +256,7 @@ class UdpLink:
     def probe_due(self) -> bool:
         """The default remote refuses and is due a heartbeat to learn whether it still
         does; True marks it probed."""
-        now = time.monotonic()
+        now = self.timeline.now()
         if not self.remote_refusing(now) or now - self.probed_at < PROBE_INTERVAL_S:
             return False
         self.probed_at = now
@@ -276,7 +284,7 @@ class UdpLink:
         queue = self.queue
         if not queue:
             return
-        now = time.monotonic()
+        now = self.timeline.now()
         cap = LINK_RATE_BYTES_S / 10  # at most a tenth of a second's worth at once
         budget = min(self._budget_bytes + (now - self._budget_at) * LINK_RATE_BYTES_S, cap)
         self._budget_at = now
@@ -306,7 +314,7 @@ class UdpLink:
 
     def _send_to(self, buf: bytes, addr: Address) -> None:
         if self.impaired is not None:
-            now = time.monotonic()
+            now = self.timeline.now()
             self.impaired.outbound(buf, addr, now)
             self._flush_impaired(now)
             return
@@ -326,7 +334,7 @@ class UdpLink:
                 break
         if self._bounces and addr == self.remote:
             # Loopback answers at once: a closed port's refusal is queued by now.
-            now = time.monotonic()
+            now = self.timeline.now()
             if now - self._refusals_read_at >= REFUSALS_READ_S or self.remote_refusing(now):
                 self._refusals_read_at = now
                 self._read_refusals()
@@ -343,4 +351,21 @@ class UdpLink:
             except OSError:
                 return
             if addr == self.remote:
-                self.refused_at = time.monotonic()
+                self.refused_at = self.timeline.now()
+
+
+class ReplayLink(UdpLink):
+    """A link that reads the datagrams of a replay log and sends nowhere: bound to a free
+    loopback port, never read or written (``autopilot.mavlink.timeline``)."""
+
+    def __init__(self, name: str, remote: Address, sysid: int, timeline, **kwargs) -> None:
+        super().__init__(name, 0, remote, sysid, timeline=timeline, **kwargs)
+
+    def _datagrams(self, now: float) -> list[tuple[bytes, Address]]:
+        return self.timeline.datagrams(self.name)
+
+    def _sendto(self, buf: bytes, addr: Address) -> None:
+        self.packets_sent += 1
+
+    def _read_refusals(self) -> None:
+        pass  # the log sets each call's refusal times

@@ -34,7 +34,6 @@ once. Plans of types 0 (mission), 1 (geofence) and 2 (rally) are stored.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -74,7 +73,7 @@ class _Upload:
     count: int
     items: list[MissionItem] = field(default_factory=list)
     last_request_s: float = 0.0
-    last_heard_s: float = field(default_factory=time.monotonic)
+    last_heard_s: float = 0.0
 
     def is_partner(self, link, addr, src) -> bool:
         return link is self.link and addr == self.addr and src == self.src
@@ -144,7 +143,11 @@ class MissionService:
     def _request(self, up: _Upload) -> None:
         seq = len(up.items)
         up.link.send(up.link.mav.mission_request_int_encode(*up.src, seq, up.mission_type), up.addr)
-        up.last_request_s = time.monotonic()
+        up.last_request_s = self._now()
+
+    def _now(self) -> float:
+        """Wall time (monotonic s) as the endpoint's timeline gives it."""
+        return self.endpoint.timeline.now()
 
     def _say(self, severity: int, text: str) -> None:
         self.endpoint.outbox.say(severity, text)
@@ -245,6 +248,7 @@ class MissionService:
         else:
             # A new transfer, or the client's repeat of its COUNT: ask from item 0 again.
             self._upload = _Upload(link, addr, src, mtype, int(msg.count))
+            self._upload.last_heard_s = self._now()
             self._request(self._upload)
 
     def _item(self, msg, kind: str, addr, link, src) -> None:
@@ -255,7 +259,7 @@ class MissionService:
         if not up.is_partner(link, addr, src):
             self._say(Severity.CRITICAL, "Mission item refused, another upload is in progress")
             return
-        up.last_heard_s = time.monotonic()
+        up.last_heard_s = self._now()
         if self._type(msg) != up.mission_type or msg.seq != len(up.items):
             return  # a repeat (or one out of order): the retry timer asks again if needed
         decoded = decode_item(msg, kind, up.mission_type)
@@ -277,7 +281,7 @@ class MissionService:
         self._ack(up.link, up.addr, up.src, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
         self._upload = None
         self._finished = _Finished(
-            up.link, up.addr, up.src, up.mission_type, up.count - 1, time.monotonic()
+            up.link, up.addr, up.src, up.mission_type, up.count - 1, self._now()
         )
 
     def _stray_item(self, msg, addr, link, src) -> None:
@@ -290,7 +294,7 @@ class MissionService:
             and done.is_partner(link, addr, src)
             and done.mission_type == mtype
             and msg.seq == done.last_seq
-            and time.monotonic() - done.at_s <= PROTOCOL_TIMEOUT_S
+            and self._now() - done.at_s <= PROTOCOL_TIMEOUT_S
         ):
             self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
             return
@@ -322,7 +326,7 @@ class MissionService:
         up = self._upload
         if up is None:
             return
-        now = time.monotonic()
+        now = self._now()
         if now - up.last_heard_s > PROTOCOL_TIMEOUT_S:
             self._ack(up.link, up.addr, up.src, mavlink.MAV_MISSION_ERROR, up.mission_type)
             self._upload = None

@@ -65,7 +65,11 @@ class ParamService:
     #: Shortest wall time between two writes of the parameters, s.
     SAVE_INTERVAL_S = 0.1
 
-    def __init__(self, registry: ParamRegistry, on_change=None, say=None, save=None) -> None:
+    def __init__(
+        self, registry: ParamRegistry, on_change=None, say=None, save=None, clock=time.monotonic
+    ) -> None:
+        #: The wall clock (monotonic s).
+        self.clock = clock
         self.registry = registry
         self.names = list(registry)
         self.on_change = on_change or (lambda name: None)
@@ -75,7 +79,7 @@ class ParamService:
         self._unsaved: dict[str, Callable[[str], None]] = {}
         self._saved_at = -math.inf
         self._list_tokens = float(self.LIST_BURST)
-        self._list_tokens_at = time.monotonic()
+        self._list_tokens_at = self.clock()
         #: requester -> [reply function, next index] of each list transfer in progress.
         self._lists: OrderedDict[Hashable, list] = OrderedDict()
 
@@ -142,7 +146,7 @@ class ParamService:
     def _save_due(self) -> None:
         """Write the unsaved changes and send their echoes, unless the last write was less
         than ``SAVE_INTERVAL_S`` ago (then ``tick`` does it)."""
-        now = time.monotonic()
+        now = self.clock()
         if not self._unsaved or now - self._saved_at < self.SAVE_INTERVAL_S:
             return
         self._saved_at = now
@@ -158,7 +162,7 @@ class ParamService:
         lists = self._lists
         if not lists:
             return
-        now = time.monotonic()
+        now = self.clock()
         tokens = self._list_tokens + (now - self._list_tokens_at) * self.LIST_RATE_HZ
         self._list_tokens = min(tokens, float(self.LIST_BURST))
         self._list_tokens_at = now

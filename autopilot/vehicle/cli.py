@@ -2,7 +2,7 @@
 
     pida-sitl [--instance N] [--speed-factor F] [--home LAT,LON,ALT] [--seed S]
               [--log-dir DIR] [--params FILE | --ephemeral-params] [--world NAME]
-              [--load-params FILE|NAME]
+              [--load-params FILE|NAME] [--link-loss P] [--link-delay MS[:JITTER]]
 
 Instance N binds UDP 14580+N (API link, sending to 14540+N) and 18570+N (GCS link, sending
 to 14550), with MAVLink system id N+1. One line on stdout says when it is ready; SIGINT or
@@ -20,6 +20,11 @@ back atomically after every change; ``--ephemeral-params`` starts from the defau
 saves nothing. ``--load-params`` applies a parameter file over the airframe's defaults
 first and never writes it (``hand-design``: the hand-designed gains the tuner starts from).
 
+``--link-loss P`` and ``--link-delay MS[:JITTER]`` impair both links for testing clients:
+each datagram, each way, is dropped with probability P (0..1), and one kept arrives MS
+milliseconds late plus a uniform 0..JITTER ms (``autopilot.mavlink.impairment``), drawn
+from random streams seeded by ``--seed``, so a run repeats; the ready line says so.
+
 ``--world NAME`` (``paper-room``, ``office``, ``empty-room``) puts the vehicle in that
 simulated room with a stereo camera and target perception (loaded at start, a few seconds),
 so that it can fly the vision approach (mode APPROACH; see the README's *Approach*). The
@@ -34,8 +39,12 @@ import math
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common.geodesy import PX4_SITL_HOME, GeoPoint
+
+if TYPE_CHECKING:
+    from autopilot.mavlink.link_options import Impairment
 
 PROG = "pida-sitl"
 
@@ -87,6 +96,51 @@ def _bind_address(text: str) -> str:
         raise argparse.ArgumentTypeError(f"not an IPv4 address: {text!r}") from None
 
 
+def _loss(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a probability 0..1: {text!r}")
+    return value
+
+
+def _delay(text: str) -> tuple[float, float]:
+    """``MS[:JITTER]`` (milliseconds) -> (delay, jitter) in seconds."""
+    try:
+        parts = [float(x) for x in text.split(":")]
+    except ValueError:
+        parts = []
+    if not 1 <= len(parts) <= 2:
+        raise argparse.ArgumentTypeError(f"expected MS or MS:JITTER in milliseconds: {text!r}")
+    if not all(math.isfinite(x) and x >= 0 for x in parts):
+        raise argparse.ArgumentTypeError(f"must be finite and not negative: {text!r}")
+    delay_ms, jitter_ms = parts if len(parts) == 2 else (parts[0], 0.0)
+    return delay_ms / 1000.0, jitter_ms / 1000.0
+
+
+def _impairment(args: argparse.Namespace) -> Impairment | None:
+    """The links' ``Impairment`` from ``--link-loss``/``--link-delay`` (None: neither)."""
+    from autopilot.mavlink.link_options import Impairment
+
+    if args.link_loss is None and args.link_delay is None:
+        return None
+    delay_s, jitter_s = args.link_delay or (0.0, 0.0)
+    return Impairment(args.link_loss or 0.0, delay_s, jitter_s, args.seed)
+
+
+def _impairment_note(impairment: Impairment | None) -> str:
+    """The ready line's words on the links' impairment ("" when none)."""
+    if impairment is None:
+        return ""
+    return (
+        f", links impaired: loss {impairment.loss:g} each way, delay "
+        f"{impairment.delay_s * 1000:g}+0..{impairment.jitter_s * 1000:g} ms, "
+        f"seed {impairment.seed}"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="A PX4-compatible SITL quadcopter flying the PIDA stack.")
     p.add_argument("--instance", type=_instance, default=0, help="SITL instance N (0..99)")
@@ -133,6 +187,27 @@ def build_parser() -> argparse.ArgumentParser:
         "unsigned frames",
     )
     p.add_argument(
+        "--link-loss",
+        type=_loss,
+        default=None,
+        metavar="P",
+        help="test impairment: drop each datagram, each way, with probability P (0..1)",
+    )
+    p.add_argument(
+        "--link-delay",
+        type=_delay,
+        default=None,
+        metavar="MS[:JITTER]",
+        help="test impairment: deliver each datagram, each way, MS ms late plus 0..JITTER ms",
+    )
+    p.add_argument(
+        "--replay",
+        default=None,
+        metavar="LOG",
+        help="re-fly the flight of a .replay log (written beside the .tlog with --log-dir) "
+        "without any client, its new tlog to --log-dir (default: LOG's folder/replayed)",
+    )
+    p.add_argument(
         "--world",
         default=None,
         choices=("paper-room", "office", "empty-room"),
@@ -141,8 +216,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _replay(log: str, out_dir: str | None) -> int:
+    """``--replay LOG``: re-fly it and say whether the flight came out the same."""
+    from autopilot.vehicle.replay import ReplayDivergedError, replay
+
+    out = Path(out_dir) if out_dir else Path(log).parent / "replayed"
+    try:
+        result = replay(log, out)
+    except (OSError, ValueError, KeyError) as exc:
+        sys.stderr.write(f"{PROG}: error: cannot replay {log}: {exc}\n")
+        return 2
+    except ReplayDivergedError as exc:
+        sys.stderr.write(f"{PROG}: {exc}\n")
+        return 1
+    print(
+        f"{PROG}: replayed {result.steps} steps ({result.sim_s:.1f} s simulated) in "
+        f"{result.wall_s:.1f} s; tlog {result.tlog}"
+    )
+    if result.original_tlog is None:
+        print(f"{PROG}: no original tlog beside the log to compare with")
+        return 0
+    if result.first_difference is None:
+        print(f"{PROG}: tlog identical to {result.original_tlog}")
+        return 0
+    print(f"{PROG}: tlog differs from {result.original_tlog} at byte {result.first_difference}")
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.replay is not None:
+        return _replay(args.replay, args.log_dir)
     from autopilot.mavlink.endpoint import link_ports
     from autopilot.mavlink.link_options import LinkOptions
     from autopilot.params.persistence import default_param_file
@@ -158,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         bind_host=args.bind,
         signing_key_file=args.signing_key,
         signing_state_dir=None if params_file is None else Path(params_file).parent,
+        impairment=_impairment(args),
     )
     try:
         proc = SitlProcess(
@@ -195,7 +300,8 @@ def main(argv: list[str] | None = None) -> int:
         f"API udp {api_local}->{api_remote} (MAVSDK: udpin://0.0.0.0:{api_remote}), "
         f"GCS udp {gcs_local}->{gcs_remote}, speed factor {args.speed_factor:g}, "
         f"links on {args.bind}{' (open to the network)' if args.bind != '127.0.0.1' else ''}, "
-        f"signing {'on' if proc.endpoint.signing.active else 'off'}",
+        f"signing {'on' if proc.endpoint.signing.active else 'off'}"
+        f"{_impairment_note(options.impairment)}",
         flush=True,
     )
     proc.run()

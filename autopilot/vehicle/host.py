@@ -17,9 +17,15 @@ from pathlib import Path
 
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.link_options import LinkOptions
+from autopilot.mavlink.timeline import (
+    FlightLog,
+    FlightRecorder,
+    MavlinkTimeline,
+    ReplayTimeline,
+)
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
-from autopilot.services.dataman import PlanFile, plans_file_for
+from autopilot.services.dataman import PlanFile, decode_plans, encode_plans, plans_file_for
 from autopilot.services.vehicle_link import VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.topics import PublishedTopics
@@ -41,9 +47,12 @@ class VehicleHost:
         params_file: Path | None = None,
         world: str | None = None,
         load_params: str | Path | None = None,
+        replay: FlightLog | None = None,
     ) -> None:
         self.instance = instance
         params = vehicle_registry(load_params)
+        if replay is not None:
+            params.update(replay.header["params"])
         params.set("MAV_SYS_ID", instance + 1)
         self.param_file: ParamFile | None = None
         if params_file is not None:
@@ -57,7 +66,11 @@ class VehicleHost:
             self.plan_file = PlanFile(plans_file_for(Path(params_file)))
             self.plan_file.load(self.vehicle.missions)
             self.vehicle.missions.on_change = self.save_plans
-        self.unix_start_s = time.time()
+        if replay is not None and replay.header.get("plans") is not None:
+            plans = decode_plans(replay.header["plans"], sorted(self.vehicle.missions.plans))
+            for mission_type, items in plans.items():
+                self.vehicle.missions.replace(mission_type, items)
+        self.unix_start_s = time.time() if replay is None else replay.header["unix_start_s"]
         self.tlog: TlogWriter | None = None
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
         self.vision = None
@@ -84,17 +97,42 @@ class VehicleHost:
             save_params=self.save_params,
             hover_thrust=HOVER_THRUST,
         )
+        if replay is not None:
+            timeline = ReplayTimeline(replay)
+        elif log_dir is not None:
+            header = self._replay_header(seed, home, world, stamp)
+            timeline = MavlinkTimeline(
+                FlightRecorder(Path(log_dir) / f"{stamp}-instance{instance}.replay", header)
+            )
+        else:
+            timeline = MavlinkTimeline()
         try:
             self.endpoint = MavlinkEndpoint(
                 services,
                 instance,
                 link_options,
                 on_packet=self.tlog.write if self.tlog is not None else None,
+                timeline=timeline,
             )
         except OSError:
             self._close_logs()
             raise
         self.endpoint.unix_start_s = self.unix_start_s
+
+    def _replay_header(self, seed: int, home: GeoPoint, world: str | None, stamp: str) -> dict:
+        """What a replay needs to start the same vehicle: everything but the inbound
+        traffic (``autopilot.mavlink.timeline``)."""
+        missions = self.vehicle.missions
+        return {
+            "instance": self.instance,
+            "seed": seed,
+            "home": [home.lat_deg, home.lon_deg, home.alt_amsl_m],
+            "world": world,
+            "unix_start_s": self.unix_start_s,
+            "tlog": f"{stamp}-instance{self.instance}.tlog",
+            "params": self.vehicle.params.values(),
+            "plans": encode_plans(missions) if any(missions.versions.values()) else None,
+        }
 
     @property
     def sysid(self) -> int:
@@ -131,7 +169,7 @@ class VehicleHost:
         """Send what is due; ``speed_factor`` (simulated s per wall s lately) scales the
         timeouts of inputs that arrive at a wall-clock rate."""
         self.vehicle.time_scale = speed_factor
-        self.endpoint.tick()
+        self.endpoint.tick(speed_factor)
 
     def physics_ticks(self, n: int) -> None:
         self.vehicle.physics_ticks(n)

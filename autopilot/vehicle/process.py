@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from autopilot.mavlink.link_options import LinkOptions
+from autopilot.mavlink.timeline import POLL, FlightLog
 from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.host import VehicleHost
 from autopilot.vehicle.scheduler import LockstepScheduler
@@ -31,6 +32,8 @@ MAVLINK_HZ = 50.0
 #: Physics steps between two waits for the wall clock (and the sockets): one navigation
 #: period, so that the closed loop runs as one compiled call between navigation ticks.
 PACE_EVERY = round(PHYSICS_HZ / POSITION_HZ)
+#: A replay runs unpaced: as fast as the machine goes.
+REPLAY_SPEED_FACTOR = 1e9
 
 
 class SitlProcess:
@@ -45,10 +48,13 @@ class SitlProcess:
         params_file: Path | None = None,
         world: str | None = None,
         load_params: str | Path | None = None,
+        replay: FlightLog | None = None,
     ) -> None:
         self.instance = instance
+        #: The flight this process re-flies (``replay``), else None.
+        self.replay = replay
         self.host = host = VehicleHost(
-            instance, home, seed, log_dir, link_options, params_file, world, load_params
+            instance, home, seed, log_dir, link_options, params_file, world, load_params, replay
         )
         self.vehicle = host.vehicle
         self.endpoint = host.endpoint
@@ -57,8 +63,12 @@ class SitlProcess:
         self._fds = host.fileno_list()
         self._stop = threading.Event()
         self.scheduler = LockstepScheduler(
-            PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=PACE_EVERY
+            PHYSICS_HZ,
+            speed_factor if replay is None else REPLAY_SPEED_FACTOR,
+            wait=self._wait if replay is None else self._replay_wait,
+            pace_every=PACE_EVERY,
         )
+        self.endpoint.step = lambda: self.scheduler.step_count
         # Within a step: decide, report the state and the decision at the step's time, then
         # control and move the world on; the closed loop is last, so that it flies from one
         # navigation tick to the next in one compiled call.
@@ -79,14 +89,29 @@ class SitlProcess:
         return self.host.tlog
 
     def _mavlink_tick(self) -> None:
-        self.host.mavlink_tick(self.scheduler.recent_speed_factor)
+        speed = self.scheduler.recent_speed_factor
+        if self.replay is not None:
+            call = self.endpoint.timeline.peek()
+            speed = call.speed_factor if call is not None else speed
+        self.host.mavlink_tick(speed)
+
+    def _replay_wait(self, _timeout_s: float) -> None:
+        """The polls the recorded flight made at this step, in order."""
+        timeline = self.endpoint.timeline
+        step = self.scheduler.step_count
+        while (call := timeline.peek()) is not None and call.kind == POLL and call.step == step:
+            self.endpoint.poll()
 
     def _wait(self, timeout_s: float) -> None:
-        """Answer MAVLink traffic; block on the sockets for up to ``timeout_s``."""
+        """Answer MAVLink traffic; block on the sockets for up to ``timeout_s``, waking
+        when a datagram held by a link's impairment (``--link-delay``) is due."""
         deadline = time.monotonic() + timeout_s
         while True:
+            release = self.endpoint.next_release_s()
+            if release is not None:
+                timeout_s = min(timeout_s, release - time.monotonic())
             ready, _, _ = select.select(self._fds, [], [], max(timeout_s, 0.0))
-            if ready:
+            if ready or (release is not None and time.monotonic() >= release):
                 self.endpoint.poll()
             timeout_s = deadline - time.monotonic()
             if timeout_s <= 0 or self._stop.is_set():
@@ -105,7 +130,14 @@ class SitlProcess:
     def run(self, until_s: float = float("inf")) -> None:
         self.warm_up()
         try:
-            self.scheduler.run(lambda: not self._stop.is_set(), until_s)
+            if self.replay is None:
+                self.scheduler.run(lambda: not self._stop.is_set(), until_s)
+            else:
+                end = self.replay.end_step
+                if end is None:  # a log cut short: as far as it goes
+                    end = self.replay.calls[-1].step if self.replay.calls else 0
+                sched = self.scheduler
+                sched.run(lambda: sched.step_count < end and not self._stop.is_set())
         finally:
             self.close()
 

@@ -47,6 +47,8 @@ class SwarmProcess:
         self.scheduler = sched = LockstepScheduler(
             PHYSICS_HZ, speed_factor, wait=self._wait, pace_every=PACE_EVERY
         )
+        for host in self.hosts:
+            host.endpoint.step = lambda: sched.step_count
         sched.every("navigation", POSITION_HZ, self._navigation)
         sched.every("mavlink", MAVLINK_HZ, self._mavlink)
         sched.every("closed loop", PHYSICS_HZ, self._physics_tick, batch=self._physics_ticks)
