@@ -193,27 +193,13 @@ def owes_ack(msg, sysid: int) -> bool:
     return kind in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE") and for_vehicle(msg, sysid)
 
 
-#: Bugs the fuzz found, each reproduced by a test below marked xfail (strict, so that the
-#: fix is noticed: then remove the mark, and here what the fuzz holds back for it).
-SET_MODE_BUG = (
-    "DO_SET_MODE with the custom flag, a main mode PX4 has not and param3 inf or NaN raises "
-    "in command_handler._set_mode (int(sub or 0)) and ends the vehicle's loop"
-)
-INT32_NAN_BUG = (
-    "PARAM_SET of an INT32 value whose bytes spell a signalling NaN (0x7F800001..0x7FBFFFFF "
-    "and the negatives) stores it changed (0x7FC00001): the value goes through a Python float"
-)
-
-
 def held_back(msg, sysid: int) -> str | None:
     """Why the fuzz does not send ``msg``: a flight termination (latched until the vehicle
-    restarts, as PX4 does, so the vehicle could not fly afterwards), or a known bug."""
+    restarts, as PX4 does, so the vehicle could not fly afterwards)."""
     if msg.get_type() not in ("COMMAND_LONG", "COMMAND_INT") or not for_vehicle(msg, sysid):
         return None
     if msg.command == mavlink.MAV_CMD_DO_FLIGHTTERMINATION and msg.param1 > 0.5:
         return "flight termination"
-    if msg.command == mavlink.MAV_CMD_DO_SET_MODE and not math.isfinite(msg.param3):
-        return SET_MODE_BUG
     return None
 
 
@@ -803,8 +789,9 @@ class ParamFuzz:
     def candidates(self, name: str) -> list[bytes]:
         d, r = self.defs[name], self.rng
         if d.type is ParamType.INT32:
-            # Not among them (INT32_NAN_BUG): 0x7F800001..0x7FBFFFFF and their negatives.
             ints = [
+                0x7F800001,  # bytes of a signalling NaN: carried bytewise all the same
+                0x7FA00000,
                 INT32_MIN,
                 INT32_MAX,
                 0,
@@ -1350,10 +1337,9 @@ def test_fuzz_hundred_thousand_frames():
     assert set(tally.kinds) >= {*FULL, "missions", "parameters"}
 
 
-@pytest.mark.xfail(strict=True, reason=SET_MODE_BUG)
 def test_set_mode_with_an_infinite_sub_mode():
     """DO_SET_MODE with the custom-mode flag, a main mode PX4 does not have and a sub mode
-    of inf or NaN is answered UNSUPPORTED; the vehicle goes on (``held_back``)."""
+    of inf or NaN is answered UNSUPPORTED; the vehicle goes on."""
     with running_vehicle() as vehicle:
         wire = Wire(vehicle, Tally())
         try:
@@ -1371,7 +1357,6 @@ def test_set_mode_with_an_infinite_sub_mode():
             wire.close()
 
 
-@pytest.mark.xfail(strict=True, reason=INT32_NAN_BUG)
 def test_int32_parameter_spelling_a_signalling_nan():
     """An INT32 parameter takes any value in its range, bytewise (PX4's encoding), also
     one whose four bytes read as a float would be a signalling NaN."""

@@ -47,6 +47,32 @@ def decode_value(wire: float, ptype: ParamType) -> float | int:
     return float(wire)
 
 
+def wire_int32(msg) -> int:
+    """The INT32 a PARAM_SET carries, from the four bytes of its value field as sent (read
+    through a Python float, a signalling-NaN bit pattern would come back changed)."""
+    frame = bytes(msg.get_msgbuf())
+    header = 10 if frame[0] == mavlink.PROTOCOL_MARKER_V2 else 6
+    length = frame[1]  # MAVLink 2 drops trailing zero bytes of the payload
+    raw = frame[header : header + min(length, 4)].ljust(4, b"\0")
+    return struct.unpack("<i", raw)[0]
+
+
+class _BytewiseParamValue(mavlink.MAVLink_param_value_message):
+    """PARAM_VALUE with an INT32's four bytes in its value field exactly (pymavlink would
+    pack them through a float)."""
+
+    def __init__(self, value: int, *fields) -> None:
+        super().__init__(fields[0], encode_value(value, ParamType.INT32), *fields[1:])
+        self.int_value = int(value)
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        payload = struct.pack(
+            "<iHH16sB", self.int_value, self.param_count, self.param_index,
+            self._param_id_raw, self.param_type,
+        )  # fmt: skip
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
 def param_name(raw: str | bytes) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
@@ -85,6 +111,12 @@ class ParamService:
 
     def value_message(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_message:
         d = self.registry.definition(name)
+        if d.type is ParamType.INT32:
+            msg = _BytewiseParamValue(
+                self.registry[name], name.encode("ascii"), d.type.value, len(self.names),
+                self.names.index(name),
+            )  # fmt: skip
+            return msg
         return mav.param_value_encode(
             name.encode("ascii"),
             encode_value(self.registry[name], d.type),
@@ -127,6 +159,8 @@ class ParamService:
             self.say(4, f"Parameter {name}: type mismatch, not set")
         else:
             value = decode_value(msg.param_value, d.type)
+            if d.type is ParamType.INT32:
+                value = wire_int32(msg)
             try:
                 if d.type is ParamType.REAL32 and not math.isfinite(value):
                     raise ParamError(f"{name}: not a finite number")

@@ -14,6 +14,7 @@ COMMAND_INT a position of 0/0 means "here" (x and y have no NaN).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -40,6 +41,8 @@ _RELATIVE_FRAMES = (
 )
 
 Handler = Callable[["Vehicle", VehicleCommand], "Outcome | VehicleCommandAck"]
+#: Commands whose handler once raised (reported once on stderr).
+_FAILED_ONCE: set[int] = set()
 
 
 def handle_command(vehicle: Vehicle, cmd: VehicleCommand) -> VehicleCommandAck:
@@ -47,7 +50,14 @@ def handle_command(vehicle: Vehicle, cmd: VehicleCommand) -> VehicleCommandAck:
     handler = _HANDLERS.get(cmd.command)
     if handler is None:
         return VehicleCommandAck(cmd, Result.UNSUPPORTED)
-    done = handler(vehicle, cmd)
+    try:
+        done = handler(vehicle, cmd)
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        # Parameters no handler foresaw: this command fails, the vehicle flies on.
+        if cmd.command not in _FAILED_ONCE:
+            _FAILED_ONCE.add(cmd.command)
+            print(f"pida-sitl: command {cmd.command} failed: {exc!r}", file=sys.stderr)
+        return VehicleCommandAck(cmd, Result.FAILED)
     if isinstance(done, VehicleCommandAck):
         return done
     return VehicleCommandAck(cmd, done.result)
@@ -102,9 +112,10 @@ def _set_mode(v: Vehicle, cmd: VehicleCommand) -> Outcome:
         return Outcome(Result.UNSUPPORTED)
     if not math.isfinite(main):
         return _deny()
-    mode = FlightMode.from_px4(int(main), int(sub) if math.isfinite(sub) else 0)
+    sub_mode = int(sub) if math.isfinite(sub) else 0
+    mode = FlightMode.from_px4(int(main), sub_mode)
     if mode is None:
-        v.commander.say(Severity.WARNING, f"Unknown mode {int(main)}.{int(sub or 0)}")
+        v.commander.say(Severity.WARNING, f"Unknown mode {int(main)}.{sub_mode}")
         return Outcome(Result.UNSUPPORTED)
     return v.set_mode(mode)
 
