@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 
-from groundstation.flood import KINDS, Flood, VehicleWatch
+from groundstation.flood import KINDS, VehicleWatch
 from groundstation.sitl import instance_ports, start_vehicle
 
 KEPT_AIM = 0.9
@@ -41,8 +42,16 @@ def run(speed_factor: float, seconds: float, rate_hz: float) -> list[tuple[str, 
         time.sleep(1.0)
         rows.append(("idle", *_window(watch, seconds)))
         for kind in KINDS:
-            with Flood(gcs, vehicle.sysid, kind, rate_hz, seed=1):
+            # The flood from a process of its own, as an outside sender is.
+            flood = subprocess.Popen(
+                [sys.executable, "-m", "groundstation.flood", f"{gcs[0]}:{gcs[1]}",
+                 str(vehicle.sysid), kind, str(rate_hz), str(seconds + 1.0)],
+                stdout=subprocess.DEVNULL,
+            )  # fmt: skip
+            try:
                 rows.append((kind, *_window(watch, seconds)))
+            finally:
+                flood.wait(timeout=30)
         rows.append(("idle", *_window(watch, seconds)))
     finally:
         watch.close()

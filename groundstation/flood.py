@@ -21,6 +21,11 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 Address = tuple[str, int]
+#: The MAVLink 2 message-id bytes ``VehicleWatch`` parses (HEARTBEAT, ATTITUDE).
+_WATCHED_IDS = {
+    i.to_bytes(3, "little")
+    for i in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_ATTITUDE)
+}
 
 
 class _Null:
@@ -135,6 +140,8 @@ class VehicleWatch:
             except (TimeoutError, OSError):
                 continue
             now = time.monotonic()
+            if len(data) > 9 and data[0] == 0xFD and data[7:10] not in _WATCHED_IDS:
+                continue  # one MAVLink 2 frame of a message not watched: not parsed
             for m in self.parser.parse_buffer(data) or []:
                 if m.get_srcSystem() != self.sysid or m.get_srcComponent() != 1:
                     continue
@@ -157,3 +164,20 @@ class VehicleWatch:
         beats = [since_wall_s, *(t for t in self.heartbeats if since_wall_s < t < until_wall_s)]
         beats.append(until_wall_s)
         return max(b - a for a, b in itertools.pairwise(beats))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m groundstation.flood HOST:PORT SYSID KIND RATE SECONDS``: one flood from
+    its own process (so that it does not share a core's interpreter with a measurement)."""
+    import sys
+
+    address, sysid, kind, rate, seconds = argv if argv is not None else sys.argv[1:]
+    host, port = address.rsplit(":", 1)
+    with Flood((host, int(port)), int(sysid), kind, float(rate)) as flood:
+        time.sleep(float(seconds))
+    print(flood.sent)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

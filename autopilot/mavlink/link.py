@@ -209,6 +209,11 @@ class UdpLink:
             self._sendto(buf, addr)
 
     def _parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        # The parser walks a byte at a time in Python: skip to the first frame marker.
+        starts = [i for i in (data.find(0xFD), data.find(0xFE)) if i >= 0]
+        if not starts:
+            return []
+        data = data[min(starts) :]
         parser = self._parser
         try:
             msgs = parser.parse_buffer(data) or []

@@ -91,6 +91,8 @@ class Vehicle(VehicleActions):
         self.inbox = VehicleInbox()
         self.outbox = VehicleOutbox()
         self.core = FlightCore(self.params, origin, seed=seed, disturbance=disturbance)
+        #: A gain parameter changed since the last navigation tick.
+        self._gains_changed = False
         self.battery = Battery()
         self.commander = Commander(self.params, self.outbox.log_messages)
         self.failsafes = Failsafes(self.params)
@@ -312,6 +314,9 @@ class Vehicle(VehicleActions):
 
     def navigation_tick(self) -> None:
         """One navigation step (50 Hz), in the order of the module docstring."""
+        if self._gains_changed:
+            self._gains_changed = False
+            self.core.reload_gains()
         self.take_inbox()
         landed = self._update_state()
         self._run_commander(landed)
@@ -557,6 +562,8 @@ class Vehicle(VehicleActions):
         self.follow_me.target_fix(TargetFix(when, np.asarray(ned, float), vel))
 
     def on_param_changed(self, name: str) -> None:
-        """Apply a parameter that a ground station changed."""
+        """Apply a parameter that a ground station changed (gains at the next navigation
+        tick, once for all changes since the last: as PX4's loops take a parameter update
+        once per iteration, and a flood of sets costs one reload a tick)."""
         if name.startswith(("PIDA_", "MPC_XY_", "MPC_TILTMAX")):
-            self.core.reload_gains()
+            self._gains_changed = True
