@@ -8,11 +8,15 @@ MAVSDK offboard script does.
                         velocity setpoints (m/s, NED axes, up positive) for S simulated
                         seconds, then Hold
 
-The setpoints stream at 20 Hz of wall time (SET_POSITION_TARGET_LOCAL_NED); OFFBOARD is
-asked for once some have arrived, since the vehicle refuses it without them. If the
-command ends early (Ctrl-C, timeout) the stream stops and the vehicle's offboard-loss
-failsafe (COM_OBL_RC_ACT) takes over, as it would for any client. Exit status as the rest
-of ``pida-gcs``: 0 done, 1 refused, 3 timeout.
+The setpoints (SET_POSITION_TARGET_LOCAL_NED) stream at 20 Hz of the vehicle's time, as
+its messages report it (``time_boot_ms``), and at 5 to 50 Hz of wall time: 20 Hz against
+a real-time vehicle, as MAVSDK streams, and still 20 per simulated second against one run
+slower than real time (a loaded machine) or up to 2.5 times faster; beyond, 50 Hz of wall
+time, the vehicle's own cap on a stream. OFFBOARD is asked for once some have arrived,
+since the vehicle refuses it without them. If the command ends early (Ctrl-C, timeout)
+the stream stops and the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT) takes over, as
+it would for any client. Exit status as the rest of ``pida-gcs``: 0 done, 1 refused,
+3 timeout.
 """
 
 from __future__ import annotations
@@ -24,7 +28,14 @@ import time
 from groundstation.mavlink_client import MavlinkClient, mavlink
 
 EXIT_REFUSED, EXIT_TIMEOUT = 1, 3
+#: Setpoints per second of the vehicle's time.
 STREAM_HZ = 20.0
+#: The fewest setpoints per second of wall time, however slowly the vehicle's time goes
+#: (or however seldom it is heard), and the most, however fast (the vehicle's own cap on
+#: one telemetry stream).
+MIN_WALL_HZ, MAX_WALL_HZ = 5.0, 50.0
+#: Setpoints sent before OFFBOARD is asked for.
+ENGAGE_SETPOINTS = 5
 #: type_mask bits (POSITION_TARGET_TYPEMASK): ignore velocity, acceleration and yaw rate,
 #: so a position + yaw setpoint; yaw is ignored too when none is given.
 POSITION_MASK = 0b1001_1111_1000
@@ -71,11 +82,34 @@ def _send(client: MavlinkClient, mask: int, xyz, vxyz, yaw: float, yaw_rate: flo
     )  # fmt: skip
 
 
+class _Pace:
+    """Calls ``send_one`` every 1/STREAM_HZ of the vehicle's time (``client.sim_s``, from
+    the messages read meanwhile), at least every 1/MIN_WALL_HZ and at most every
+    1/MAX_WALL_HZ of wall time; ``tick`` as often as messages are read."""
+
+    def __init__(self, client: MavlinkClient, send_one) -> None:
+        self.client, self.send_one = client, send_one
+        self.next_sim, self.last_wall = -math.inf, -math.inf
+        self.sent = 0
+
+    def tick(self) -> None:
+        now, sim = time.monotonic(), self.client.sim_s
+        since = now - self.last_wall
+        if since < 1.0 / MAX_WALL_HZ or (sim < self.next_sim and since < 1.0 / MIN_WALL_HZ):
+            return
+        self.send_one()
+        self.sent += 1
+        # On the vehicle's clock, not from the message that happened to tell it, unless
+        # behind: 20 Hz on average however its messages fall.
+        self.next_sim, self.last_wall = max(self.next_sim + 1.0 / STREAM_HZ, sim), now
+
+
 def _engage(client: MavlinkClient, send_one) -> None:
     """A few setpoints first, then OFFBOARD (refused if the vehicle is not flying-ready)."""
-    for _ in range(5):
-        send_one()
-        time.sleep(1.0 / STREAM_HZ)
+    pace = _Pace(client, send_one)
+    while pace.sent < ENGAGE_SETPOINTS:
+        pace.tick()
+        client.recv("__never__", 0.005)
     ack = client.set_mode(*OFFBOARD)
     if ack is None:
         raise OffboardCommandError("offboard: no answer from the vehicle", EXIT_TIMEOUT)
@@ -87,16 +121,13 @@ def _engage(client: MavlinkClient, send_one) -> None:
 
 def _stream_until(client: MavlinkClient, send_one, done, timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
-    next_send = 0.0
+    pace = _Pace(client, send_one)
     while True:
-        now = time.monotonic()
-        if now >= next_send:
-            send_one()
-            next_send = now + 1.0 / STREAM_HZ
-        msg = client.recv("LOCAL_POSITION_NED", 1.0 / STREAM_HZ)
+        pace.tick()
+        msg = client.recv("LOCAL_POSITION_NED", 0.005)
         if msg is not None and done(msg):
             return
-        if now > deadline:
+        if time.monotonic() > deadline:
             raise OffboardCommandError(f"timed out waiting for {what}", EXIT_TIMEOUT)
 
 

@@ -4,10 +4,10 @@ flying: infinite and out-of-range coordinates, NaN, 1e30 in every field a client
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 from mavlink_helpers import take_off
+from vehicle_time import heartbeat_within, stream
 
 from groundstation.mavlink_client import MavlinkClient, mavlink, px4_mode
 from groundstation.pytest_plugin import start_vehicle
@@ -17,11 +17,12 @@ pytestmark = pytest.mark.slow
 NAN, INF = math.nan, math.inf
 LAT_MAX, LAT_MIN = 2**31 - 1, -(2**31)  # degE7: 214.7 deg, beyond any latitude
 HOLD = (4, 3)
+SPEED_FACTOR = 2.0
 
 
 @pytest.fixture(scope="module")
 def flying():
-    v = start_vehicle(speed_factor=2.0)
+    v = start_vehicle(speed_factor=SPEED_FACTOR)
     c = MavlinkClient(v.pymavlink_url, v.sysid)
     try:
         take_off(c, 5.0)
@@ -65,27 +66,30 @@ def test_corrupt_offboard_setpoints_are_dropped(flying):
     m = c.conn.mav
     position_only = 0b110111111000
 
-    def stream(value, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
+    def setpoints(value, sim_seconds: float) -> None:
+        """A setpoint ``value`` m down streamed for ``sim_seconds`` of vehicle time, read
+        between as it comes, so that no status text is dropped unread."""
+
+        def send() -> None:
             m.set_position_target_local_ned_send(
                 0, v.sysid, 1, mavlink.MAV_FRAME_LOCAL_NED, position_only, 0, 0, value,
                 0, 0, 0, 0, 0, 0, 0, 0,
             )  # fmt: skip
-            time.sleep(0.05)
-            c.drain()  # read as it comes, so that no status text is dropped unread
 
-    stream(-5.0, 0.5)
+        stream(c, send, sim_seconds)
+
+    setpoints(-5.0, 1.0)
     assert c.set_mode(6, 0).result == mavlink.MAV_RESULT_ACCEPTED
     for bad in (INF, -1e30):
-        stream(bad, 0.3)
+        setpoints(bad, 0.6)
         m.set_attitude_target_send(0, v.sysid, 1, 0, [1e30, 0, 0, 0], 1e30, 1e30, INF, 1e30)
         m.set_position_target_global_int_send(
             0, v.sysid, 1, 6, 0, LAT_MAX, LAT_MIN, 5, 0, 0, 0, 0, 0, 0, 0, 0
         )
-    # Only corrupt setpoints for longer than COM_OF_LOSS_T: offboard is lost, as with none.
-    stream(INF, 2.0 * 2.0 + 1.0)
-    hold = c.wait_heartbeat(lambda hb: hb.custom_mode == px4_mode(*HOLD), timeout=10)
+    # Only corrupt setpoints for longer than COM_OF_LOSS_T (1 s of wall clock: SPEED_FACTOR
+    # s of vehicle time): offboard is lost, as with none.
+    setpoints(INF, 2.0 * SPEED_FACTOR + 1.0)
+    hold = heartbeat_within(c, lambda hb: hb.custom_mode == px4_mode(*HOLD), 10.0)
     assert hold is not None
     assert any("Offboard control lost" in t for t in c.texts), c.texts[4:]
     assert c.set_mode(*HOLD).result == mavlink.MAV_RESULT_ACCEPTED

@@ -1,4 +1,8 @@
-"""``pida-gcs offboard``: streamed position and velocity setpoints fly the vehicle."""
+"""``pida-gcs offboard``: streamed position and velocity setpoints fly the vehicle.
+
+The command streams in the vehicle's time (20 Hz of it, at least 5 Hz of wall time), so a
+loaded machine, which runs the vehicle slower than its speed factor, changes only the wall
+time."""
 
 from __future__ import annotations
 
