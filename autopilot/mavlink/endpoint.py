@@ -284,6 +284,10 @@ class MavlinkEndpoint:
             for link in self.links.values():
                 if wall_s - self._heartbeat_wall_s[link.name] > 1.0:
                     self.send_message_id(mavlink.MAVLINK_MSG_ID_HEARTBEAT, link)
+                    # ... in place of the stream's next one, not beside it.
+                    beat = self.streams[link.name].streams["HEARTBEAT"]
+                    if beat.interval_s is not None:
+                        beat.next_sim_s = sim_s + beat.interval_s
         home_version = self.topics.home_version
         if home_version and home_version != self._home_version_sent:
             self._home_version_sent = home_version
