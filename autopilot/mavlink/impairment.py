@@ -2,7 +2,9 @@
 
 Each direction of each link has its own random stream, seeded from the impairment's seed,
 the link's name and the direction, so the two links (and the two ways) lose different
-datagrams, and a run with the same seed and the same traffic loses the same ones. A
+datagrams, and the same seed and the same sequence of datagrams lose the same ones (live
+telemetry interleaves with a client's requests a little differently from run to run, so
+two live runs differ in detail). A
 datagram is dropped with probability ``loss``; one kept is held for ``delay_s`` plus a
 uniform ``0..jitter_s`` (so jitter may reorder datagrams, as a real network does) in a heap
 ordered by the wall time it is due. ``next_due`` tells the owner of the socket when to
