@@ -53,11 +53,12 @@ def _fly_with(client, target: _Target, seconds: float) -> list[tuple]:
         if client.sim_s >= next_send:
             target.send(client.sim_s)
             next_send = client.sim_s + 0.2
-        att = client.recv("ATTITUDE", 0.05)
-        m = client.last.get("LOCAL_POSITION_NED")
-        # A position of nearly the same moment: the streams reach a busy client apart.
-        if m is not None and att is not None and abs(att.time_boot_ms - m.time_boot_ms) <= 200:
-            out.append((client.sim_s, m.x, m.y, -m.z, att.yaw))
+        m = client.recv("LOCAL_POSITION_NED", 0.05)
+        att = client.last.get("ATTITUDE")
+        # Each position at its own time; the heading of the attitude nearest it (at a high
+        # speed factor the two streams, capped in wall rate, reach the client apart).
+        if m is not None and att is not None and abs(att.time_boot_ms - m.time_boot_ms) <= 1000:
+            out.append((m.time_boot_ms * 1e-3, m.x, m.y, -m.z, att.yaw))
     return out
 
 

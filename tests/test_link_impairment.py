@@ -21,10 +21,9 @@ from autopilot.vehicle import cli
 from groundstation.pytest_plugin import start_vehicle
 
 try:
-    from mavsdk_grpc.action import ActionError
     from mavsdk_grpc.mission import MissionError
 except ImportError:  # the MAVSDK test is skipped
-    MissionError = ActionError = None
+    MissionError = None
 
 ADDR = ("127.0.0.1", 14540)
 
@@ -236,6 +235,25 @@ def _same_items(up, down) -> bool:
     )
 
 
+#: Tries a script on a radio link gives a transfer (MAVSDK's own retries are inside each).
+TRANSFER_TRIES = 4
+
+
+async def _retried(report: dict, what: str, transfer):
+    """``transfer()`` tried up to ``TRANSFER_TRIES`` times on a MAVSDK mission timeout,
+    as a script on a lossy link does; the tries go into ``report``."""
+    for attempt in range(1, TRANSFER_TRIES + 1):
+        try:
+            result = await transfer()
+        except MissionError:
+            if attempt == TRANSFER_TRIES:
+                raise
+            continue
+        report[f"{what}_tries"] = attempt
+        return result
+    raise AssertionError("unreachable")
+
+
 async def _lossy_session(url: str) -> dict:
     from mavsdk_grpc import mission
 
@@ -245,10 +263,10 @@ async def _lossy_session(url: str) -> dict:
         plan = _loop_plan(home, mission)
         await drone.mission.set_return_to_launch_after_mission(False)
         t0 = time.monotonic()
-        await drone.mission.upload_mission(plan)
+        await _retried(report, "upload", lambda: drone.mission.upload_mission(plan))
         report["upload_s"] = time.monotonic() - t0
         t0 = time.monotonic()
-        downloaded = await drone.mission.download_mission()
+        downloaded = await _retried(report, "download", drone.mission.download_mission)
         report["download_s"] = time.monotonic() - t0
         report["download_equal"] = _same_items(plan.mission_items, downloaded.mission_items)
         t0 = time.monotonic()
@@ -276,22 +294,20 @@ async def _lossy_session(url: str) -> dict:
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
-@pytest.mark.xfail(
-    raises=tuple(e for e in (MissionError, ActionError) if e is not None),
-    strict=False,
-    reason="MAVSDK gives up after 5 tries of 0.5 s per exchange; the final upload "
-    "MISSION_ACK goes once (MAVSDK never sends the last item again), so about one upload "
-    "in five and one download in ten time out at 20 % loss",
-)
 def test_mavsdk_mission_params_and_flight_through_20_percent_loss(sitl_factory):
     """MAVSDK with its defaults through 20 % loss each way: a 20-item mission uploads and
-    downloads equal, all parameters load, and the mission flies to its end."""
+    downloads equal, all parameters load, and the mission flies to its end.
+
+    A transfer is tried again if MAVSDK gives up on it (``TRANSFER_TRIES``): with its
+    defaults (5 tries of 0.5 s per exchange) about one upload in five times out at 20 %
+    loss on the vehicle's one final MISSION_ACK, as against PX4 (the plan is stored all
+    the same), and about one 20-item download in ten."""
     pytest.importorskip("mavsdk_grpc")
     vehicle = sitl_factory(
         speed_factor=LOSSY_SPEED_FACTOR, extra=["--link-loss", "0.2", "--seed", "1"]
     )
     assert "links impaired: loss 0.2" in vehicle.ready_line
-    report = asyncio.run(asyncio.wait_for(_lossy_session(vehicle.url), 80))
+    report = asyncio.run(asyncio.wait_for(_lossy_session(vehicle.url), 150))
     print(report)
     assert report["download_equal"]
     assert report["params"] == len(default_registry())

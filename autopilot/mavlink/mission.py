@@ -181,8 +181,11 @@ class MissionService:
                 up is not None
                 and up.is_partner(link, addr, src)
                 and self._type(msg) == up.mission_type
+                and msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED
             ):
-                self._upload = None  # the client ended (or cancelled) the upload
+                # The client cancelled. Any other ACK during an upload is a late one of an
+                # earlier transfer (PX4 too ends an upload only on a cancel).
+                self._upload = None
         elif kind == "MISSION_REQUEST_LIST":
             mtype = self._type(msg)
             if self._busy(link, addr, src, "Mission download request"):
