@@ -22,15 +22,14 @@ parser share one ``MAVLinkSigning`` state, as PX4's links share one key.
 from __future__ import annotations
 
 import hashlib
-import os
 import struct
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.param_file import write_bytes_atomic
 from common.signing_key import KEY_BYTES, TICKS_PER_S, now_timestamp
 
 #: Wall seconds between two writes of the last timestamp while signing is on.
@@ -149,17 +148,7 @@ class VehicleSigning:
         timestamp = self.state.timestamp if timestamp is None else timestamp
         path = self.state_file
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(key + struct.pack("<Q", timestamp))
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, path)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            write_bytes_atomic(path, key + struct.pack("<Q", timestamp))
         except OSError as exc:
             print(f"pida-sitl: signing state not saved to {path}: {exc}", file=sys.stderr)
 
