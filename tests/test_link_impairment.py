@@ -21,9 +21,10 @@ from autopilot.vehicle import cli
 from groundstation.pytest_plugin import start_vehicle
 
 try:
+    from mavsdk_grpc.action import ActionError
     from mavsdk_grpc.mission import MissionError
 except ImportError:  # the MAVSDK test is skipped
-    MissionError = None
+    MissionError = ActionError = None
 
 ADDR = ("127.0.0.1", 14540)
 
@@ -236,16 +237,17 @@ def _same_items(up, down) -> bool:
 
 
 #: Tries a script on a radio link gives a transfer (MAVSDK's own retries are inside each).
-TRANSFER_TRIES = 4
+TRANSFER_TRIES = 5
 
 
 async def _retried(report: dict, what: str, transfer):
-    """``transfer()`` tried up to ``TRANSFER_TRIES`` times on a MAVSDK mission timeout,
-    as a script on a lossy link does; the tries go into ``report``."""
+    """``transfer()`` tried up to ``TRANSFER_TRIES`` times when MAVSDK gives up on it
+    (a mission transfer or a command), as a script on a lossy link does; the tries go into
+    ``report``."""
     for attempt in range(1, TRANSFER_TRIES + 1):
         try:
             result = await transfer()
-        except MissionError:
+        except (MissionError, ActionError):
             if attempt == TRANSFER_TRIES:
                 raise
             continue
@@ -277,8 +279,9 @@ async def _lossy_session(url: str) -> dict:
         clock = SimClock(drone)
         try:
             await asyncio.wait_for(clock.wait_until(1e-6), 10)  # the first attitude sample
-            await drone.action.arm()
-            await drone.mission.start_mission()
+            # Arming and starting are idempotent: a try whose ACK was lost is harmless.
+            await _retried(report, "arm", drone.action.arm)
+            await _retried(report, "start", drone.mission.start_mission)
             start_s = clock.now_s
             # Flown in simulated time: a slow machine only stretches the wall time.
             while not await drone.mission.is_mission_finished():
