@@ -18,8 +18,6 @@ itself: only the ``autopilot.services.vehicle_link.VehicleServices`` it is given
 
 from __future__ import annotations
 
-import struct
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -106,8 +104,6 @@ class MavlinkEndpoint:
             state_file = Path(options.signing_state_dir) / SIGNING_STATE_FILE
         #: MAVLink 2 signing, shared by both links (``autopilot.mavlink.signing``).
         self.signing = VehicleSigning(state_file, key, link_id=instance % 256)
-        #: Message ids that once failed to pack (reported once on stderr).
-        self._unsendable: set[int] = set()
         try:
             for name, (local, remote) in link_ports(instance).items():
                 if isinstance(self.timeline, ReplayTimeline):
@@ -220,13 +216,9 @@ class MavlinkEndpoint:
                 return
             if addresses is not None:
                 self._built[msg_id] = msg  # the same message on the other link this tick
-        try:
-            link.send(msg, to, addresses)
-        except (struct.error, OverflowError, ValueError) as exc:
-            # A value its field cannot carry: drop this message, never the vehicle.
-            if msg_id not in self._unsendable:
-                self._unsendable.add(msg_id)
-                print(f"pida-sitl: {msg.get_type()} not sent: {exc}", file=sys.stderr)
+        # Packed when the link flushes, where a value its field cannot carry drops the
+        # message with one line on stderr (``UdpLink.flush``).
+        link.send(msg, to, addresses)
 
     def send_heartbeats(self) -> None:
         """One heartbeat on every link (also sent before the first simulation step)."""

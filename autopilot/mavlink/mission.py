@@ -65,33 +65,33 @@ _NAMES = {0: "Mission", 1: "Geofence", 2: "Rally points"}
 
 
 @dataclass
-class _Upload:
+class _Partner:
+    """The client of a transfer: its link, UDP address and (system, component) ids."""
+
     link: object
     addr: tuple
     src: tuple[int, int]
-    mission_type: int
-    count: int
-    items: list[MissionItem] = field(default_factory=list)
-    last_request_s: float = 0.0
-    last_heard_s: float = 0.0
 
     def is_partner(self, link, addr, src) -> bool:
         return link is self.link and addr == self.addr and src == self.src
 
 
 @dataclass
-class _Finished:
+class _Upload(_Partner):
+    mission_type: int
+    count: int
+    last_heard_s: float
+    items: list[MissionItem] = field(default_factory=list)
+    last_request_s: float = 0.0
+
+
+@dataclass
+class _Finished(_Partner):
     """The last upload accepted: whom to ACK again if its last item comes again."""
 
-    link: object
-    addr: tuple
-    src: tuple[int, int]
     mission_type: int
     last_seq: int
     at_s: float
-
-    def is_partner(self, link, addr, src) -> bool:
-        return link is self.link and addr == self.addr and src == self.src
 
 
 def _int32(value: float) -> int | None:
@@ -250,8 +250,7 @@ class MissionService:
             self._ack(link, addr, src, mavlink.MAV_MISSION_ACCEPTED, mtype)
         else:
             # A new transfer, or the client's repeat of its COUNT: ask from item 0 again.
-            self._upload = _Upload(link, addr, src, mtype, int(msg.count))
-            self._upload.last_heard_s = self._now()
+            self._upload = _Upload(link, addr, src, mtype, int(msg.count), self._now())
             self._request(self._upload)
 
     def _item(self, msg, kind: str, addr, link, src) -> None:

@@ -40,16 +40,12 @@ def encode_value(value: float | int, ptype: ParamType) -> float:
     return float(value)
 
 
-def decode_value(wire: float, ptype: ParamType) -> float | int:
-    """The value a PARAM_SET.param_value carries for a parameter of type ``ptype``."""
-    if ptype is ParamType.INT32:
-        return struct.unpack("<i", struct.pack("<f", wire))[0]
-    return float(wire)
-
-
-def wire_int32(msg) -> int:
-    """The INT32 a PARAM_SET carries, from the four bytes of its value field as sent (read
-    through a Python float, a signalling-NaN bit pattern would come back changed)."""
+def decode_value(msg, ptype: ParamType) -> float | int:
+    """The value a PARAM_SET carries for a parameter of type ``ptype``: an INT32 from the
+    four bytes of its value field as sent (read through a Python float, a signalling-NaN
+    bit pattern would come back changed)."""
+    if ptype is not ParamType.INT32:
+        return float(msg.param_value)
     frame = bytes(msg.get_msgbuf())
     header = 10 if frame[0] == mavlink.PROTOCOL_MARKER_V2 else 6
     length = frame[1]  # MAVLink 2 drops trailing zero bytes of the payload
@@ -112,11 +108,10 @@ class ParamService:
     def value_message(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_message:
         d = self.registry.definition(name)
         if d.type is ParamType.INT32:
-            msg = _BytewiseParamValue(
+            return _BytewiseParamValue(
                 self.registry[name], name.encode("ascii"), d.type.value, len(self.names),
                 self.names.index(name),
             )  # fmt: skip
-            return msg
         return mav.param_value_encode(
             name.encode("ascii"),
             encode_value(self.registry[name], d.type),
@@ -158,9 +153,7 @@ class ParamService:
         if int(msg.param_type) != d.type.value:
             self.say(4, f"Parameter {name}: type mismatch, not set")
         else:
-            value = decode_value(msg.param_value, d.type)
-            if d.type is ParamType.INT32:
-                value = wire_int32(msg)
+            value = decode_value(msg, d.type)
             try:
                 if d.type is ParamType.REAL32 and not math.isfinite(value):
                     raise ParamError(f"{name}: not a finite number")

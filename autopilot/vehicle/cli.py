@@ -23,7 +23,8 @@ first and never writes it (``hand-design``: the hand-designed gains the tuner st
 ``--link-loss P`` and ``--link-delay MS[:JITTER]`` impair both links for testing clients:
 each datagram, each way, is dropped with probability P (0..1), and one kept arrives MS
 milliseconds late plus a uniform 0..JITTER ms (``autopilot.mavlink.impairment``), drawn
-from random streams seeded by ``--seed``, so a run repeats; the ready line says so.
+from random streams seeded by ``--seed`` (the same datagrams meet the same fate; live
+traffic interleaves a little differently from run to run); the ready line says so.
 
 ``--world NAME`` (``paper-room``, ``office``, ``empty-room``) puts the vehicle in that
 simulated room with a stereo camera and target perception (loaded at start, a few seconds),
@@ -67,21 +68,23 @@ def _home(text: str) -> GeoPoint:
     return GeoPoint(lat, lon, alt)
 
 
-def _speed(text: str) -> float:
+def number(text: str, kind: type = float, what: str = "a number"):
+    """``text`` as a ``kind`` (float or int), or argparse's one-line error."""
     try:
-        value = float(text)
+        return kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+
+
+def _speed(text: str) -> float:
+    value = number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
     return value
 
 
 def _instance(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    value = number(text, int, "an integer")
     if not 0 <= value <= 99:
         raise argparse.ArgumentTypeError(f"must be 0..99: {text!r}")
     return value
@@ -97,10 +100,7 @@ def _bind_address(text: str) -> str:
 
 
 def _loss(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    value = number(text)
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be a probability 0..1: {text!r}")
     return value

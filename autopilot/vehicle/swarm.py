@@ -22,7 +22,7 @@ import math
 import signal
 import sys
 
-from autopilot.vehicle.cli import _home, _instance, _speed
+from autopilot.vehicle.cli import _home, _instance, _speed, number
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 PROG = "pida-swarm"
@@ -36,10 +36,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    value = number(text, int, "an integer")
     if not 1 <= value <= 100:
         raise argparse.ArgumentTypeError(f"must be 1..100: {text!r}")
     return value
