@@ -61,6 +61,12 @@ class SitlVehicle:
         return self.instance + 1
 
     @property
+    def root_dir(self) -> Path:
+        """Its folder, as PX4 SITL's ``rootfs/N`` (flight logs in ``log/``, the FTP root),
+        as its ready line names it."""
+        return Path(self.ready_line.rsplit(", root ", 1)[1])
+
+    @property
     def client_port(self) -> int:
         """The UDP port a client listens on (the vehicle sends its API link there)."""
         return instance_ports(self.instance)[2]

@@ -32,7 +32,13 @@ class ParamType(Enum):
 
 @dataclass(frozen=True)
 class ParamDef:
-    """One parameter: name, default, inclusive range, type, unit and meaning."""
+    """One parameter: name, default, inclusive range, type, unit and meaning.
+
+    ``group`` is its page in a ground station (PX4's parameter group); ``values`` the
+    labels of an enumeration and ``bitmask`` those of its bits, as (value or bit, label);
+    ``acts_here`` False marks a PX4 parameter that exists so that clients find it but has
+    no effect on this vehicle; ``reboot_required`` that a change acts after a restart.
+    """
 
     name: str
     default: float
@@ -41,6 +47,11 @@ class ParamDef:
     description: str
     unit: str = ""
     type: ParamType = ParamType.REAL32
+    group: str = ""
+    values: tuple[tuple[int, str], ...] = ()
+    bitmask: tuple[tuple[int, str], ...] = ()
+    acts_here: bool = True
+    reboot_required: bool = False
 
     def __post_init__(self) -> None:
         if len(self.name) > 16:

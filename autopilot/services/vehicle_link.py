@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 from autopilot.params.registry import ParamRegistry
@@ -161,7 +162,7 @@ class VehicleServices:
     ``inbox`` and ``outbox``, its parameters (with ``on_param_change`` called with the name
     of each one a client sets, and ``save_params`` to write them to disk, which may take
     milliseconds), its stored plans (``missions``), and the offboard thrust (0..1) that
-    holds a hover."""
+    holds a hover, and the instance's folder (``files_root``)."""
 
     topics: VehicleTopics
     inbox: VehicleInbox
@@ -171,3 +172,5 @@ class VehicleServices:
     on_param_change: Callable[[str], None]
     hover_thrust: float
     save_params: Callable[[], None] = lambda: None
+    #: The instance's folder (PX4 SITL's ``rootfs/N``): the FTP root, logs in ``log/``.
+    files_root: Path | None = None

@@ -165,6 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--ephemeral-params", action="store_true", help="start from defaults, save nothing"
     )
     p.add_argument(
+        "--root",
+        default=None,
+        metavar="DIR",
+        help="the instance's folder, as PX4 SITL's rootfs/N: flight logs in log/, the MAVLink "
+        "FTP root (default: the parameter file's folder; a temporary one, removed at exit, "
+        "with --ephemeral-params)",
+    )
+    p.add_argument(
         "--load-params",
         default=None,
         metavar="FILE|NAME",
@@ -275,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
             params_file=params_file,
             world=args.world,
             load_params=args.load_params,
+            root_dir=None if args.root is None else Path(args.root),
         )
     except (ParamError, SigningKeyError) as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
@@ -301,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         f"GCS udp {gcs_local}->{gcs_remote}, speed factor {args.speed_factor:g}, "
         f"links on {args.bind}{' (open to the network)' if args.bind != '127.0.0.1' else ''}, "
         f"signing {'on' if proc.endpoint.signing.active else 'off'}"
-        f"{_impairment_note(options.impairment)}",
+        f"{_impairment_note(options.impairment)}, root {proc.host.root.path}",
         flush=True,
     )
     proc.run()

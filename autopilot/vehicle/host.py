@@ -3,7 +3,8 @@
 ``VehicleHost`` is everything of one SITL instance but the pacing: the ``Vehicle``, its
 ``MavlinkEndpoint`` on the instance's two UDP links (binding raises ``OSError`` if a port is
 taken), the parameter file it persists to and the plans file beside it
-(``autopilot.services.dataman``), its ``.tlog`` and, with a ``world``, its camera
+(``autopilot.services.dataman``), its folder (``autopilot.vehicle.rootfs``: flight logs,
+the FTP root), its ``.tlog`` and, with a ``world``, its camera
 and perception (``autopilot.vehicle.vision_task``). A ``pida-sitl`` process hosts one
 (``autopilot.vehicle.process.SitlProcess``); a ``pida-swarm`` process hosts many on one
 scheduler (``autopilot.vehicle.swarm_process``). The scheduler calls its ticks in
@@ -28,6 +29,7 @@ from autopilot.params.persistence import ParamFile
 from autopilot.services.dataman import PlanFile, decode_plans, encode_plans, plans_file_for
 from autopilot.services.vehicle_link import VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
+from autopilot.vehicle.rootfs import InstanceRoot
 from autopilot.vehicle.topics import PublishedTopics
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from common.geodesy import PX4_SITL_HOME, GeoPoint
@@ -48,8 +50,13 @@ class VehicleHost:
         world: str | None = None,
         load_params: str | Path | None = None,
         replay: FlightLog | None = None,
+        root_dir: Path | None = None,
     ) -> None:
         self.instance = instance
+        if root_dir is None and params_file is not None:
+            root_dir = Path(params_file).parent
+        #: The instance's folder (``autopilot.vehicle.rootfs``): logs, the FTP root.
+        self.root = InstanceRoot(root_dir, instance)
         params = vehicle_registry(load_params)
         if replay is not None:
             params.update(replay.header["params"])
@@ -96,6 +103,7 @@ class VehicleHost:
             on_param_change=self.vehicle.on_param_changed,
             save_params=self.save_params,
             hover_thrust=HOVER_THRUST,
+            files_root=self.root.path,
         )
         if replay is not None:
             timeline = ReplayTimeline(replay)
@@ -116,6 +124,7 @@ class VehicleHost:
             )
         except OSError:
             self._close_logs()
+            self.root.close()
             raise
         self.endpoint.unix_start_s = self.unix_start_s
 
@@ -187,6 +196,7 @@ class VehicleHost:
             self.vision.close()
             self.vision = None
         self._close_logs()
+        self.root.close()
 
     def _close_logs(self) -> None:
         if self.tlog is not None:

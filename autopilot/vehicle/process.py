@@ -49,13 +49,15 @@ class SitlProcess:
         world: str | None = None,
         load_params: str | Path | None = None,
         replay: FlightLog | None = None,
+        root_dir: Path | None = None,
     ) -> None:
         self.instance = instance
         #: The flight this process re-flies (``replay``), else None.
         self.replay = replay
         self.host = host = VehicleHost(
-            instance, home, seed, log_dir, link_options, params_file, world, load_params, replay
-        )
+            instance, home, seed, log_dir, link_options, params_file, world, load_params, replay,
+            root_dir,
+        )  # fmt: skip
         self.vehicle = host.vehicle
         self.endpoint = host.endpoint
         self.param_file = host.param_file
