@@ -22,6 +22,9 @@
     autotune [--wait] | autotune stop
                                   tune the PIDA gains in flight, as QGC's PID tuning
                                   page (see groundstation/autotune_cli.py)
+    log list | log download N [-o FILE] | log plot FILE.ulg [-o DIR]
+                                  flight logs (ULog; see groundstation/log_cli.py);
+                                  plot needs no vehicle
 
 By default it talks to the GCS link of instance N (it sends to UDP 18570+N, so the
 vehicle learns it as a peer and a QGC on 14550 keeps working). Refusals print the
@@ -38,7 +41,7 @@ import sys
 import time
 
 from common.signing_key import SigningKeyError, read_key_file
-from groundstation import approach_cli, autotune_cli, mission_cli, offboard_cli
+from groundstation import approach_cli, autotune_cli, log_cli, mission_cli, offboard_cli
 from groundstation.mavlink_client import (
     MavlinkClient,
     float_as_int,
@@ -441,6 +444,13 @@ def cmd_autotune(client: MavlinkClient, args) -> None:
         raise GcsError(str(exc), exc.code) from None
 
 
+def cmd_log(client: MavlinkClient | None, args) -> None:
+    try:
+        log_cli.run(client, args)
+    except log_cli.LogCommandError as exc:
+        raise GcsError(str(exc), exc.code) from None
+
+
 def cmd_approach(client: MavlinkClient, args) -> None:
     try:
         approach_cli.run(client, args)
@@ -515,11 +525,21 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("autotune", help="tune the PIDA gains in flight (DO_AUTOTUNE_ENABLE)")
     autotune_cli.add_arguments(s)
     s.set_defaults(fn=cmd_autotune)
+    s = sub.add_parser("log", help="flight logs: list, download, plot")
+    s.set_defaults(fn=cmd_log)
+    log_cli.add_arguments(s)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if not getattr(args, "needs_vehicle", True):  # reads files only (log plot)
+        try:
+            args.fn(None, args)
+        except GcsError as exc:
+            sys.stderr.write(f"{PROG}: error: {exc}\n")
+            return exc.code
+        return EXIT_OK
     url = args.url or f"udpout:127.0.0.1:{18570 + args.instance}"
     sysid = args.sysid if args.sysid is not None else args.instance + 1
     try:

@@ -6,8 +6,8 @@ Links (PX4 SITL, spec section 10), for instance N and system id N+1, component 1
 - GCS link: local port 18570+N, default remote 127.0.0.1:14550 (QGC, MAVProxy).
 
 ``poll`` reads everything waiting and answers what the link answers itself (parameters,
-pings, mission transfers, message requests) at once; what is for the flight stack
-(commands, setpoints, sticks, follow-me fixes, ground-station heartbeats) goes into its
+pings, mission transfers, log downloads, message requests) at once; what is for the flight
+stack (commands, setpoints, sticks, follow-me fixes, ground-station heartbeats) goes into its
 inbox. ``tick`` sends what simulated time made due: the flight stack's command results,
 status texts and mission progress from its outbox, the streams of its published records
 (each message built once per tick for all links, and only for links someone receives:
@@ -28,6 +28,7 @@ from autopilot.mavlink import offboard, telemetry
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.link import Address, ReplayLink, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
+from autopilot.mavlink.log_transfer import LogTransferService
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
 from autopilot.mavlink.signing import VehicleSigning
@@ -128,6 +129,7 @@ class MavlinkEndpoint:
         }
         self.link_requests = LinkRequests(self)
         self.missions = MissionService(self, services.missions)
+        self.logs = LogTransferService(services.files_root, clock=self.timeline.now)
         self.params = ParamService(
             services.params,
             on_change=services.on_param_change,
@@ -259,6 +261,7 @@ class MavlinkEndpoint:
             self._built.clear()
         self.params.tick()
         self.missions.tick()
+        self.logs.tick()
         self._send_mission_progress()
         self.signing.checkpoint()
         self.flush()
@@ -388,6 +391,8 @@ class MavlinkEndpoint:
             link.send(link.mav.ping_encode(msg.time_usec, msg.seq, *src), addr)
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, addr, link)
+        elif kind.startswith("LOG_"):
+            self.logs.handle(msg, addr, link)
         elif kind == "MANUAL_CONTROL":
             if msg.target != self.sysid:
                 return  # PX4 takes sticks addressed to it only (a blank message has 0)
