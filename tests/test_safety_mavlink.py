@@ -76,7 +76,7 @@ def test_offboard_loss_lands_and_reports_critical(client):
 def test_data_link_loss_returns(client):
     c = client
     c.param_set("NAV_DLL_ACT", int_as_float(2), INT32)
-    c.param_set("COM_DL_LOSS_T", 5.0, REAL32)
+    c.param_set("COM_DL_LOSS_T", int_as_float(5), INT32)  # an INT32, as PX4's
     c.param_set("RTL_RETURN_ALT", 8.0, REAL32)
 
     def gcs_heartbeat():

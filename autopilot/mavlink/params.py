@@ -107,17 +107,17 @@ class ParamService:
 
     def value_message(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_message:
         d = self.registry.definition(name)
+        index = self.registry.index(name)  # a dict look-up: lists run to 1700 values
         if d.type is ParamType.INT32:
             return _BytewiseParamValue(
-                self.registry[name], name.encode("ascii"), d.type.value, len(self.names),
-                self.names.index(name),
-            )  # fmt: skip
+                self.registry[name], name.encode("ascii"), d.type.value, len(self.names), index
+            )
         return mav.param_value_encode(
             name.encode("ascii"),
             encode_value(self.registry[name], d.type),
             d.type.value,
             len(self.names),
-            self.names.index(name),
+            index,
         )
 
     def request_list(self, reply: Callable[[str], None], requester: Hashable) -> None:

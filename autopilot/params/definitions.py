@@ -7,6 +7,7 @@ the gains the vehicle flies are the tuner's, in its airframe file
 
 from __future__ import annotations
 
+from autopilot.params import px4_facts
 from autopilot.params.registry import ParamDef, ParamRegistry, ParamType
 
 #: Channels of the paper's controller, in the order of Table 3.
@@ -152,11 +153,12 @@ def _vehicle_definitions() -> list[ParamDef]:
         ),
         ParamDef(
             "COM_DL_LOSS_T",
-            10.0,
-            5.0,
-            300.0,
+            10,
+            5,
+            300,
             "Data link loss time: no ground-station heartbeat for this long",
             "s",
+            i32,
         ),
         ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, "Auto-disarm delay after landing", "s"),
         ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "Auto-disarm delay before takeoff", "s"),
@@ -305,14 +307,18 @@ def _autotune_definitions() -> list[ParamDef]:
 
 
 def all_definitions() -> list[ParamDef]:
-    """The full list, in the order the vehicle reports it."""
-    return (
-        _pida_definitions()
+    """The full list, in the order the vehicle reports it: the vehicle's own (PX4 names
+    with PX4's group), then the rest of PX4's multicopter set, which has no effect here
+    (``autopilot.params.px4_facts``)."""
+    own = [
+        px4_facts.with_px4_group(d)
+        for d in _pida_definitions()
         + _position_definitions()
         + _vehicle_definitions()
         + _guidance_definitions()
         + _autotune_definitions()
-    )
+    ]
+    return own + px4_facts.inactive_definitions(d.name for d in own)
 
 
 def default_registry() -> ParamRegistry:

@@ -37,7 +37,8 @@ class ParamDef:
     ``group`` is its page in a ground station (PX4's parameter group); ``values`` the
     labels of an enumeration and ``bitmask`` those of its bits, as (value or bit, label);
     ``acts_here`` False marks a PX4 parameter that exists so that clients find it but has
-    no effect on this vehicle; ``reboot_required`` that a change acts after a restart.
+    no effect on this vehicle; ``reboot_required`` that a change acts after a restart;
+    ``decimal`` the decimal places a ground station shows (None: its own choice).
     """
 
     name: str
@@ -52,6 +53,7 @@ class ParamDef:
     bitmask: tuple[tuple[int, str], ...] = ()
     acts_here: bool = True
     reboot_required: bool = False
+    decimal: int | None = None
 
     def __post_init__(self) -> None:
         if len(self.name) > 16:
@@ -61,7 +63,11 @@ class ParamDef:
 
 
 class ParamRegistry:
-    """Current values of a fixed set of parameter definitions, in definition order."""
+    """Current values of a fixed set of parameter definitions, in definition order.
+
+    Look-ups by name and by position are dict look-ups: the vehicle has PX4's thousand and
+    more parameters, and a ground station reads them one message at a time.
+    """
 
     def __init__(self, definitions: Iterable[ParamDef]) -> None:
         self._defs: dict[str, ParamDef] = {}
@@ -69,6 +75,7 @@ class ParamRegistry:
             if d.name in self._defs:
                 raise ValueError(f"parameter defined twice: {d.name}")
             self._defs[d.name] = d
+        self._index = {n: i for i, n in enumerate(self._defs)}
         self._values: dict[str, float | int] = {
             n: self._cast(d, d.default) for n, d in self._defs.items()
         }
@@ -101,13 +108,21 @@ class ParamRegistry:
 
     def index(self, name: str) -> int:
         """Position of ``name`` in the full list (the PARAM_VALUE param_index)."""
-        return list(self._defs).index(self._definition(name).name)
+        try:
+            return self._index[name]
+        except KeyError:
+            raise ParamError(f"unknown parameter {name!r}") from None
 
     def set(self, name: str, value: float) -> float | int:
         """Set ``name`` to ``value`` after checking type and range; returns the stored value.
 
         A refused value leaves the current one in place.
         """
+        self._values[name] = self._checked(name, value)
+        return self._values[name]
+
+    def _checked(self, name: str, value: float) -> float | int:
+        """``value`` as ``name`` stores it; ParamError if its type or range refuse it."""
         d = self._definition(name)
         try:
             v = float(value)
@@ -119,16 +134,12 @@ class ParamRegistry:
             raise ParamError(f"{name} is an integer parameter, got {value!r}")
         if not d.min <= v <= d.max:
             raise ParamError(f"{name}={value!r} outside its range [{d.min:g}, {d.max:g}]")
-        self._values[name] = self._cast(d, v)
-        return self._values[name]
+        return self._cast(d, v)
 
     def update(self, values: dict[str, float]) -> None:
         """Set several parameters; all are checked before any is changed."""
-        staged = ParamRegistry(self._defs.values())
-        staged._values = dict(self._values)
-        for name, value in values.items():
-            staged.set(name, value)
-        self._values = staged._values
+        staged = {name: self._checked(name, value) for name, value in values.items()}
+        self._values.update(staged)
 
     def values(self) -> dict[str, float | int]:
         """A copy of all current values."""

@@ -1,0 +1,268 @@
+"""PX4's multicopter parameter set: the fact table, the registry built from it, and what
+MAVLink clients see (a MAVSDK script setting an ordinary PX4 parameter succeeds at once, a
+set outside PX4's range is refused, the full list arrives once with the right count)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+from mavsdk_helpers import classic_system, native_system
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.params import px4_facts
+from autopilot.params.airframe import vehicle_registry
+from autopilot.params.definitions import default_registry
+from autopilot.params.registry import ParamError, ParamRegistry, ParamType
+from groundstation.mavlink_client import MavlinkClient, float_as_int, int_as_float
+from groundstation.sitl import instance_ports
+
+INT32, REAL32 = ParamType.INT32, ParamType.REAL32
+
+
+# -- the table --------------------------------------------------------------------------------
+
+
+def test_table_names_its_px4_release_and_loads():
+    source = px4_facts.px4_source()
+    assert source["version"].startswith("v1.")
+    assert len(source["commit"]) == 40
+    assert source["count"] == len(px4_facts.facts()) > 1000
+
+
+def test_every_fact_is_well_formed():
+    for name, f in px4_facts.facts().items():
+        assert f["name"] == name and 0 < len(name) <= 16 and name.isascii(), name
+        assert f["type"] in ("INT32", "FLOAT"), name
+        assert f["short"], name
+        number = int if f["type"] == "INT32" else float
+        for key in ("default", "min", "max"):
+            if key in f:
+                assert type(f[key]) is number, (name, key)
+        assert f.get("min", f["default"]) <= f["default"] <= f.get("max", f["default"]), name
+        for value, label in [*f.get("values", ()), *f.get("bitmask", ())]:
+            assert isinstance(value, int) and label, name
+
+
+@pytest.mark.parametrize(
+    ("name", "ptype", "default", "lo", "hi"),
+    [
+        # PX4's compiled default is 3; the SITL start-up sets 1 (joystick only).
+        ("COM_RC_IN_MODE", "INT32", 1, 0, 4),
+        ("NAV_DLL_ACT", "INT32", 2, 0, 6),  # gz_x500 airframe: return
+        ("COM_DISARM_LAND", "FLOAT", 2.0, None, None),
+        ("MPC_XY_VEL_MAX", "FLOAT", 12.0, 0.0, 20.0),
+        ("EKF2_HGT_REF", "INT32", 1, None, None),
+        ("CAL_ACC0_ID", "INT32", 0, None, None),
+        ("BAT1_N_CELLS", "INT32", 4, None, None),
+        ("SYS_AUTOSTART", "INT32", 4001, 0, 9999999),
+        ("RTL_DESCEND_ALT", "FLOAT", 10.0, 0.0, None),  # rc.mc_defaults
+        ("MIS_TAKEOFF_ALT", "FLOAT", 2.5, 0.0, None),
+        ("GF_ACTION", "INT32", 2, 0, 5),
+        ("MPC_THR_HOVER", "FLOAT", 0.6, 0.1, 0.8),  # gz_x500 airframe
+        ("SIM_GZ_EC_FUNC1", "INT32", 101, None, None),  # Motor 1
+    ],
+)
+def test_well_known_px4_parameters(name, ptype, default, lo, hi):
+    f = px4_facts.facts()[name]
+    assert (f["type"], f["default"], f.get("min"), f.get("max")) == (ptype, default, lo, hi)
+
+
+def test_enum_and_bitmask_labels_are_px4s():
+    facts = px4_facts.facts()
+    assert dict(facts["COM_RC_IN_MODE"]["values"])[4] == "Stick input disabled"
+    assert dict(facts["GF_ACTION"]["values"])[3] == "Return mode"
+    assert dict(facts["SDLOG_PROFILE"]["bitmask"])[1] == "Estimator replay (EKF2)"
+    assert facts["SYS_AUTOSTART"]["reboot_required"] is True
+
+
+# -- the registry -----------------------------------------------------------------------------
+
+
+def test_registry_has_every_px4_parameter_and_the_vehicles_own():
+    r = default_registry()
+    assert set(px4_facts.facts()) <= set(r)
+    for own in ("PIDA_ROLL_KP", "PPN_N", "PIDA_AT_EVALS", "PIDA_D_ON_EST"):
+        assert r.definition(own).acts_here
+    assert len(r) == len(set(px4_facts.facts()) | {n for n in r if n not in px4_facts.facts()})
+
+
+def test_px4_only_parameters_say_they_have_no_effect():
+    r = default_registry()
+    d = r.definition("COM_RC_IN_MODE")
+    assert not d.acts_here and "no effect" in d.description
+    assert (d.type, d.default, d.min, d.max, d.group) == (INT32, 1, 0, 4, "Commander")
+    assert dict(d.values)[1] == "Joystick only"
+    assert r.definition("CAL_ACC0_ID").type is INT32  # the vehicle's own, PX4's type
+    assert r.definition("SDLOG_PROFILE").bitmask
+
+
+def test_the_vehicles_definition_of_a_px4_name_is_kept():
+    r = default_registry()
+    d = r.definition("MIS_TAKEOFF_ALT")
+    assert d.acts_here and (d.default, d.min, d.max) == (2.5, 0.0, 80.0)
+    assert d.group == "Mission"  # PX4's group where the vehicle gives none
+    assert r.definition("NAV_DLL_ACT").default == 0  # the vehicle's, not the airframe's 2
+
+
+def test_the_vehicles_px4_names_have_px4s_types():
+    """MAVSDK's set_param_int / set_param_float check the type a parameter has."""
+    r = default_registry()
+    lines = px4_facts.conflicts(r.definition(n) for n in r)
+    assert not [line for line in lines if ": type " in line]
+
+
+def test_sets_outside_px4s_range_or_type_are_refused():
+    r = default_registry()
+    with pytest.raises(ParamError, match="outside its range"):
+        r.set("COM_RC_IN_MODE", 5)
+    with pytest.raises(ParamError, match="integer"):
+        r.set("COM_RC_IN_MODE", 1.5)
+    with pytest.raises(ParamError):
+        r.set("MPC_THR_HOVER", 0.9)
+    assert r["COM_RC_IN_MODE"] == 1 and r["MPC_THR_HOVER"] == 0.6
+    assert r.set("COM_RC_IN_MODE", 4) == 4
+    # No PX4 range: the type's; a REAL32 must still be finite.
+    assert r.set("COM_DISARM_LAND", -1.0) == -1.0
+    with pytest.raises(ParamError):
+        r.set("CAL_ACC0_ID", 2**31)
+
+
+def test_index_is_the_list_position():
+    r = default_registry()
+    for k, name in enumerate(r):
+        assert r.index(name) == k
+    with pytest.raises(ParamError):
+        r.index("NOT_A_PARAM")
+
+
+def test_update_checks_all_before_changing_any():
+    r = ParamRegistry(default_registry().definition(n) for n in ("GF_ACTION", "MPC_THR_HOVER"))
+    with pytest.raises(ParamError):
+        r.update({"GF_ACTION": 3, "MPC_THR_HOVER": 2.0})
+    assert r.values() == {"GF_ACTION": 2, "MPC_THR_HOVER": 0.6}
+    r.update({"GF_ACTION": 3, "MPC_THR_HOVER": 0.5})
+    assert r.values() == {"GF_ACTION": 3, "MPC_THR_HOVER": 0.5}
+
+
+def test_the_vehicle_registry_builds_quickly():
+    """The table is read once a process; a vehicle's registry (defaults, airframe file)
+    costs little more than before (loose bound: a loaded 2-core machine)."""
+    vehicle_registry()
+    t = time.perf_counter()
+    for _ in range(10):
+        vehicle_registry()
+    assert (time.perf_counter() - t) / 10 < 0.1
+
+
+# -- over MAVLink -----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def client(sitl_factory):
+    vehicle = sitl_factory(speed_factor=1.0)
+    c = MavlinkClient(
+        f"udpout:127.0.0.1:{instance_ports(vehicle.instance)[1]}", vehicle.sysid, ids=(250, 190)
+    )
+    c.vehicle = vehicle
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+@pytest.mark.slow
+def test_px4_parameter_set_read_and_out_of_range_refused(client):
+    echo = client.param_set("COM_RC_IN_MODE", int_as_float(2), mavlink.MAV_PARAM_TYPE_INT32)
+    assert echo is not None and echo.param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert float_as_int(echo.param_value) == 2
+    # Outside PX4's range [0, 4]: refused, the echo carries the value in force, a text why.
+    echo = client.param_set("COM_RC_IN_MODE", int_as_float(9), mavlink.MAV_PARAM_TYPE_INT32)
+    assert echo is not None and float_as_int(echo.param_value) == 2
+    text = client.recv("STATUSTEXT", 2.0, lambda m: "COM_RC_IN_MODE" in m.text)
+    assert text is not None and "outside" in text.text
+    read = client.param_get("MPC_THR_HOVER")
+    assert read.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    assert read.param_value == pytest.approx(0.6)
+
+
+@pytest.mark.slow
+def test_full_list_delivers_every_parameter_once(client):
+    expected = set(vehicle_registry())
+    client.drain()
+    client.conn.mav.param_request_list_send(client.target, 1)
+    seen: dict[int, str] = {}
+    counts = set()
+    repeats = 0
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and len(seen) < len(expected):
+        msg = client.recv("PARAM_VALUE", 2.0)
+        if msg is None:
+            break
+        counts.add(msg.param_count)
+        repeats += msg.param_index in seen
+        seen[msg.param_index] = msg.param_id
+    assert counts == {len(expected)}
+    assert set(seen) == set(range(len(expected)))
+    assert set(seen.values()) == expected and repeats == 0
+    assert {"COM_RC_IN_MODE", "CAL_ACC0_ID", "PIDA_ROLL_KP"} <= set(seen.values())
+
+
+async def _classic_set_get(url: str) -> dict:
+    from mavsdk_grpc.param import ParamError as MavsdkParamError
+
+    async with classic_system(url) as drone:
+        report = {}
+        t = time.monotonic()
+        await drone.param.set_param_int("COM_RC_IN_MODE", 2)
+        report["set_wall_s"] = time.monotonic() - t
+        t = time.monotonic()
+        report["got"] = await drone.param.get_param_int("COM_RC_IN_MODE")
+        report["get_wall_s"] = time.monotonic() - t
+        await drone.param.set_param_float("MPC_THR_HOVER", 0.55)
+        report["hover"] = await drone.param.get_param_float("MPC_THR_HOVER")
+        for case, call in (
+            ("wrong_type", drone.param.set_param_int("MPC_THR_HOVER", 1)),
+            ("out_of_range", drone.param.set_param_int("COM_RC_IN_MODE", 9)),
+        ):
+            t = time.monotonic()
+            try:
+                await call
+                report[case] = "accepted"
+            except MavsdkParamError as exc:
+                report[case] = exc._result.result.name
+            report[f"{case}_wall_s"] = time.monotonic() - t
+        report["after"] = await drone.param.get_param_int("COM_RC_IN_MODE")
+        return report
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_mavsdk_classic_sets_a_px4_parameter_at_once(sitl_factory, record_property):
+    pytest.importorskip("mavsdk_grpc")
+    vehicle = sitl_factory(speed_factor=1.0)
+    report = asyncio.run(_classic_set_get(vehicle.url))
+    record_property("mavsdk_classic", report)
+    print(f"MAVSDK classic: {report}")
+    assert report["got"] == 2
+    assert report["hover"] == pytest.approx(0.55)
+    assert report["wrong_type"] != "accepted" and report["out_of_range"] != "accepted"
+    assert report["after"] == 2
+
+
+@pytest.mark.slow
+def test_mavsdk_native_sets_a_px4_parameter_at_once(sitl_factory, record_property):
+    pytest.importorskip("mavsdk")
+    from mavsdk.plugins.param import Param, ParamResult
+
+    vehicle = sitl_factory(speed_factor=1.0)
+    with native_system(vehicle.url) as system:
+        param = Param(system)
+        t = time.monotonic()
+        result = param.set_param_int("COM_RC_IN_MODE", 2)  # raises ParamError on a failure
+        wall_s = time.monotonic() - t
+        record_property("mavsdk_native_set_wall_s", wall_s)
+        print(f"MAVSDK native: set in {wall_s:.3f} s")
+        assert result == ParamResult.SUCCESS
+        assert param.get_param_int("COM_RC_IN_MODE") == 2
