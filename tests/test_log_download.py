@@ -238,7 +238,8 @@ def test_download_bounded_by_the_queue_and_the_wall_rate(tmp_path):
         service.tick()
         sent += len(link.take())
     frame = 12 + mavlink.MAVLink_log_data_message.unpacker.size
-    assert sent * frame <= service.RATE_BYTES_S * 0.2 + service.BURST * frame
+    saved = service.SAVED_BURSTS * service.BURST * frame
+    assert sent * frame <= service.RATE_BYTES_S * 0.2 + saved
     assert sent * frame >= 0.5 * service.RATE_BYTES_S * 0.2
 
 

@@ -152,6 +152,9 @@ class LogTransferService:
     RATE_BYTES_S = LINK_RATE_BYTES_S / 2
     #: LOG_* messages queued at once at most (one MAVSDK chunk of LOG_DATA).
     BURST = 128
+    #: Bursts the byte budget saves up at most: a chunk asked for after a pause goes at
+    #: once, in the poll its request came in, without raising the rate over a second.
+    SAVED_BURSTS = 4
     #: LOG_* messages are queued only while the link's queue is shorter than this.
     QUEUE_SHARE = MAX_SENDS_PER_FLUSH // 2
     #: Requesters with a transfer kept at most (a new one beyond ends the oldest's).
@@ -163,7 +166,7 @@ class LogTransferService:
         #: The logs as last listed: what the ids of LOG_REQUEST_DATA refer to.
         self.logs: list[LogFile] | None = None
         self._transfers: OrderedDict[Hashable, _Transfer] = OrderedDict()
-        self._tokens = float(self.BURST * _DATA_FRAME_BYTES)
+        self._tokens = float(self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES)
         self._tokens_at = clock()
 
     def handle(self, msg, addr: Address, link: UdpLink) -> None:
@@ -231,7 +234,7 @@ class LogTransferService:
     def pump(self) -> None:
         """Queue what the budget allows of each transfer in progress, in turn."""
         now = self.clock()
-        cap = self.BURST * _DATA_FRAME_BYTES
+        cap = self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES
         self._tokens = min(self._tokens + (now - self._tokens_at) * self.RATE_BYTES_S, cap)
         self._tokens_at = now
         for requester in list(self._transfers):
