@@ -220,6 +220,57 @@ def test_request_end_stops_and_erase_removes_every_log(tmp_path):
     assert outside.read_bytes() == b"x"  # a link is removed, never followed
 
 
+def test_a_log_being_written_is_served_as_listed(tmp_path):
+    """The logger's open file is listed with its size then (PX4's stat), and downloads as
+    that much of it while it grows."""
+    log = tmp_path / "log" / "2026-12-24" / "10_00_00.ulg"
+    log.parent.mkdir(parents=True)
+    log.write_bytes(ULOG_MAGIC + bytes(1000))
+    service, link, clock = _service(tmp_path)
+    service.handle(_request_list(), ADDR, link)
+    (entry,) = [m for m, _ in _drain(service, link, clock)]
+    assert entry.size == 1008
+    with log.open("ab") as f:
+        f.write(b"more" * 100)
+    service.handle(_request_data(0, 0, 0xFFFFFFFF), ADDR, link)
+    pieces = [m for m, _ in _drain(service, link, clock)]
+    assert sum(p.count for p in pieces) == 1008
+    assert b"".join(bytes(p.data[: p.count]) for p in pieces) == log.read_bytes()[:1008]
+
+
+def test_two_requesters_download_at_once_each_to_itself(tmp_path):
+    contents = write_logs(tmp_path / "log")
+    service, api, clock = _service(tmp_path)
+    gcs, other = _Link("gcs"), ("127.0.0.1", 14550)
+    service.handle(_request_data(BIG, 0, 90 * 500), ADDR, api)
+    service.handle(_request_data(ID_OF[11_521], 0, 0xFFFFFFFF), other, gcs)
+    got = {ADDR: [], other: []}
+    for _ in range(10_000):
+        clock.now += 0.01
+        service.tick()
+        for link in (api, gcs):
+            for msg, to in link.take():
+                got[to].append(msg)
+        if not service._transfers:
+            break
+    assert b"".join(bytes(m.data[: m.count]) for m in got[ADDR]) == contents[BIG][: 90 * 500]
+    assert b"".join(bytes(m.data[: m.count]) for m in got[other]) == contents[ID_OF[11_521]]
+
+
+def test_log_plot_of_a_bad_file_is_a_one_line_error(tmp_path, capsys):
+    from groundstation.cli import main
+
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(b"not a log at all")
+    header_only = tmp_path / "header.ulg"
+    header_only.write_bytes(ULOG_MAGIC + bytes(8))
+    for path in (bad, tmp_path / "missing.ulg", header_only):
+        assert main(["log", "plot", str(path), "-o", str(tmp_path / "plots")]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("pida-gcs: error: ") and err.count("\n") == 1, err
+        assert str(path) in err
+
+
 def test_download_bounded_by_the_queue_and_the_wall_rate(tmp_path):
     """However often it is pumped, the service keeps the link's queue short (telemetry
     never dropped by it) and sends at most its byte rate per wall second."""
