@@ -237,14 +237,16 @@ class LogTransferService:
         cap = self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES
         self._tokens = min(self._tokens + (now - self._tokens_at) * self.RATE_BYTES_S, cap)
         self._tokens_at = now
-        for requester in list(self._transfers):
+        transfers = self._transfers
+        for requester, transfer in list(transfers.items()):
             if self._tokens < _ENTRY_FRAME_BYTES:
                 break
-            transfer = self._transfers.pop(requester)
             self._send_entries(transfer)
             self._send_data(transfer)
-            if not transfer.idle:
-                self._transfers[requester] = transfer  # the next pump serves it last
+            if transfer.idle:
+                del transfers[requester]
+        if len(transfers) > 1:
+            transfers.move_to_end(next(iter(transfers)))  # the next pump starts with another
 
     def _room(self, transfer: _Transfer, frame_bytes: int) -> int:
         """Messages of ``frame_bytes`` that may be queued for ``transfer`` now."""
