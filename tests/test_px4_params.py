@@ -266,3 +266,25 @@ def test_mavsdk_native_sets_a_px4_parameter_at_once(sitl_factory, record_propert
         print(f"MAVSDK native: set in {wall_s:.3f} s")
         assert result == ParamResult.SUCCESS
         assert param.get_param_int("COM_RC_IN_MODE") == 2
+
+
+def test_a_burst_of_sets_releases_at_most_max_held_echoes_at_once():
+    """A parameter file of the whole set, sent at once: echoes are held for one write per
+    ``SAVE_INTERVAL_S``, but never more than a link can queue."""
+    from autopilot.mavlink.params import ParamService
+
+    registry = default_registry()
+    writes, echoes = [], []
+    service = ParamService(registry, save=lambda: writes.append(len(echoes)), clock=lambda: 5.0)
+    mav = mavlink.MAVLink(None)
+    defs = [registry.definition(n) for n in registry]
+    names = [d.name for d in defs if d.type is REAL32 and d.default + 1.0 <= d.max][:600]
+    for name in names:
+        value = registry.definition(name).default + 1.0  # a change: written before its echo
+        msg = mav.param_set_encode(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+        service.set(msg, echoes.append)
+    service.tick()  # the same instant: the rest wait for SAVE_INTERVAL_S
+    assert writes == [0, 1, 257] and len(echoes) == 1 + 2 * ParamService.MAX_HELD_ECHOES
+    service.clock = lambda: 5.0 + 2 * ParamService.SAVE_INTERVAL_S
+    service.tick()
+    assert sorted(echoes) == sorted(names) and len(writes) == 4

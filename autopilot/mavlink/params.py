@@ -17,7 +17,9 @@ bandwidth, not by the simulation), so that any number of requests costs the same
 A change is written to disk (``save``) before its echo goes out, so an acknowledged value
 survives a kill; changes that come faster than ``SAVE_INTERVAL_S`` apart are written
 together, their echoes held until then, so that a flood of PARAM_SETs costs a few writes
-a second instead of one each.
+a second instead of one each; ``MAX_HELD_ECHOES`` held echoes are written at once, so that
+a burst of sets (a parameter file of PX4's whole set) never releases more echoes at a time
+than a link queues.
 """
 
 from __future__ import annotations
@@ -86,6 +88,8 @@ class ParamService:
     LIST_RATE_HZ = 2000.0
     #: Shortest wall time between two writes of the parameters, s.
     SAVE_INTERVAL_S = 0.1
+    #: Held echoes that are written and sent without waiting for ``SAVE_INTERVAL_S``.
+    MAX_HELD_ECHOES = 256
 
     def __init__(
         self, registry: ParamRegistry, on_change=None, say=None, save=None, clock=time.monotonic
@@ -172,9 +176,14 @@ class ParamService:
 
     def _save_due(self) -> None:
         """Write the unsaved changes and send their echoes, unless the last write was less
-        than ``SAVE_INTERVAL_S`` ago (then ``tick`` does it)."""
+        than ``SAVE_INTERVAL_S`` ago and fewer than ``MAX_HELD_ECHOES`` are held (then
+        ``tick`` or a later change does it)."""
         now = self.clock()
-        if not self._unsaved or now - self._saved_at < self.SAVE_INTERVAL_S:
+        if not self._unsaved:
+            return
+        if now - self._saved_at < self.SAVE_INTERVAL_S and len(self._unsaved) < (
+            self.MAX_HELD_ECHOES
+        ):
             return
         self._saved_at = now
         self.save()
