@@ -26,11 +26,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import offboard, telemetry
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
+from autopilot.mavlink.console import Console
 from autopilot.mavlink.link import Address, ReplayLink, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.log_transfer import LogTransferService
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.params import ParamService
+from autopilot.mavlink.shell import MavlinkShell
 from autopilot.mavlink.signing import VehicleSigning
 from autopilot.mavlink.timeline import (
     CLOSE,
@@ -137,6 +139,14 @@ class MavlinkEndpoint:
             save=services.save_params,
             clock=self.timeline.now,
         )
+        #: Simulated seconds per wall second lately (as the last tick was told).
+        self.speed_factor = 0.0
+        #: The MAVLink shell (SERIAL_CONTROL), PX4's nsh.
+        self.shell = MavlinkShell(
+            Console(services, self.params, self._param_broadcast, self.timeline.now,
+                    lambda: self.speed_factor),
+            self.sysid, self.timeline.now,
+        )  # fmt: skip
         self.unix_start_s = time.time()
         self._home_version_sent = 0
         self._statustext_id = 0
@@ -244,6 +254,7 @@ class MavlinkEndpoint:
         client does not time the vehicle out when it runs slower than real time.
         """
         wall_s = self._begin(TICK, speed_factor)
+        self.speed_factor = speed_factor
         try:
             self._tick(wall_s)
         finally:
@@ -261,6 +272,7 @@ class MavlinkEndpoint:
             self._built.clear()
         self.params.tick()
         self.missions.tick()
+        self.shell.tick()
         self.logs.tick()
         self._send_mission_progress()
         self.signing.checkpoint()
@@ -329,7 +341,7 @@ class MavlinkEndpoint:
     def _send_status_texts(self) -> None:
         messages = self.outbox.log_messages
         while messages:
-            severity, text = messages.popleft()
+            severity, text = self.outbox.take_log_message()
             data = text.encode("ascii", errors="replace")
             chunks = [data[i : i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
             if len(chunks) > 1:
@@ -393,6 +405,8 @@ class MavlinkEndpoint:
             self.missions.handle(msg, addr, link)
         elif kind.startswith("LOG_"):
             self.logs.handle(msg, addr, link)
+        elif kind == "SERIAL_CONTROL":
+            self.shell.handle(msg, addr, link, src)
         elif kind == "MANUAL_CONTROL":
             if msg.target != self.sysid:
                 return  # PX4 takes sticks addressed to it only (a blank message has 0)
@@ -467,6 +481,7 @@ class MavlinkEndpoint:
         acks = self.outbox.acks
         while acks:
             ack = acks.popleft()
+            self.shell.take_ack(ack)  # a shell's command: its result is for the shell
             cmd = ack.command
             if cmd.ack_as is not None and cmd.reply_to is not None:
                 self._send_ack(cmd, int(ack.result), ack.progress)

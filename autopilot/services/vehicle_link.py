@@ -48,6 +48,8 @@ from common.records import (
 
 #: Status texts kept for the wire (the oldest dropped beyond this).
 LOG_MESSAGES_KEPT = 64
+#: Status texts kept for the shell's ``dmesg`` (the oldest dropped beyond this).
+LOG_HISTORY_KEPT = 256
 
 
 class VehicleTopics(Protocol):
@@ -150,10 +152,36 @@ class VehicleOutbox:
     acks: deque[VehicleCommandAck] = field(default_factory=deque)
     log_messages: deque[LogMessage] = field(default_factory=lambda: deque(maxlen=LOG_MESSAGES_KEPT))
     items_reached: deque[int] = field(default_factory=deque)
+    #: The latest status texts the wire took, oldest first (the shell's ``dmesg``).
+    log_history: deque[LogMessage] = field(default_factory=lambda: deque(maxlen=LOG_HISTORY_KEPT))
+    #: Status texts the wire took since the start (``log_history`` holds the last of them).
+    sent_count: int = 0
 
     def say(self, severity: Severity | int, text: str) -> None:
         """Queue a status text."""
         self.log_messages.append(LogMessage(Severity(int(severity)), text))
+
+    def take_log_message(self) -> LogMessage:
+        """The oldest status text not yet sent (IndexError if none), kept in
+        ``log_history`` from now on."""
+        message = self.log_messages.popleft()
+        self.log_history.append(message)
+        self.sent_count += 1
+        return message
+
+
+@dataclass(frozen=True)
+class SoftwareVersion:
+    """The vehicle's own software, as the shell's ``ver`` reports it: the package's name
+    and version, and the git commit (40 hex digits), branch and commit time (UTC,
+    ``%b %d %Y %H:%M:%S`` as PX4's build date) of its source; '' where unknown (not run
+    from a git checkout)."""
+
+    name: str = "pida-sitl"
+    version: str = ""
+    git_hash: str = ""
+    git_branch: str = ""
+    commit_time: str = ""
 
 
 @dataclass
@@ -174,3 +202,5 @@ class VehicleServices:
     save_params: Callable[[], None] = lambda: None
     #: The instance's folder (PX4 SITL's ``rootfs/N``): the FTP root, logs in ``log/``.
     files_root: Path | None = None
+    #: The vehicle's software version (looked up when first asked: it may read git).
+    software: Callable[[], SoftwareVersion] = SoftwareVersion

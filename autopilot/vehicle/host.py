@@ -31,6 +31,7 @@ from autopilot.services.vehicle_link import VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.rootfs import InstanceRoot
 from autopilot.vehicle.topics import PublishedTopics
+from autopilot.vehicle.version import software_version
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import Severity
@@ -104,6 +105,7 @@ class VehicleHost:
             save_params=self.save_params,
             hover_thrust=HOVER_THRUST,
             files_root=self.root.path,
+            software=software_version,
         )
         if replay is not None:
             timeline = ReplayTimeline(replay)
