@@ -12,9 +12,9 @@
   (``vehicle_attitude_setpoint``, ``vehicle_rates_setpoint``) to the attitude loops.
 - Flight stack -> wire: ``VehicleStatus``, ``VehicleLocalPosition``,
   ``VehicleGlobalPosition``, ``VehicleAttitude``, ``HomePosition``, ``BatteryStatus``,
-  ``SensorReadings``, ``VehicleAttitudeSetpoint``, ``ActuatorMotors``, ``MissionResult``,
-  ``OrbitStatus``, ``LandingTarget``, ``VehicleGroundTruth``, ``VehicleCommandAck`` and
-  ``LogMessage``, one vehicle each.
+  ``SensorReadings``, ``DistanceSensor``, ``Wind``, ``VehicleAttitudeSetpoint``,
+  ``ActuatorMotors``, ``MissionResult``, ``OrbitStatus``, ``LandingTarget``,
+  ``VehicleGroundTruth``, ``VehicleCommandAck`` and ``LogMessage``, one vehicle each.
 - Wire -> flight stack: ``VehicleCommand``, ``OffboardSetpoint``,
   ``ManualControlSetpoint``, ``FollowTarget``.
 
@@ -346,6 +346,33 @@ class SensorReadings:
     mag: np.ndarray
     pressure_pa: float
     pressure_alt_m: float
+
+
+@dataclass(frozen=True)
+class DistanceSensor:
+    """``distance_sensor``: one reading of a rangefinder, ``time_s`` (s) the sample's time,
+    ``current_distance_m`` along the sensor's axis (m, clamped to ``min_distance_m`` ..
+    ``max_distance_m``), ``variance_m2`` of its noise (m^2), ``orientation`` as MAVLink's
+    MAV_SENSOR_ORIENTATION (25: facing down, PITCH_270), ``signal_quality`` 0..100 (0: no
+    return within the range)."""
+
+    time_s: float
+    current_distance_m: float
+    min_distance_m: float
+    max_distance_m: float
+    variance_m2: float
+    orientation: int
+    signal_quality: int
+
+
+@dataclass(frozen=True)
+class Wind:
+    """``wind``: the air's velocity over the ground at the vehicle, ``velocity_ned``
+    (m/s, NED, (3,)), and the standard deviation of its gusts per axis, ``gust_std_ned``
+    (m/s, (3,)). PX4 estimates it; here it is the simulated world's wind itself."""
+
+    velocity_ned: np.ndarray
+    gust_std_ned: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""The simulated sensor suite: IMU, magnetometer, barometer and GPS of N vehicles.
+"""The simulated sensor suite: IMU, magnetometer, barometer and GPS of N vehicles, and a
+downward rangefinder (``Rangefinder``, sampled when read, outside the compiled loop).
 
 ``SensorSuite.sample`` is called once per physics step with the true state; each sensor
 emits on its own schedule (integer microsecond ticks of simulated time, so rates hold
@@ -11,6 +12,7 @@ reproduces every sample bit for bit.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +26,7 @@ from common.atmosphere import (
 )
 from common.compiled import kernel
 from common.geodesy import EARTH_RADIUS_M, PX4_SITL_HOME, GeoPoint
-from common.records import BaroSample, GpsFix, SensorSample
+from common.records import BaroSample, DistanceSensor, GpsFix, SensorSample
 from common.rotation import rotation_from_quat_into
 from sim.airframe import AirframeState
 from sim.sensor_failures import GARBAGE_DRAWS, SENSOR_READING, SensorFailures, apply_faults_into
@@ -533,3 +535,69 @@ def sense_faulty_vehicle(
             for k in range(_FIRST_ROW[i], _FIRST_ROW[i + 1]):
                 for j in range(3):
                     reading[k, j] = scratch[k, j]
+
+
+# --- the downward rangefinder -----------------------------------------------------------------
+#: MAV_SENSOR_ORIENTATION of a sensor facing down (MAV_SENSOR_ROTATION_PITCH_270).
+ORIENTATION_DOWN = 25
+#: Where a rangefinder reading's noise comes from: its own stream of the vehicle's seed.
+_RANGE_NOISE_STREAM = 0x52414E47  # "RANG"
+
+
+@dataclass(frozen=True)
+class RangefinderParams:
+    """A downward laser rangefinder as PX4 SITL's Gazebo Classic lidar (models/lidar: a
+    single ray facing down, 0.2 to 15 m, Gaussian noise of 0.02 m, 20 Hz)."""
+
+    rate_hz: float = 20.0
+    min_distance_m: float = 0.2
+    max_distance_m: float = 15.0
+    noise_std_m: float = 0.02
+
+
+class Rangefinder:
+    """One vehicle's downward rangefinder over flat ground, sampled when read.
+
+    Sample ``k`` is taken at ``k / rate_hz`` s; a read returns the latest sample, measured
+    on the state it is given at its first read (between two samples the state hardly
+    moves). The distance is along the body's down axis to the ground plane, plus noise
+    drawn from sample ``k``'s own generator (the same seed gives the same reading at the
+    same time, whoever reads it and how often). Outside its range the reading is clamped
+    to the nearer limit with signal quality 0, as PX4 SITL's lidar plugin clamps it.
+    """
+
+    def __init__(self, params: RangefinderParams | None = None, seed: int = 0) -> None:
+        self.params = params if params is not None else RangefinderParams()
+        self.seed = seed
+        self._latest: DistanceSensor | None = None
+        self._latest_k = -1
+
+    def read(
+        self, time_s: float, position_down: float, quaternion: np.ndarray, ground_down: float
+    ) -> DistanceSensor:
+        """The latest reading at ``time_s`` (s) of a vehicle at ``position_down`` (m, NED)
+        with attitude ``quaternion`` (w, x, y, z, body to NED) over the ground at
+        ``ground_down`` (m, NED)."""
+        p = self.params
+        k = int(time_s * p.rate_hz + 1e-9)
+        if k == self._latest_k and self._latest is not None:
+            return self._latest
+        _, x, y, _ = (float(c) for c in quaternion)
+        cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # the body down axis's NED down component
+        height = ground_down - position_down
+        distance = height / cos_tilt if cos_tilt > 1e-3 else math.inf
+        if p.noise_std_m > 0.0 and math.isfinite(distance):
+            rng = np.random.default_rng([self.seed, _RANGE_NOISE_STREAM, k])
+            distance += p.noise_std_m * float(rng.standard_normal())
+        in_range = p.min_distance_m <= distance <= p.max_distance_m
+        self._latest_k = k
+        self._latest = DistanceSensor(
+            time_s=k / p.rate_hz,
+            current_distance_m=min(max(distance, p.min_distance_m), p.max_distance_m),
+            min_distance_m=p.min_distance_m,
+            max_distance_m=p.max_distance_m,
+            variance_m2=p.noise_std_m**2,
+            orientation=ORIENTATION_DOWN,
+            signal_quality=100 if in_range else 0,
+        )
+        return self._latest

@@ -130,11 +130,12 @@ class Commander:
             return self.refuse(Result.DENIED, "Switching to RTL denied: no home position")
         return ACCEPTED
 
-    def set_mode(self, mode: FlightMode) -> None:
-        """Enter ``mode`` (already checked)."""
+    def set_mode(self, mode: FlightMode, name: str | None = None) -> None:
+        """Enter ``mode`` (already checked), announced as ``name`` (the mode's own if None:
+        one mode number can fly two tasks)."""
         if mode is not self.mode:
             self.mode = mode
-            self.say(Severity.INFO, f"Mode {mode.name}")
+            self.say(Severity.INFO, f"Mode {mode.name if name is None else name}")
 
     # -- timers ---------------------------------------------------------------------------
 

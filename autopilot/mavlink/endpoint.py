@@ -148,6 +148,8 @@ class MavlinkEndpoint:
             self.sysid, self.timeline.now,
         )  # fmt: skip
         self.unix_start_s = time.time()
+        #: AUTOPILOT_VERSION's git hashes, read once at start (``software`` may ask git).
+        self.custom_versions = telemetry.custom_versions(services.software())
         self._home_version_sent = 0
         self._statustext_id = 0
         self.commands_received = 0
@@ -186,6 +188,11 @@ class MavlinkEndpoint:
     def fileno_list(self) -> list[int]:
         return [link.fileno() for link in self.links.values()]
 
+    def shortest_stream_interval_s(self) -> float:
+        """The shortest interval of any stream on any link (s of simulated time): the
+        MAVLink task runs at least this often to keep every stream's rate."""
+        return min(table.shortest_interval_s for table in self.streams.values())
+
     def next_release_s(self) -> float | None:
         """Wall time (monotonic s) a datagram held by a link's impairment is next due,
         either way (None: none held); ``poll`` then delivers it."""
@@ -207,7 +214,7 @@ class MavlinkEndpoint:
 
     def build(self, msg_id: int, link: UdpLink):
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return telemetry.autopilot_version(link.mav, self.sysid)
+            return telemetry.autopilot_version(link.mav, self.sysid, self.custom_versions)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
             return telemetry.system_time(link.mav, self.topics, self.unix_start_s)
         return telemetry.STREAMABLE[msg_id][1](link.mav, self.topics)

@@ -2,22 +2,27 @@
 
 Each builder turns the records the flight stack publishes (``VehicleTopics``) into one
 message, converting at this edge only: degrees, degE7, millimetres, centimetres per second,
-centidegrees. Streams run on simulated time (their rates are PX4's, per link profile) and
-are also capped in wall-clock rate at ``WALL_RATE_CAP_HZ`` so that a client is not flooded
-when the simulation runs many times faster than real time. Commands, ACKs and parameters
-never pass through here and are never capped.
+centidegrees. Streams run on simulated time (their rates are PX4's, per link profile); the
+profile's default rates are also capped in wall-clock rate at ``WALL_RATE_CAP_HZ`` so that a
+client is not flooded when the simulation runs many times faster than real time. A rate a
+client sets with SET_MESSAGE_INTERVAL holds in the vehicle's time, as in PX4 SITL's
+lockstep, up to the MAVLink task's rate (``StreamTable.shortest_interval_s`` says how fast
+it must run); only the link's byte rate bounds it. Commands, ACKs and parameters never pass
+through here and are never capped.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import platform
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.services.vehicle_link import VehicleTopics
+from autopilot.services.vehicle_link import SoftwareVersion, VehicleTopics
 from common.atmosphere import isa_temperature_c
 from common.flight_mode import FlightMode
 from common.records import MissionResult, SensorReadings, VehicleStatus
@@ -339,6 +344,80 @@ def scaled_pressure(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_m
     )
 
 
+def raw_imu(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    """RAW_IMU, which PX4 does not send (MAVSDK's ``telemetry.raw_imu()`` subscribes to
+    it): the same readings in the units ArduPilot sends it in, SCALED_IMU's (mG, mrad/s,
+    mgauss, cdegC), which MAVSDK hands on unconverted."""
+    r = t.sensor_readings
+    return mav.raw_imu_encode(
+        _us(t),
+        *(_clamp_int16(a / _G * 1000.0) for a in r.accel),
+        *(_clamp_int16(w * 1000.0) for w in r.gyro),
+        *(_clamp_int16(m * 1000.0) for m in r.mag),
+        id=0,
+        temperature=_clamp_int16(_temperature_c(r) * 100.0),
+    )
+
+
+def wind_cov(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    """WIND_COV (MAVSDK's ``telemetry.wind()``) from the wind at the vehicle: PX4 sends its
+    estimator's estimate; this vehicle sends the simulated world's wind itself (ground
+    truth, m/s NED), the gusts' standard deviation as its variability (m/s) and no
+    accuracy error (0), at the vehicle's altitude (m AMSL)."""
+    w = t.wind
+    std = w.gust_std_ned
+    return mav.wind_cov_encode(
+        _us(t),
+        *map(float, w.velocity_ned),
+        float(math.hypot(std[0], std[1])),
+        float(std[2]),
+        t.vehicle_global_position.alt_amsl_m,
+        0.0,
+        0.0,
+    )
+
+
+def _cm(m: float) -> int:
+    return int(max(0.0, min(round(m * 100.0), 65535.0)))
+
+
+def distance_sensor(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
+    """DISTANCE_SENSOR of the downward rangefinder, filled as PX4's stream fills it:
+    distances in cm, a laser, id 0, facing down (PITCH_270), noise variance in cm^2, one
+    ray (no field of view), orientation quaternion unused (zeros)."""
+    d = t.distance_sensor
+    return mav.distance_sensor_encode(
+        int(d.time_s * 1000.0),
+        _cm(d.min_distance_m),
+        _cm(d.max_distance_m),
+        _cm(d.current_distance_m),
+        mavlink.MAV_DISTANCE_SENSOR_LASER,
+        0,
+        d.orientation,
+        int(max(0.0, min(round(d.variance_m2 * 1e4), 255.0))),
+        horizontal_fov=0.0,
+        vertical_fov=0.0,
+        quaternion=[0.0, 0.0, 0.0, 0.0],
+        # As PX4 maps it: MAVLink's 0 means unknown, so no return goes out as 1 (invalid).
+        signal_quality=max(int(d.signal_quality), 1),
+    )
+
+
+def gps_global_origin(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message | None:
+    """GPS_GLOBAL_ORIGIN: the geodetic point of the estimator's local NED origin (degE7,
+    mm AMSL), once the position estimate is valid (None before, as PX4 sends it only
+    with a global reference)."""
+    if not t.vehicle_local_position.position_valid:
+        return None
+    o = t.origin
+    return mav.gps_global_origin_encode(
+        int(round(o.lat_deg * 1e7)),
+        int(round(o.lon_deg * 1e7)),
+        int(round(o.alt_amsl_m * 1000.0)),
+        time_usec=_us(t),
+    )
+
+
 def odometry(mav: mavlink.MAVLink, t: VehicleTopics) -> mavlink.MAVLink_message:
     """The estimate as PX4 sends it: position in local NED, attitude, velocity and rates
     in the body frame (FRD); covariances unknown (NaN)."""
@@ -491,16 +570,50 @@ def system_time(mav: mavlink.MAVLink, t: VehicleTopics, unix_start_s: float):
     return mav.system_time_encode(int((unix_start_s + t.time_s) * 1e6), _boot_ms(t))
 
 
-def autopilot_version(mav: mavlink.MAVLink, sysid: int) -> mavlink.MAVLink_message:
+#: AUTOPILOT_VERSION's flight, middleware and OS custom versions, 8 bytes each.
+CustomVersions = tuple[list[int], list[int], list[int]]
+#: Of the firmware's git hash PX4 sends the first 5 bytes (10 hex digits); the low 3 bytes
+#: of the flight custom version carry the vendor version (none here: 0).
+_GIT_BYTES_SENT = 0xFFFFFFFFFF000000
+
+
+def _hash_binary(hex_digest: str) -> int:
+    """The first 16 hex digits of a hash as the uint64 PX4's version header makes of them."""
+    return int(hex_digest[:16], 16)
+
+
+def custom_versions(software: SoftwareVersion) -> CustomVersions:
+    """The custom versions as PX4 fills them (``send_autopilot_capabilities``): a git hash
+    as a little-endian uint64, which MAVSDK's ``info.get_version()`` shows back as hex.
+
+    The firmware's hash is its source's git commit, or (not run from a checkout) a SHA-1 of
+    the package's name and version; the OS's, which PX4 takes from NuttX's git (0 in SITL),
+    is a SHA-1 of the name and release of the OS the vehicle runs on.
+    """
+    try:
+        firmware = _hash_binary(software.git_hash)
+    except ValueError:  # no commit known
+        package = f"{software.name} {software.version}".encode()
+        firmware = _hash_binary(hashlib.sha1(package).hexdigest())
+    system = f"{platform.system()} {platform.release()}".encode()
+    os_version = _hash_binary(hashlib.sha1(system).hexdigest())
+    sent = (firmware & _GIT_BYTES_SENT).to_bytes(8, "little")
+    return list(sent), list(sent), list(os_version.to_bytes(8, "little"))
+
+
+def autopilot_version(
+    mav: mavlink.MAVLink, sysid: int, versions: CustomVersions
+) -> mavlink.MAVLink_message:
+    flight, middleware, os_version = versions
     return mav.autopilot_version_encode(
         CAPABILITIES,
         FLIGHT_SW_VERSION,
         0,
         0,
         0,
-        [0] * 8,
-        [0] * 8,
-        [0] * 8,
+        flight,
+        middleware,
+        os_version,
         0,
         0,
         0x5049444100000000 + sysid,  # "PIDA" + system id
@@ -592,6 +705,10 @@ STREAMABLE: dict[int, tuple[str, Builder]] = {
     ),
     mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: ("HIGHRES_IMU", highres_imu),
     mavlink.MAVLINK_MSG_ID_SCALED_IMU: ("SCALED_IMU", scaled_imu),
+    mavlink.MAVLINK_MSG_ID_RAW_IMU: ("RAW_IMU", raw_imu),
+    mavlink.MAVLINK_MSG_ID_WIND_COV: ("WIND_COV", wind_cov),
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: ("DISTANCE_SENSOR", distance_sensor),
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: ("GPS_GLOBAL_ORIGIN", gps_global_origin),
     mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: ("SCALED_PRESSURE", scaled_pressure),
     mavlink.MAVLINK_MSG_ID_ODOMETRY: ("ODOMETRY", odometry),
     mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: ("ATTITUDE_TARGET", attitude_target),
@@ -637,6 +754,8 @@ ONBOARD_RATES = {
     "SERVO_OUTPUT_RAW": 10.0,
     "RC_CHANNELS": 20.0,
     "ACTUATOR_OUTPUT_STATUS": 5.0,
+    "DISTANCE_SENSOR": 10.0,
+    "WIND_COV": 10.0,
 }
 NORMAL_RATES = {
     "HEARTBEAT": 1.0,
@@ -661,6 +780,8 @@ NORMAL_RATES = {
     "SERVO_OUTPUT_RAW": 1.0,
     "RC_CHANNELS": 5.0,
     "SCALED_PRESSURE": 1.0,
+    "DISTANCE_SENSOR": 0.5,
+    "WIND_COV": 0.5,
 }
 
 NAME_TO_ID = {name: msg_id for msg_id, (name, _) in STREAMABLE.items()}
@@ -669,13 +790,15 @@ NAME_TO_ID["SYSTEM_TIME"] = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
 
 @dataclass
 class Stream:
-    """One periodic message on one link: interval in simulated time, wall-clock cap."""
+    """One periodic message on one link: interval in simulated time, and the wall-clock cap
+    unless a client set the interval (``requested``)."""
 
     name: str
     default_interval_s: float | None
     interval_s: float | None
     next_sim_s: float = 0.0
     last_wall_s: float = -math.inf
+    requested: bool = False
 
     def due(self, sim_s: float, wall_s: float) -> bool:
         if self.interval_s is None or sim_s < self.next_sim_s:
@@ -684,14 +807,19 @@ class Stream:
         self.next_sim_s += self.interval_s
         if self.next_sim_s <= sim_s:
             self.next_sim_s = sim_s + self.interval_s
-        if wall_s - self.last_wall_s < MIN_WALL_INTERVAL_S:
+        if not self.requested and wall_s - self.last_wall_s < MIN_WALL_INTERVAL_S:
             return False
         self.last_wall_s = wall_s
         return True
 
 
 class StreamTable:
-    """The streams of one link, with SET_MESSAGE_INTERVAL semantics."""
+    """The streams of one link, with SET_MESSAGE_INTERVAL semantics.
+
+    A stream is sent at most once per MAVLink tick; a stream whose interval is shorter than
+    the tick's period keeps its rate on average when the ticks come faster than it
+    (``shortest_interval_s``: what the MAVLink task's rate must follow).
+    """
 
     def __init__(self, rates_hz: dict[str, float]) -> None:
         self.streams: dict[str, Stream] = {}
@@ -700,6 +828,12 @@ class StreamTable:
             interval = 1.0 / hz if hz else None
             self.streams[name] = Stream(name, interval, interval)
         self._earliest_s = 0.0  # no stream is due before this simulated time
+        #: The shortest interval of any stream that is on (s of simulated time).
+        self.shortest_interval_s = self._shortest()
+
+    def _shortest(self) -> float:
+        intervals = [s.interval_s for s in self.streams.values() if s.interval_s is not None]
+        return min(intervals, default=math.inf)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """0 = default rate, -1 = off, otherwise microseconds; False if not streamable."""
@@ -713,7 +847,10 @@ class StreamTable:
             s.interval_s = None
         else:
             s.interval_s = interval_us * 1e-6
+        # A rate a client asks for holds in the vehicle's time (no wall-clock cap).
+        s.requested = math.isfinite(interval_us) and interval_us > 0
         s.next_sim_s = self._earliest_s = 0.0
+        self.shortest_interval_s = self._shortest()
         return True
 
     def heartbeat_due(self, sim_s: float, wall_s: float) -> bool:
@@ -740,7 +877,7 @@ class StreamTable:
                 if next_sim_s <= sim_s:
                     next_sim_s = sim_s + interval
                 s.next_sim_s = next_sim_s
-                if not wall_s - s.last_wall_s < min_wall_interval:
+                if s.requested or not wall_s - s.last_wall_s < min_wall_interval:
                     s.last_wall_s = wall_s
                     names.append(s.name)
             if s.next_sim_s < earliest:

@@ -24,6 +24,7 @@ from common.geodesy import GeoPoint
 from common.records import (
     ActuatorMotors,
     BatteryStatus,
+    DistanceSensor,
     FollowTarget,
     GpsFix,
     HomePosition,
@@ -44,6 +45,7 @@ from common.records import (
     VehicleGroundTruth,
     VehicleLocalPosition,
     VehicleStatus,
+    Wind,
 )
 
 #: Status texts kept for the wire (the oldest dropped beyond this).
@@ -91,6 +93,16 @@ class VehicleTopics(Protocol):
     def battery_status(self) -> BatteryStatus: ...
     @property
     def sensor_readings(self) -> SensorReadings: ...
+    @property
+    def distance_sensor(self) -> DistanceSensor:
+        """The downward rangefinder's latest reading."""
+        ...
+
+    @property
+    def wind(self) -> Wind:
+        """The wind at the vehicle."""
+        ...
+
     @property
     def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None: ...
     @property

@@ -28,6 +28,8 @@ FAILURE_UNIT_BATTERY = 100
 FAILURE_UNIT_MOTOR = 101
 #: MAVLink FAILURE_TYPE_OK and FAILURE_TYPE_OFF (the others are ``common.records.FailureType``).
 FAILURE_OK, FAILURE_OFF = 0, 1
+#: How mode APPROACH is announced when it flies follow-me (no camera).
+FOLLOW_ME_MODE_NAME = "FOLLOW_TARGET (follow-me)"
 
 
 def _off_the_earth(lat: float, lon: float, alt_amsl: float) -> bool:
@@ -100,21 +102,29 @@ class VehicleActions:
             self.mission.pause()
 
     def takeoff(self, altitude_amsl: float | None) -> Outcome:
-        """NAV_TAKEOFF: climb to ``altitude_amsl`` (m), or MIS_TAKEOFF_ALT above home if None.
+        """NAV_TAKEOFF: climb to ``altitude_amsl`` (m), at least MIS_TAKEOFF_ALT above the
+        vehicle's altitude now, as PX4's navigator does (``Takeoff::set_takeoff_position``):
+        without an altitude it climbs to that minimum and says so; asked for a lower one
+        (a client's height taken as AMSL, below home) it climbs to the minimum and warns.
 
         Accepted disarmed too (QGC sends takeoff, then arms): the climb starts on arming.
         """
         outcome = self.commander.check_mode(FlightMode.TAKEOFF, self.health())
         if not outcome.accepted:
             return outcome
+        clearance = float(self.params["MIS_TAKEOFF_ALT"])
+        home_alt = self.home_position.alt_amsl_m
+        minimum = self.geodetic[2] + clearance - home_alt  # m above home
+        using_minimum = f"Using minimum takeoff altitude: {clearance:.2f} m"
         if altitude_amsl is None or not math.isfinite(altitude_amsl):
-            height = float(self.params["MIS_TAKEOFF_ALT"])
+            height = minimum
+            self.commander.say(Severity.INFO, using_minimum)
         else:
-            height = altitude_amsl - self.home_position.alt_amsl_m
-        if height < 1.0:
-            return self.commander.refuse(
-                Result.DENIED, f"Takeoff denied: altitude {height:.1f} m above home too low"
-            )
+            height = altitude_amsl - home_alt
+            if height < minimum:
+                if height < minimum - 0.1:  # PX4 does not complain about 10 cm
+                    self.commander.say(Severity.CRITICAL, using_minimum)
+                height = minimum
         self.takeoff_task.request(height)
         self.commander.set_mode(FlightMode.TAKEOFF)
         if self.commander.armed:
@@ -261,7 +271,8 @@ class VehicleActions:
         self._take_over()
         self.follow_me.start()
         self._approach_tasks[False].activate(self.core.estimate)
-        self.commander.set_mode(FlightMode.APPROACH)
+        # PX4's name of the mode (AUTO.FOLLOW_TARGET): without a camera it is follow-me.
+        self.commander.set_mode(FlightMode.APPROACH, FOLLOW_ME_MODE_NAME)
         if self.follow_me.latest is None:
             self.commander.say(Severity.INFO, "Follow-me: waiting for the target (FOLLOW_TARGET)")
         return ACCEPTED

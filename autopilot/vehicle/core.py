@@ -44,16 +44,25 @@ from autopilot.params.definitions import derivative_on_estimate
 from autopilot.params.registry import ParamRegistry
 from common.geodesy import GeoPoint
 from common.records import (
+    DistanceSensor,
     FailureInjection,
     GpsFix,
     SensorReadings,
     TrajectorySetpoint,
     VehicleAttitudeSetpoint,
     VehicleRatesSetpoint,
+    Wind,
 )
 from sim.airframe import AirframeParams, AirframeState
 from sim.disturbance import DisturbanceParams
-from sim.sensors import READING_ACCEL, READING_BARO, READING_GYRO, READING_MAG, SensorParams
+from sim.sensors import (
+    READING_ACCEL,
+    READING_BARO,
+    READING_GYRO,
+    READING_MAG,
+    Rangefinder,
+    SensorParams,
+)
 from sim.vehicles import SimulatedVehicles
 
 PHYSICS_HZ = 500.0
@@ -129,6 +138,8 @@ class FlightCore:
         #: command of its manoeuvres from it); None: nothing logged.
         self.recorder: FlightRecorder | None = None
         self._setpoint_row = np.zeros((1, SP_SIZE))
+        #: The downward rangefinder (PX4 SITL's lidar), measured when its topic is read.
+        self.rangefinder = Rangefinder(seed=seed)
 
     # -- state ----------------------------------------------------------------------------
 
@@ -178,6 +189,20 @@ class FlightCore:
             pressure_pa=float(r[READING_BARO, 0]),
             pressure_alt_m=float(r[READING_BARO, 1]),
         )
+
+    @property
+    def distance_sensor(self) -> DistanceSensor:
+        """The downward rangefinder's latest reading of the distance to the ground."""
+        s = self.world.state
+        ground = self.airframe_params.ground_down
+        return self.rangefinder.read(self.time_s, float(s.position[0, 2]), s.quaternion[0], ground)
+
+    @property
+    def wind(self) -> Wind:
+        """The world's wind at the vehicle now, mean and gust (ground truth: the flight
+        stack has no wind estimator)."""
+        d = self.world.disturbances
+        return Wind(d.wind_mean[0] + d.gust_ned[0], d.gust_std[0].copy())
 
     @property
     def attitude_setpoint(self) -> tuple[np.ndarray, float] | None:

@@ -29,11 +29,25 @@ from common.geodesy import PX4_SITL_HOME, GeoPoint
 
 #: Rate of the MAVLink task (streams are due in multiples of its period), Hz.
 MAVLINK_HZ = 50.0
+#: Rates the MAVLink task runs at, Hz (each divides the physics rate): the slowest whose
+#: period is no longer than the shortest stream interval on any link, so that a stream a
+#: client asks for faster than 50 Hz keeps its rate in the vehicle's time. 250 Hz is the
+#: IMU's and the attitude loops' rate, the fastest any record changes; as PX4's HIGHRES_IMU
+#: goes out only on a new IMU sample, nothing faster has anything new to say.
+MAVLINK_RATES_HZ = (MAVLINK_HZ, 100.0, 125.0, 250.0)
 #: Physics steps between two waits for the wall clock (and the sockets): one navigation
 #: period, so that the closed loop runs as one compiled call between navigation ticks.
 PACE_EVERY = round(PHYSICS_HZ / POSITION_HZ)
 #: A replay runs unpaced: as fast as the machine goes.
 REPLAY_SPEED_FACTOR = 1e9
+
+
+def mavlink_rate_for(interval_s: float) -> float:
+    """The MAVLink task's rate (Hz) for streams as often as every ``interval_s`` (s)."""
+    for hz in MAVLINK_RATES_HZ:
+        if 1.0 / hz <= interval_s * (1.0 + 1e-9):
+            return hz
+    return MAVLINK_RATES_HZ[-1]
 
 
 class SitlProcess:
@@ -76,6 +90,7 @@ class SitlProcess:
         # navigation tick to the next in one compiled call.
         self.scheduler.every("navigation", POSITION_HZ, host.navigation_tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
+        self._mavlink_hz = MAVLINK_HZ
         if host.vision is not None:
             self.scheduler.every("camera", host.vision.rate_hz, host.vision.tick)
         self.scheduler.every(
@@ -96,6 +111,12 @@ class SitlProcess:
             call = self.endpoint.timeline.peek()
             speed = call.speed_factor if call is not None else speed
         self.host.mavlink_tick(speed)
+        # Only a stream asked for faster than the task runs speeds it up (and only until
+        # no stream is that fast any more): at the default rates nothing here changes.
+        hz = mavlink_rate_for(self.endpoint.shortest_stream_interval_s())
+        if hz != self._mavlink_hz:
+            self._mavlink_hz = hz
+            self.scheduler.set_rate("mavlink", hz)
 
     def _replay_wait(self, _timeout_s: float) -> None:
         """The polls the recorded flight made at this step, in order."""

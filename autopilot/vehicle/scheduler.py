@@ -79,10 +79,30 @@ class LockstepScheduler:
 
         ``batch(n)``, if given, does what ``n`` calls of ``fn`` in a row do.
         """
+        self.tasks.append(_Task(name, self._steps_per_run(name, rate_hz), fn, batch))
+        self._plan()
+
+    def set_rate(self, name: str, rate_hz: float) -> None:
+        """Run task ``name`` at ``rate_hz`` of simulated time from the next step on (the rate
+        must divide physics_hz)."""
+        task = next(t for t in self.tasks if t.name == name)
+        every = self._steps_per_run(name, rate_hz)
+        if every != task.every:
+            task.every = every
+            self._plan()
+
+    def rate_hz(self, name: str) -> float:
+        """The rate task ``name`` runs at, Hz of simulated time."""
+        return self.physics_hz / next(t for t in self.tasks if t.name == name).every
+
+    def _steps_per_run(self, name: str, rate_hz: float) -> int:
         n = round(self.physics_hz / rate_hz)
         if n < 1 or not math.isclose(n * rate_hz, self.physics_hz, rel_tol=1e-9):
             raise ValueError(f"{name}: {rate_hz} Hz does not divide {self.physics_hz} Hz")
-        self.tasks.append(_Task(name, n, fn, batch))
+        return n
+
+    def _plan(self) -> None:
+        """The tables of which tasks run in each step of the cycle, and what is batched."""
         cycle = math.lcm(self.pace_every, *(task.every for task in self.tasks))
         if cycle > MAX_CYCLE_STEPS:
             self._due_table = None

@@ -17,6 +17,7 @@ from common.geodesy import GeoPoint, ned_point_to_geodetic, ned_to_geodetic
 from common.records import (
     ActuatorMotors,
     BatteryStatus,
+    DistanceSensor,
     GpsFix,
     HomePosition,
     LandingTarget,
@@ -31,6 +32,7 @@ from common.records import (
     VehicleGroundTruth,
     VehicleLocalPosition,
     VehicleStatus,
+    Wind,
 )
 
 if TYPE_CHECKING:
@@ -124,6 +126,14 @@ class PublishedTopics:
     @property
     def sensor_readings(self) -> SensorReadings:
         return self._v.core.sensor_readings
+
+    @property
+    def distance_sensor(self) -> DistanceSensor:
+        return self._v.core.distance_sensor
+
+    @property
+    def wind(self) -> Wind:
+        return self._v.core.wind
 
     @property
     def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None:
