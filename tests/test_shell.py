@@ -511,3 +511,23 @@ def test_mavsdk_native_shell_listener_param_and_unknown_command(sitl):
             "param_value": Param(system).get_param_float("MPC_XY_VEL_MAX"),
         }
     _check_mavsdk_results(result)
+
+
+def test_commander_takeoff_and_land(shell):
+    vehicle = shell.host.vehicle
+    shell.run("commander arm")
+    assert shell.run("commander takeoff").endswith("INFO  [commander] takeoff: accepted\n")
+    shell.step(250)  # 5 s
+    assert -vehicle.estimate.position_ned[0][2] > 1.0
+    assert "navigation mode: AUTO_" in shell.run("commander status")
+    assert shell.run("commander land").endswith("INFO  [commander] land: accepted\n")
+    assert "navigation mode: AUTO_LAND\n" in shell.run("commander status")
+
+
+def test_a_command_waits_while_its_output_is_not_sent(shell):
+    session = next(iter(shell.shell.sessions.values()))[0]
+    shell.type("listener vehicle_local_position -n 50\n")
+    for _ in range(20):
+        shell.step()  # no wall time passes: the answers' budget runs out
+    assert len(session.output) < 3 * 4096
+    assert shell.output().count("TOPIC: vehicle_local_position instance 0") == 50

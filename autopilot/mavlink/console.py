@@ -418,13 +418,15 @@ class Console:
         self._waiting.add(request)
         self.services.inbox.submit(VehicleCommand(command, params, reply_to=request))
         deadline_s = topics.time_s + COMMAND_TIMEOUT_S
-        while request not in self._results:
-            if topics.time_s > deadline_s:
-                self._waiting.discard(request)
-                yield log_line("ERROR", "commander", f"{what}: no answer from the vehicle")
-                return
-            yield None
-        result = self._results.pop(request)
+        try:
+            while request not in self._results and topics.time_s <= deadline_s:
+                yield None
+        finally:  # also when the shell ends while it waits
+            self._waiting.discard(request)
+            result = self._results.pop(request, None)
+        if result is None:
+            yield log_line("ERROR", "commander", f"{what}: no answer from the vehicle")
+            return
         out = [log_line(severity_level(m.severity), "commander", m.text)
                for m in _since(outbox.log_history, outbox.sent_count - texts_before)]  # fmt: skip
         level = "INFO" if result is Result.ACCEPTED else "ERROR"

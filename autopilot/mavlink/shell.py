@@ -52,6 +52,9 @@ MAX_LINE = 256
 HISTORY_KEPT = 50
 #: Output held for a requester at most (bytes; beyond this what follows is dropped).
 MAX_OUTPUT = 1 << 20
+#: A running command waits while this much of its output is not sent yet (bytes), as
+#: nsh's commands block on a full pipe: ``listener`` never runs ahead of the link.
+OUTPUT_BACKLOG = 4096
 #: SERIAL_CONTROL payload bytes before its MAVLink 2 extension (target system, component).
 _BASE_PAYLOAD = 79
 
@@ -90,7 +93,7 @@ class ShellSession:
 
     def tick(self) -> None:
         """Let the running command go on, then take what waits of the input."""
-        if self._job is not None:
+        if self._job is not None and len(self.output) < OUTPUT_BACKLOG:
             self._drive()
         self._process()
 
