@@ -173,14 +173,18 @@ def test_a_message_for_another_system_is_ignored(shell):
     assert shell.replies() == []
 
 
-def test_without_respond_the_answer_waits_and_an_empty_message_ends_the_shell(shell):
-    # MAVSDK sends a long command in pieces, RESPOND on the last one only.
+def test_without_respond_commands_run_unanswered_and_an_empty_message_ends_the_shell(shell):
+    shell.type("commander arm\n", flags=0)  # a script that does not read the answers
+    shell.step(3)
+    assert shell.host.vehicle.armed and shell.replies() == []
+    # MAVSDK sends a long command in pieces, RESPOND on the last one only: one line.
     line = "param show " + "X" * 70
     shell.type(line[:CHUNK], flags=0)
     shell.step(2)
     assert shell.replies() == []
     shell.type(line[CHUNK:] + "\n")
-    assert shell.output().startswith(line + "\n")
+    text = shell.output()
+    assert text.startswith(line[CHUNK:] + "\nSymbols: ") and " : " not in text  # no X*
     shell.shell.handle(shell.message(b"", 0), shell.ADDR, shell.link, (245, 190))
     assert shell.shell.sessions == {}
     shell.type("\n")

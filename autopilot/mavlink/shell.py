@@ -9,13 +9,15 @@ rely on (PX4's ``mavlink_receiver`` and ``mavlink_shell``):
   first one from a requester starts its shell: nsh's greeting and prompt ``nsh> ``.
 - The shell answers in SERIAL_CONTROL flagged REPLY, device SHELL, at most 70 bytes each,
   to the requester's address only; PX4 leaves the unused data bytes zero, and so does
-  this. Answers go out while the requester's latest message had RESPOND; a message
-  without RESPOND and without data ends its shell (``mavlink_shell.py``'s close). PX4
-  also ends the shell on data without RESPOND, which drops the first part of a command
-  MAVSDK splits over several messages (it sets RESPOND on the last one only): here such
-  data is typed in and its answer held until a message asks for it. EXCLUSIVE, BLOCKING
-  and MULTI are accepted and, as PX4, not acted on; the answer is always sent until none
-  is left, ``CHUNKS_PER_S`` messages a wall second at most.
+  this. A message without RESPOND and without data ends its shell (``mavlink_shell.py``'s
+  close). Data without RESPOND is typed in and what the shell prints meanwhile is
+  dropped, as PX4's (whose shell reads what was written, then ends): a script that sends
+  commands without reading the answers still has them run. PX4 then starts a new shell
+  for the next message, which loses the first part of a command MAVSDK splits over
+  several messages (RESPOND on the last one only); here the shell stays, so that the
+  whole line runs. EXCLUSIVE, BLOCKING and MULTI are accepted and, as PX4, not acted on;
+  the answer is always sent until none is left, ``CHUNKS_PER_S`` messages a wall second
+  at most.
 - Line editing as NuttX's readline: printable characters are echoed as typed, backspace
   or DEL erases one (echo ``\\b`` and erase-to-end-of-line), ``\\n`` or ``\\r`` (``\\r\\n``
   once) runs the line, the arrow keys up and down step through the last lines, other
@@ -67,7 +69,8 @@ class ShellSession:
     def __init__(self, console: Console, greeting: str) -> None:
         self.console = console
         self.output = bytearray()
-        #: Whether the requester's latest message asked for answers (RESPOND).
+        #: Whether the requester's latest message asked for answers (RESPOND); what the
+        #: shell prints while not is dropped.
         self.respond = True
         self.ended = False
         self._line: list[str] = []
@@ -267,7 +270,9 @@ class MavlinkShell:
         self._tokens = min(self._tokens + (now - self._tokens_at) * self.CHUNKS_PER_S, self.BURST)
         self._tokens_at = now
         for requester, (session, link, addr) in list(self.sessions.items()):
-            while session.respond and session.output and self._tokens >= 1.0:
+            if not session.respond:
+                session.output.clear()  # nobody reads it (PX4's shell writes to no one)
+            while session.output and self._tokens >= 1.0:
                 self._tokens -= 1.0
                 data = session.take_output(CHUNK)
                 link.send(link.mav.serial_control_encode(
