@@ -203,6 +203,25 @@ def pida_update(error, setpoint_step, state, gains, dt):  # pragma: no cover - c
     return u
 
 
+def pida_terms(state: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """The P, I, D and A terms of Eq 25 at the last step, ``(..., 4)``, from a packed
+    ``state`` ``(..., 5)`` (``STATE_FIELDS``) and ``gains`` ``(..., 8)`` (``GAIN_FIELDS``):
+    ``kp e``, ``ki`` times the integral, ``kd`` times the filtered derivative and ``ka``
+    times the filtered second derivative, in the output's unit. Their sum clipped to the
+    output limits is the step's output (while the integrator holds for anti-windup the
+    sum holds the integral as it stayed, beyond the limit it was clipped to either way).
+    """
+    return np.stack(
+        (
+            gains[..., 0] * state[..., 1],
+            gains[..., 1] * state[..., 0],
+            gains[..., 2] * state[..., 2],
+            gains[..., 3] * state[..., 3],
+        ),
+        axis=-1,
+    )
+
+
 def pida_transfer_function(kp: float, ki: float, kd: float, ka: float, tf: float):
     """Numerator and denominator (descending powers of s) of Eq 25, for scipy.signal.
 

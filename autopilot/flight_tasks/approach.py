@@ -42,6 +42,8 @@ class ApproachMode:
         self.camera = False
         self.approach: VisionApproach | None = None
         self.report: LandingTarget | None = None
+        #: Perception's latest ``TargetMeasurement`` (any, for logs); None before the first.
+        self.measurement = None
         self._intrinsics = None
 
     @property
@@ -62,7 +64,7 @@ class ApproachMode:
 
     def observe(self, measurement) -> None:
         """A perception ``TargetMeasurement``; only visible, localised fixes count."""
-        m = measurement
+        m = self.measurement = measurement
         if not m.visible or m.position_ned is None:
             return
         if self.approach is not None:

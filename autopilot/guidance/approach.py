@@ -111,6 +111,10 @@ class VisionApproach:
         self._search_since = start_time_s
         self._last_fix_s: float | None = None
         self._v_cmd = np.array(velocity_ned, float)
+        #: The latest PPN step, for logs: the line of sight to the stop point (NED m), the
+        #: velocity command it steered (m/s) and the acceleration command (m/s^2); None
+        #: before the first.
+        self.guidance: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._scan_sign = 1.0
         self._horizontal = math.nan
         self._height_error = math.nan
@@ -208,6 +212,7 @@ class VisionApproach:
         c = self.config
         stop, _ = self._stop_point(ref)
         a = approach_acceleration(stop - ref, self._v_cmd, self._v_cmd, c.n, c.law)
+        self.guidance = (stop - ref, self._v_cmd.copy(), a)
         self._v_cmd = self._v_cmd + a * dt
         self._v_cmd[2] = min(max(self._v_cmd[2], -c.z_speed_max), c.z_speed_max)
         to_target = self.target.position - p

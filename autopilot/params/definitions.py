@@ -306,6 +306,52 @@ def _autotune_definitions() -> list[ParamDef]:
     ]  # fmt: skip
 
 
+def _logger_definitions() -> list[ParamDef]:
+    """PX4's logger (``autopilot.logging``): when it logs, what, and how files are named."""
+    i32 = ParamType.INT32
+    modes = (
+        (-1, "disabled"),
+        (0, "when armed until disarm (default)"),
+        (1, "from boot until disarm"),
+        (2, "from boot until shutdown"),
+        (3, "while manual input AUX1 >30%"),
+        (4, "from 1st armed until shutdown"),
+    )
+    profile_bits = (
+        (0, "Default set (general log analysis)"),
+        (1, "Estimator replay (EKF2)"),
+        (2, "Thermal calibration"),
+        (3, "System identification"),
+        (4, "High rate"),
+        (5, "Debug"),
+        (6, "Sensor comparison"),
+        (7, "Computer Vision and Avoidance"),
+        (8, "Raw FIFO high-rate IMU (Gyro)"),
+        (9, "Raw FIFO high-rate IMU (Accel)"),
+        (10, "Mavlink tunnel message logging"),
+    )
+    group = "SD Logging"
+    return [
+        ParamDef(
+            "SDLOG_MODE", 0, -1, 4,
+            "Logging mode: when a flight log starts and stops (no AUX1 channel arrives "
+            "here, so 3 logs nothing)", "", i32, group, modes, reboot_required=True,
+        ),
+        ParamDef(
+            "SDLOG_PROFILE", 1, 0, 2047,
+            "Logging topic profile (bitmask); the default set, system identification and "
+            "high rate act here, the other sets add nothing", "", i32, group,
+            bitmask=profile_bits, reboot_required=True,
+        ),
+        ParamDef(
+            "SDLOG_UTC_OFFSET", 0, -1000, 1000,
+            "UTC offset of the log file names and time_ref_utc", "min", i32, group,
+        ),
+        ParamDef("SDLOG_UUID", 1, 0, 1, "Log UUID: 1 writes sys_uuid into the log", "", i32,
+                 group),
+    ]  # fmt: skip
+
+
 def all_definitions() -> list[ParamDef]:
     """The full list, in the order the vehicle reports it: the vehicle's own (PX4 names
     with PX4's group), then the rest of PX4's multicopter set, which has no effect here
@@ -317,6 +363,7 @@ def all_definitions() -> list[ParamDef]:
         + _vehicle_definitions()
         + _guidance_definitions()
         + _autotune_definitions()
+        + _logger_definitions()
     ]
     return own + px4_facts.inactive_definitions(d.name for d in own)
 

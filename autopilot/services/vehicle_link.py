@@ -53,6 +53,9 @@ LOG_MESSAGES_KEPT = 64
 #: Status texts kept for the shell's ``dmesg`` (the oldest dropped beyond this).
 LOG_HISTORY_KEPT = 256
 
+#: What ``VehicleServices.logger_status`` says of a vehicle without a flight logger.
+LOGGER_NOT_RUNNING = "INFO  [logger] logger not running"
+
 
 class VehicleTopics(Protocol):
     """The latest record of each topic the flight stack publishes (read-only).
@@ -202,7 +205,9 @@ class VehicleServices:
     ``inbox`` and ``outbox``, its parameters (with ``on_param_change`` called with the name
     of each one a client sets, and ``save_params`` to write them to disk, which may take
     milliseconds), its stored plans (``missions``), and the offboard thrust (0..1) that
-    holds a hover, and the instance's folder (``files_root``)."""
+    holds a hover, and the instance's folder (``files_root``); ``logger_status`` is PX4's
+    ``logger status`` text of the flight logger (``autopilot.logging``): whether it logs,
+    the file, the bytes written and for how long."""
 
     topics: VehicleTopics
     inbox: VehicleInbox
@@ -214,5 +219,7 @@ class VehicleServices:
     save_params: Callable[[], None] = lambda: None
     #: The instance's folder (PX4 SITL's ``rootfs/N``): the FTP root, logs in ``log/``.
     files_root: Path | None = None
+    #: PX4's ``logger status`` text, one line each (``INFO  [logger] ...``).
+    logger_status: Callable[[], str] = lambda: LOGGER_NOT_RUNNING
     #: The vehicle's software version (looked up when first asked: it may read git).
     software: Callable[[], SoftwareVersion] = SoftwareVersion

@@ -215,6 +215,12 @@ class FlightCore:
         return self.controllers.attitude_setpoint[0, :3].copy(), thrust
 
     @property
+    def setpoint_row(self) -> np.ndarray:
+        """The trajectory setpoint the position loop last flew, as its row (1, ``SP_SIZE``,
+        ``autopilot.control.position.SP_*``), updated in place at each navigation tick."""
+        return self._setpoint_row
+
+    @property
     def truth_position_ned(self) -> np.ndarray:
         return self.world.state.position[0].copy()
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from autopilot.logging.logger import FlightLogger
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.timeline import (
@@ -31,8 +32,8 @@ from autopilot.services.vehicle_link import VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.rootfs import InstanceRoot
 from autopilot.vehicle.topics import PublishedTopics
-from autopilot.vehicle.version import software_version
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
+from autopilot.vehicle.version import software_version
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import Severity
 
@@ -95,16 +96,19 @@ class VehicleHost:
                 lambda: self.unix_start_s + self.vehicle.time_s,
             )
         v = self.vehicle
+        #: The flight logger (PX4's logger: a ULog per flight in the instance's log folder).
+        self.logger = FlightLogger(v, self.root.log_dir, lambda: self.unix_start_s, self.sysid)
         services = VehicleServices(
             topics=PublishedTopics(v),
             inbox=v.inbox,
             outbox=v.outbox,
             params=v.params,
             missions=v.missions,
-            on_param_change=self.vehicle.on_param_changed,
+            on_param_change=self._param_changed,
             save_params=self.save_params,
             hover_thrust=HOVER_THRUST,
             files_root=self.root.path,
+            logger_status=self.logger.status,
             software=software_version,
         )
         if replay is not None:
@@ -149,6 +153,11 @@ class VehicleHost:
     def sysid(self) -> int:
         return self.instance + 1
 
+    def _param_changed(self, name: str) -> None:
+        """A client set parameter ``name``: the flight stack applies it, the log notes it."""
+        self.vehicle.on_param_changed(name)
+        self.logger.param_changed(name)
+
     def save_params(self) -> None:
         """Rewrite the parameter file (if any) with the changed parameters."""
         if self.param_file is None:
@@ -175,6 +184,7 @@ class VehicleHost:
 
     def navigation_tick(self) -> None:
         self.vehicle.navigation_tick()
+        self.logger.tick()
 
     def mavlink_tick(self, speed_factor: float) -> None:
         """Send what is due; ``speed_factor`` (simulated s per wall s lately) scales the
@@ -197,6 +207,7 @@ class VehicleHost:
         if self.vision is not None:
             self.vision.close()
             self.vision = None
+        self.logger.close()
         self._close_logs()
         self.root.close()
 
