@@ -57,6 +57,8 @@ MAX_OUTPUT = 1 << 20
 #: A running command waits while this much of its output is not sent yet (bytes), as
 #: nsh's commands block on a full pipe: ``listener`` never runs ahead of the link.
 OUTPUT_BACKLOG = 4096
+#: Input typed ahead while a command runs, kept at most (bytes; beyond this, dropped).
+MAX_PENDING = 4096
 #: SERIAL_CONTROL payload bytes before its MAVLink 2 extension (target system, component).
 _BASE_PAYLOAD = 79
 
@@ -91,7 +93,7 @@ class ShellSession:
 
     def feed(self, data: bytes) -> None:
         """Take what the requester typed."""
-        self._pending.extend(data)
+        self._pending.extend(data[: MAX_PENDING - len(self._pending)])
         self._process()
 
     def tick(self) -> None:
