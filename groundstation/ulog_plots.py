@@ -38,7 +38,7 @@ NAV_STATES = {
     15: "Stabilized",
     17: "Takeoff",
     18: "Land",
-    19: "Follow target",
+    19: "Follow target (approach)",
     20: "Precision land",
     21: "Orbit",
     22: "VTOL takeoff",
@@ -46,6 +46,8 @@ NAV_STATES = {
 PIDA_CHANNELS = ("roll", "pitch", "yaw", "altitude")
 PIDA_TERMS = ("p", "i", "d", "a")
 DPI = 120
+#: Legends go right of the axes, clear of the curves and the mode names.
+_LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.005, 1.0), "fontsize": 7}
 
 
 class UlogPlotError(Exception):
@@ -110,16 +112,26 @@ def euler_from_q(q: np.ndarray) -> np.ndarray:
     return np.column_stack([roll, pitch, yaw])
 
 
-def _mark_modes(axes, modes: list[tuple[float, str]], label: bool = True) -> None:
-    """A line at each mode change on every axis; its name on the first."""
-    for i, ax in enumerate(axes):
-        for when, name in modes:
+def _mark_modes(axes, modes: list[tuple[float, str]]) -> None:
+    """A line at each mode change on every axis; the names on the first, those of changes
+    closer together than 2 % of its time span in one label ("Hold, Land")."""
+    for ax in axes:
+        for when, _name in modes:
             ax.axvline(when, color="0.75", lw=0.8, zorder=0)
-            if label and i == 0:
-                ax.text(
-                    when, 1.0, f" {name}", rotation=90, va="top", fontsize=7,
-                    transform=ax.get_xaxis_transform(),
-                )  # fmt: skip
+    if not modes:
+        return
+    lo, hi = axes[0].get_xlim()
+    labels: list[tuple[float, list[str]]] = []
+    for when, name in modes:
+        if labels and when - labels[-1][0] < 0.02 * (hi - lo):
+            labels[-1][1].append(name)
+        else:
+            labels.append((when, [name]))
+    for when, names in labels:
+        axes[0].text(
+            when, 1.0, " " + ", ".join(names), rotation=90, va="top", fontsize=7,
+            transform=axes[0].get_xaxis_transform(),
+        )  # fmt: skip
 
 
 def plot_ulog(path: str | Path, out_dir: str | Path) -> list[Path]:
@@ -182,14 +194,14 @@ def _attitude(plt, log: _Log, modes):
     if has_sp:
         t_sp = log.time_s(sp)
         euler_sp = np.degrees(euler_from_q(log.vector(sp, "q_d", 4)))
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
     for i, name in enumerate(("roll", "pitch", "yaw")):
         axes[i].plot(t, euler[:, i], lw=1.0, label="estimated")
         if has_sp:
             axes[i].plot(t_sp, euler_sp[:, i], "--", lw=0.9, label="setpoint")
         axes[i].set_ylabel(f"{name} [deg]")
         axes[i].grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].legend(**_LEGEND)
     _mark_modes(axes, modes)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Attitude and its setpoint (vehicle_attitude, vehicle_attitude_setpoint)")
@@ -200,7 +212,7 @@ def _pida(plt, log: _Log, modes):
     topic = "pida_status"
     t = log.time_s(topic)
     channels = [ch for ch in PIDA_CHANNELS if log.has(topic, f"{ch}_error")]
-    fig, axes = plt.subplots(len(channels), 1, figsize=(9, 2.3 * len(channels) + 1))
+    fig, axes = plt.subplots(len(channels), 1, figsize=(10, 2.3 * len(channels) + 1), sharex=True)
     axes = np.atleast_1d(axes)
     for ax, ch in zip(axes, channels, strict=True):
         ax.plot(t, log.field(topic, f"{ch}_error"), color="k", lw=1.0, label="error")
@@ -211,7 +223,7 @@ def _pida(plt, log: _Log, modes):
             ax.plot(t, log.field(topic, f"{ch}_output"), ":", lw=0.9, label="output")
         ax.set_ylabel(ch)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7, ncol=6)
+        ax.legend(**_LEGEND)
     _mark_modes(axes, modes)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("PIDA loops: error and the P, I, D, A terms (pida_status)")
@@ -226,13 +238,13 @@ def _motors(plt, log: _Log, modes):
         n += 1
     controls = log.vector(topic, "control", n)
     used = [i for i in range(n) if np.any(np.nan_to_num(controls[:, i]) != 0.0)] or [0]
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(10, 4))
     for i in used:
         ax.plot(t, controls[:, i], lw=0.9, label=f"motor {i + 1}")
     _mark_modes([ax], modes)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("command [0..1]")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(**_LEGEND)
     ax.set_title("Motor commands (actuator_motors)")
     return fig

@@ -271,6 +271,76 @@ def test_log_plot_of_a_bad_file_is_a_one_line_error(tmp_path, capsys):
         assert str(path) in err
 
 
+#: The plots of a flight log (``pida-gcs log plot``).
+PLOTS = ("trajectory.png", "attitude.png", "pida.png", "motors.png")
+
+
+def write_flight_ulog(path: Path, topics: tuple[str, ...], seconds: float = 10.0) -> None:
+    """A ULog of a made-up flight with ``topics`` (PX4's formats, as the logger writes
+    them) at 50 Hz: a climbing arc, a turning yaw with its setpoint, motor commands, PIDA
+    terms, and vehicle_status changing from Hold to Takeoff to Land."""
+    import numpy as np
+
+    from autopilot.logging.logged_topics import FORMATS
+    from autopilot.logging.ulog_writer import ULogWriter, data_records
+
+    writer = ULogWriter(path, start_us=1_000_000)
+    for name in topics:
+        writer.format(FORMATS[name])
+    for msg_id, name in enumerate(topics):
+        writer.add_subscription(msg_id, name)
+    t = np.arange(0.0, seconds, 0.02)
+    for msg_id, name in enumerate(topics):
+        rows = np.arange(len(t)) if name != "vehicle_status" else np.array([0, 100, 300])
+        records = data_records(FORMATS[name].dtype(FORMATS), msg_id, len(rows))
+        f, tt = records["fields"], t[rows]
+        f["timestamp"] = (1_000_000 + tt * 1e6).astype(np.uint64)
+        if name in ("vehicle_local_position", "vehicle_local_position_setpoint"):
+            f["x"], f["y"], f["z"] = 5 * np.sin(tt / 3), 5 * (1 - np.cos(tt / 3)), -tt
+        elif name in ("vehicle_attitude", "vehicle_attitude_setpoint"):
+            half = tt / 20
+            q = np.column_stack([np.cos(half), 0 * tt, 0 * tt, np.sin(half)])
+            f["q" if name == "vehicle_attitude" else "q_d"] = q
+        elif name == "actuator_motors":
+            f["control"][:, :4] = 0.5 + 0.05 * np.sin(tt)[:, None]
+        elif name == "vehicle_status":
+            f["nav_state"] = [4, 17, 18]
+        elif name == "pida_status":
+            for ch in ("roll", "pitch", "yaw", "altitude"):
+                for k, term in enumerate(("error", "p", "i", "d", "a", "output")):
+                    f[f"{ch}_{term}"] = 0.1 * np.sin(tt + k)
+        writer.data(records)
+    writer.close()
+
+
+def test_log_plot_draws_each_plot_with_the_modes(tmp_path):
+    from groundstation.ulog_plots import _Log, plot_ulog
+
+    topics = (
+        "vehicle_local_position", "vehicle_local_position_setpoint", "vehicle_attitude",
+        "vehicle_attitude_setpoint", "actuator_motors", "vehicle_status", "pida_status",
+    )  # fmt: skip
+    log = tmp_path / "flight.ulg"
+    write_flight_ulog(log, topics)
+    assert _Log(log).modes() == [(0.0, "Hold"), (2.0, "Takeoff"), (6.0, "Land")]
+    written = plot_ulog(log, tmp_path / "plots")
+    assert [p.name for p in written] == list(PLOTS)
+    assert all(p.stat().st_size > 10_000 for p in written)
+    only_status = tmp_path / "status.ulg"
+    write_flight_ulog(only_status, ("vehicle_status", "actuator_motors"))
+    assert [p.name for p in plot_ulog(only_status, tmp_path / "two")] == ["motors.png"]
+
+
+def test_log_plot_without_plotted_topics_is_a_one_line_error(tmp_path, capsys):
+    from groundstation.cli import main
+
+    log = tmp_path / "status.ulg"
+    write_flight_ulog(log, ("vehicle_status",))
+    assert main(["log", "plot", str(log)]) == 1
+    err = capsys.readouterr().err
+    assert err == f"pida-gcs: error: {log}: none of the plotted topics is in the log\n"
+
+
 def test_download_bounded_by_the_queue_and_the_wall_rate(tmp_path):
     """However often it is pumped, the service keeps the link's queue short (telemetry
     never dropped by it) and sends at most its byte rate per wall second."""
@@ -436,3 +506,76 @@ def test_bad_log_requests_leave_the_vehicle_answering(sitl):
         assert sitl.alive()
     finally:
         client.close()
+
+
+# -- a flight's own log ----------------------------------------------------------------------
+
+
+def _fly_and_land(vehicle) -> Path:
+    """Take off to 5 m, land, wait for the disarm and the logger to close the flight's
+    ULog; its path."""
+    from mavlink_helpers import gcs_client, take_off
+    from vehicle_time import heartbeat_within
+
+    client = gcs_client(vehicle)
+    try:
+        take_off(client, 5.0)
+        land = client.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, float("nan"), 0, 0, 0)
+        assert land is not None and land.result == mavlink.MAV_RESULT_ACCEPTED, land
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        disarmed = heartbeat_within(client, lambda m: not m.base_mode & armed, 90.0)
+        assert disarmed is not None, "the vehicle did not land and disarm"
+        client.wait_sim(1.0)
+    finally:
+        client.close()
+    (log,) = _paths(vehicle)
+    size = _wait(lambda: log.stat().st_size, 10, "the flight's log written")
+    _wait(lambda: (time.sleep(0.2), log.stat().st_size)[1] == size, 10, "the log closed")
+    return log
+
+
+@pytest.mark.slow
+@pytest.mark.sitl(speed_factor=10)
+def test_a_flights_ulog_downloads_byte_identical_through_both_bindings(sitl, tmp_path):
+    """The acceptance case of issue 15: fly, land, and MAVSDK's log_files downloads the
+    flight's ULog byte-identical (classic and native bindings); pyulog reads it."""
+    from mavsdk.plugins.log_files import LogFiles, LogFilesResult
+    from pyulog import ULog
+
+    log = _fly_and_land(sitl)
+    original = log.read_bytes()
+    assert original.startswith(ULOG_MAGIC)
+    ULog(str(log))  # a whole ULog
+
+    async def classic() -> bytes:
+        async with classic_system(sitl.url) as drone:
+            (entry,) = await drone.log_files.get_entries()
+            assert entry.size_bytes == len(original)
+            out = tmp_path / "classic.ulg"
+            async for _progress in drone.log_files.download_log_file(entry, str(out)):
+                pass
+            return out.read_bytes()
+
+    assert asyncio.run(asyncio.wait_for(classic(), 120)) == original
+
+    with native_system(sitl.url) as system:
+        log_files = LogFiles(system)
+        (entry,) = log_files.get_entries()
+        out = tmp_path / "native.ulg"
+        done, results = threading.Event(), []
+
+        def on_progress(result, _progress, _ud):
+            if result != LogFilesResult.NEXT:
+                results.append(result)
+                done.set()
+
+        log_files.download_log_file_async(entry, str(out), on_progress)
+        assert done.wait(120), "no end of download"
+        assert results == [LogFilesResult.SUCCESS]
+        assert out.read_bytes() == original
+
+    from groundstation.cli import main
+
+    plots = tmp_path / "plots"
+    assert main(["log", "plot", str(out), "-o", str(plots)]) == 0
+    assert sorted(p.name for p in plots.glob("*.png")) == sorted(PLOTS)
