@@ -26,7 +26,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import offboard, telemetry
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
+from autopilot.mavlink.component_metadata import (
+    MAVLINK_MSG_ID_COMPONENT_INFORMATION,
+    MAVLINK_MSG_ID_COMPONENT_METADATA,
+    ComponentMetadata,
+)
 from autopilot.mavlink.console import Console
+from autopilot.mavlink.ftp import FtpService
 from autopilot.mavlink.link import Address, ReplayLink, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.log_transfer import LogTransferService
@@ -132,6 +138,13 @@ class MavlinkEndpoint:
         self.link_requests = LinkRequests(self)
         self.missions = MissionService(self, services.missions)
         self.logs = LogTransferService(services.files_root, clock=self.timeline.now)
+        #: MAVLink FTP over the instance's folder, and the metadata files it serves.
+        self.ftp = FtpService(self.links, services.files_root, clock=self.timeline.now)
+        self.component_metadata = (
+            None
+            if services.files_root is None
+            else ComponentMetadata(services.files_root, services.params)
+        )
         self.params = ParamService(
             services.params,
             on_change=services.on_param_change,
@@ -179,6 +192,8 @@ class MavlinkEndpoint:
             self.timeline.end()
             self.timeline.finish(self.step())
         self.signing.close()
+        if hasattr(self, "ftp"):  # not yet made when a link's port was taken
+            self.ftp.close()
 
     def flush(self) -> None:
         """Send what the links have queued."""
@@ -210,6 +225,10 @@ class MavlinkEndpoint:
             msg_id in telemetry.STREAMABLE
             or msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             or msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+            or (
+                msg_id in (MAVLINK_MSG_ID_COMPONENT_METADATA, MAVLINK_MSG_ID_COMPONENT_INFORMATION)
+                and self.component_metadata is not None
+            )
         )
 
     def build(self, msg_id: int, link: UdpLink):
@@ -217,6 +236,10 @@ class MavlinkEndpoint:
             return telemetry.autopilot_version(link.mav, self.sysid, self.custom_versions)
         if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
             return telemetry.system_time(link.mav, self.topics, self.unix_start_s)
+        if msg_id == MAVLINK_MSG_ID_COMPONENT_METADATA:
+            return self.component_metadata.component_metadata(int(self.topics.time_s * 1000))
+        if msg_id == MAVLINK_MSG_ID_COMPONENT_INFORMATION:
+            return self.component_metadata.component_information(int(self.topics.time_s * 1000))
         return telemetry.STREAMABLE[msg_id][1](link.mav, self.topics)
 
     def send_message_id(
@@ -281,6 +304,7 @@ class MavlinkEndpoint:
         self.missions.tick()
         self.shell.tick()
         self.logs.tick()
+        self.ftp.tick()
         self._send_mission_progress()
         self.signing.checkpoint()
         self.flush()
@@ -410,6 +434,8 @@ class MavlinkEndpoint:
             link.send(link.mav.ping_encode(msg.time_usec, msg.seq, *src), addr)
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, addr, link)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self.ftp.handle(msg, addr, link)
         elif kind.startswith("LOG_"):
             self.logs.handle(msg, addr, link)
         elif kind == "SERIAL_CONTROL":
