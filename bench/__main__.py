@@ -12,6 +12,7 @@ from bench import (
     motor_noise,
     sdsa_validation,
     speed_and_scale,
+    ulog_cost,
     vehicle_speed,
     vision,
 )
@@ -35,6 +36,8 @@ def main() -> int:
     campaign_overhead.main([])
     print()
     flood.main([])
+    print()
+    ulog_cost.main([])
     return 0
 
 

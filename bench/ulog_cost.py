@@ -4,13 +4,13 @@ and without its flight log, measured in one run.
 Each flight is a whole ``pida-sitl`` vehicle in this process (``SitlProcess``: flight
 stack, MAVLink endpoint with its streams, lockstep scheduler), asked to run as fast as it
 can (speed factor 1000 and more: what the machine gives), flying a takeoff to 10 m, a
-reposition 20 m away, a hover and a landing to the disarm, with ``SDLOG_MODE`` 0 (a log
-from arming to disarming, PX4's default) or -1 (no log). Flights with and without the log
-alternate, so that the machine's load falls on both alike; each side's speed factor is
-the median of its flights (simulated seconds from arming to disarming over their wall
-seconds). The logger's own cost per simulated second is also timed directly (its tick,
-flushes included), with the bytes it writes per simulated second. Aim: logging keeps at
-least 90 % of the speed factor.
+reposition 20 m away, a hover (150 s in all) and a landing to the disarm, with
+``SDLOG_MODE`` 0 (a log from arming to disarming, PX4's default) or -1 (no log). Flights
+with and without the log alternate, so that the machine's load falls on both alike; each
+side's speed factor is the median of its flights (simulated seconds from arming to
+disarming over their wall seconds). The logger's own cost per simulated second is also
+timed directly (its tick, flushes included), with the bytes it writes per simulated
+second. Aim: logging keeps at least 90 % of the speed factor.
 """
 
 from __future__ import annotations
@@ -57,9 +57,9 @@ def flight(logging: bool) -> dict:
             sched.run(lambda: True, sim0 + 20.0)
             lat, lon = 47.397742 + 20.0 / 111_320.0, 8.545594
             assert v.reposition(lat, lon, v.origin.alt_amsl_m + 10.0, 0.0).accepted
-            sched.run(lambda: True, sim0 + 60.0)
+            sched.run(lambda: True, sim0 + 150.0)
             assert v.land().accepted
-            sched.run(lambda: v.armed, sim0 + 120.0)
+            sched.run(lambda: v.armed, sim0 + 210.0)
             wall, sim = time.perf_counter() - wall0, v.time_s - sim0
             files = list(Path(root).rglob("*.ulg"))
             size = sum(f.stat().st_size for f in files)
@@ -91,7 +91,7 @@ def measure(pairs: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.ulog_cost", description=__doc__)
-    ap.add_argument("--pairs", type=int, default=5, help="flights with and without the log")
+    ap.add_argument("--pairs", type=int, default=7, help="flights with and without the log")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
     print(f"ULog logging cost, one vehicle as fast as it can go, {args.pairs} flights each way; "

@@ -27,7 +27,7 @@ from autopilot.logging.ulog_writer import (
     data_records,
 )
 from autopilot.vehicle.vehicle import Vehicle
-from common.records import Severity
+from common.records import ManualControlSetpoint, Severity
 
 BIN = Path(sys.executable).parent
 
@@ -310,6 +310,23 @@ def test_boot_until_shutdown_and_disabled(tmp_path):
     assert off.vehicle.arm().accepted
     off.fly(1.0)
     assert off.files() == [] and "Not logging" in off.logger.status()
+
+
+def test_sticks_are_logged_while_they_arrive(tmp_path):
+    f = _Flight(tmp_path)
+    v = f.vehicle
+    f.fly(0.5)
+    assert v.arm().accepted
+    for _ in range(50):  # 1 s of MANUAL_CONTROL, as it arrives from a ground station
+        v.manual_input(ManualControlSetpoint(v.time_s, 0.25, -0.5, 0.75, 0.1))
+        f.fly(0.02)
+    assert v.disarm().accepted
+    f.fly(0.1)
+    d = ULog(str(f.files()[0])).get_dataset("manual_control_setpoint").data
+    assert 4 <= len(d["timestamp"]) <= 6  # PX4's 200 ms interval
+    assert d["pitch"][0] == 0.25 and d["roll"][0] == -0.5 and d["yaw"][0] == pytest.approx(0.1)
+    assert d["throttle"][0] == pytest.approx(0.5)  # 0..1 as 0.75 is PX4's -1..1 as 0.5
+    assert d["valid"].all()
 
 
 def test_guidance_and_vision_fixes_are_logged_while_they_run(tmp_path):

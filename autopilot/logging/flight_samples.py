@@ -87,9 +87,10 @@ class SampleBuffer:
         samples.append(sample)
 
     def drain(self) -> tuple[np.ndarray, int, dict[str, list[tuple]]]:
-        """The rows taken since the last drain (a copy), the tick index of the first, and
-        the slow samples; the buffer starts empty."""
-        rows, first = self.rows[: self.n].copy(), self.tick - self.n
+        """The rows taken since the last drain (a view: read them before the next
+        ``take``), the tick index of the first, and the slow samples; the buffer starts
+        empty."""
+        rows, first = self.rows[: self.n], self.tick - self.n
         slow, self.slow = self.slow, {}
         self.n = 0
         return rows, first, slow

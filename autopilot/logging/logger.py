@@ -25,9 +25,7 @@ stack's state (``autopilot.logging.flight_samples``) and a few checks; every
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
-import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -57,7 +55,7 @@ MODE_ARMED, MODE_BOOT_UNTIL_DISARM, MODE_BOOT_UNTIL_SHUTDOWN, MODE_AUX1, MODE_FI
 )
 #: Simulated seconds of samples held before they are written (and at every stop): the cost
 #: of a flush is mostly per topic, so the longer the cheaper per second of flight.
-FLUSH_EVERY_S = 20.0
+FLUSH_EVERY_S = 30.0
 #: vehicle_status is written on every change and at least this often (s), as PX4's
 #: commander publishes it.
 STATUS_EVERY_S = 0.5
@@ -65,28 +63,6 @@ STATUS_EVERY_S = 0.5
 SLOW_EVERY = 200 // SAMPLE_PERIOD_MS
 #: The ULog message ids of the topics, in this order (PX4 numbers them as it adds them).
 SOFTWARE_RELEASE = (1 << 24) | (15 << 16) | 255  # PX4 v1.15.0 release, as AUTOPILOT_VERSION
-
-
-@functools.cache
-def software_hash() -> str:
-    """The project's git commit (40 hex digits) if its source is a git checkout, else the
-    SHA-1 of its installed version."""
-    root = Path(__file__).resolve().parents[2]
-    if (root / ".git").exists():
-        try:
-            command = ["git", "-C", str(root), "rev-parse", "HEAD"]
-            done = subprocess.run(command, capture_output=True, text=True, timeout=2.0, check=True)
-            if len(done.stdout.strip()) == 40:
-                return done.stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            pass
-    from importlib import metadata
-
-    try:
-        version = metadata.version("pida-sitl")
-    except metadata.PackageNotFoundError:
-        version = "0"
-    return hashlib.sha1(version.encode()).hexdigest()
 
 
 def log_path(log_dir: Path, utc_s: float) -> Path:
@@ -106,11 +82,15 @@ class FlightLogger:
         log_dir: Path,
         unix_start_s: float | Callable[[], float],
         sysid: int = 1,
+        software_hash: Callable[[], str] = lambda: "0" * 40,
     ) -> None:
+        """``unix_start_s``: the vehicle's start (s since the epoch, UTC) or what gives it;
+        ``software_hash``: the project's version as 40 hex digits (``ver_sw``)."""
         self.vehicle = vehicle
         self.log_dir = Path(log_dir)
         self._unix_start = unix_start_s if callable(unix_start_s) else (lambda: unix_start_s)
         self.sysid = sysid
+        self._software_hash = software_hash
         self._read_params()
         self._booted = False
         self._loop = vehicle.core.loop
@@ -346,7 +326,7 @@ class FlightLogger:
 
     def _write_definitions(self, w: ULogWriter) -> None:
         v = self.vehicle
-        w.info("ver_sw", software_hash())
+        w.info("ver_sw", self._software_hash())
         w.info("ver_sw_release", SOFTWARE_RELEASE, "uint32_t")
         w.info("ver_hw", "PX4_SITL")
         w.info("sys_name", "PX4")

@@ -13,6 +13,7 @@ simulated time; ``poll`` answers what waits on its sockets.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from pathlib import Path
 
@@ -36,6 +37,12 @@ from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from autopilot.vehicle.version import software_version
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import Severity
+
+
+def _software_hash() -> str:
+    """The source's git commit, or without one the SHA-1 of the package version (hex)."""
+    software = software_version()
+    return software.git_hash or hashlib.sha1(software.version.encode()).hexdigest()
 
 
 class VehicleHost:
@@ -97,7 +104,9 @@ class VehicleHost:
             )
         v = self.vehicle
         #: The flight logger (PX4's logger: a ULog per flight in the instance's log folder).
-        self.logger = FlightLogger(v, self.root.log_dir, lambda: self.unix_start_s, self.sysid)
+        self.logger = FlightLogger(
+            v, self.root.log_dir, lambda: self.unix_start_s, self.sysid, _software_hash
+        )
         services = VehicleServices(
             topics=PublishedTopics(v),
             inbox=v.inbox,
