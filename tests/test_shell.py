@@ -3,7 +3,7 @@
 Console and protocol: an in-process vehicle (``VehicleHost``) whose endpoint's shell is
 driven through a fake link, stepped by hand. Over the wire: PX4's ``mavlink_shell.py``
 protocol from pymavlink, MAVSDK's ``shell`` plugin through the classic (``mavsdk_grpc``)
-and the native (``mavsdk`` 4.x) bindings.
+and the native (``mavsdk`` 4.x) bindings, and a shell session re-flown from its replay log.
 """
 
 from __future__ import annotations
@@ -11,9 +11,12 @@ from __future__ import annotations
 import asyncio
 import re
 import struct
+import subprocess
+import sys
 import time
 
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.params import ParamService
@@ -535,3 +538,37 @@ def test_a_command_waits_while_its_output_is_not_sent(shell):
         shell.step()  # no wall time passes: the answers' budget runs out
     assert len(session.output) < 3 * 4096
     assert shell.output().count("TOPIC: vehicle_local_position instance 0") == 50
+
+
+@pytest.mark.slow
+def test_a_shell_session_replays_bit_for_bit(sitl_factory, tmp_path):
+    logs = tmp_path / "logs"
+    vehicle = sitl_factory(speed_factor=1.0, extra=["--log-dir", str(logs)])
+    client = MavlinkClient(
+        f"udpout:127.0.0.1:{instance_ports(vehicle.instance)[1]}", vehicle.sysid, ids=(255, 190)
+    )
+    try:
+        client.wait_armable(30)
+        for line in ("", "listener vehicle_attitude", "param set MPC_XY_VEL_MAX 9.5",
+                     "commander arm", "listener vehicle_local_position -n 3",
+                     "commander disarm", "dmesg"):  # fmt: skip
+            _shell_write(client, line + "\n")
+            _wire_output(client)
+    finally:
+        client.close()
+    assert vehicle.stop() == 0
+    (log,) = logs.glob("*.replay")
+    (tlog,) = logs.glob("*.tlog")
+    out = tmp_path / "again"
+    command = [sys.executable, "-m", "autopilot.vehicle.cli", "--replay", str(log)]
+    done = subprocess.run(
+        [*command, "--log-dir", str(out)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert (out / tlog.name).read_bytes() == tlog.read_bytes()
+    recorded = mavutil.mavlink_connection(str(tlog))
+    replies = []
+    while (m := recorded.recv_match(type="SERIAL_CONTROL")) is not None:
+        replies.append(bytes(m.data[: m.count]).decode())
+    recorded.close()
+    assert "arm: accepted" in "".join(replies)
