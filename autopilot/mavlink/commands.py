@@ -82,6 +82,8 @@ class LinkRequests:
         if not math.isfinite(msg_id):
             return Result.DENIED, None
         ok = self.endpoint.streams[link.name].set_interval(int(msg_id), interval)
+        if ok:
+            self.endpoint.stream_intervals_changed()
         return (Result.ACCEPTED if ok else Result.UNSUPPORTED), None
 
     def _request_message(self, cmd: VehicleCommand, link) -> Answer:

@@ -161,6 +161,9 @@ class MavlinkEndpoint:
             self.sysid, self.timeline.now,
         )  # fmt: skip
         self.unix_start_s = time.time()
+        #: Called with ``shortest_stream_interval_s`` whenever a stream's interval is set
+        #: (the process runs the MAVLink task at least that often).
+        self.on_stream_intervals: Callable[[float], None] = lambda _interval_s: None
         #: AUTOPILOT_VERSION's git hashes, read once at start (``software`` may ask git).
         self.custom_versions = telemetry.custom_versions(services.software())
         self._home_version_sent = 0
@@ -207,6 +210,10 @@ class MavlinkEndpoint:
         """The shortest interval of any stream on any link (s of simulated time): the
         MAVLink task runs at least this often to keep every stream's rate."""
         return min(table.shortest_interval_s for table in self.streams.values())
+
+    def stream_intervals_changed(self) -> None:
+        """A client set a stream's interval: tell ``on_stream_intervals``."""
+        self.on_stream_intervals(self.shortest_stream_interval_s())
 
     def next_release_s(self) -> float | None:
         """Wall time (monotonic s) a datagram held by a link's impairment is next due,

@@ -828,12 +828,16 @@ class StreamTable:
             interval = 1.0 / hz if hz else None
             self.streams[name] = Stream(name, interval, interval)
         self._earliest_s = 0.0  # no stream is due before this simulated time
-        #: The shortest interval of any stream that is on (s of simulated time).
-        self.shortest_interval_s = self._shortest()
+        self._arrange()
 
-    def _shortest(self) -> float:
-        intervals = [s.interval_s for s in self.streams.values() if s.interval_s is not None]
-        return min(intervals, default=math.inf)
+    def _arrange(self) -> None:
+        """The streams that are on, those at the profile's rates (capped on the wall clock)
+        apart from those a client asked for; the shortest interval of any of them."""
+        on = [s for s in self.streams.values() if s.interval_s is not None]
+        self._capped = [s for s in on if not s.requested]
+        self._asked = [s for s in on if s.requested]
+        #: The shortest interval of any stream that is on (s of simulated time).
+        self.shortest_interval_s = min((s.interval_s for s in on), default=math.inf)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """0 = default rate, -1 = off, otherwise microseconds; False if not streamable."""
@@ -850,7 +854,7 @@ class StreamTable:
         # A rate a client asks for holds in the vehicle's time (no wall-clock cap).
         s.requested = math.isfinite(interval_us) and interval_us > 0
         s.next_sim_s = self._earliest_s = 0.0
-        self.shortest_interval_s = self._shortest()
+        self._arrange()
         return True
 
     def heartbeat_due(self, sim_s: float, wall_s: float) -> bool:
@@ -868,18 +872,26 @@ class StreamTable:
         names = []
         earliest = math.inf
         min_wall_interval = MIN_WALL_INTERVAL_S
-        for s in self.streams.values():
-            interval = s.interval_s
-            if interval is None:
-                continue
+        for s in self._capped:
             if sim_s >= s.next_sim_s:
+                interval = s.interval_s
                 next_sim_s = s.next_sim_s + interval
                 if next_sim_s <= sim_s:
                     next_sim_s = sim_s + interval
                 s.next_sim_s = next_sim_s
-                if s.requested or not wall_s - s.last_wall_s < min_wall_interval:
+                if not wall_s - s.last_wall_s < min_wall_interval:
                     s.last_wall_s = wall_s
                     names.append(s.name)
+            if s.next_sim_s < earliest:
+                earliest = s.next_sim_s
+        for s in self._asked:  # in the vehicle's time alone
+            if sim_s >= s.next_sim_s:
+                interval = s.interval_s
+                next_sim_s = s.next_sim_s + interval
+                if next_sim_s <= sim_s:
+                    next_sim_s = sim_s + interval
+                s.next_sim_s = next_sim_s
+                names.append(s.name)
             if s.next_sim_s < earliest:
                 earliest = s.next_sim_s
         self._earliest_s = earliest

@@ -90,7 +90,7 @@ class SitlProcess:
         # navigation tick to the next in one compiled call.
         self.scheduler.every("navigation", POSITION_HZ, host.navigation_tick)
         self.scheduler.every("mavlink", MAVLINK_HZ, self._mavlink_tick)
-        self._mavlink_hz = MAVLINK_HZ
+        self.endpoint.on_stream_intervals = self._follow_stream_intervals
         if host.vision is not None:
             self.scheduler.every("camera", host.vision.rate_hz, host.vision.tick)
         self.scheduler.every(
@@ -111,12 +111,12 @@ class SitlProcess:
             call = self.endpoint.timeline.peek()
             speed = call.speed_factor if call is not None else speed
         self.host.mavlink_tick(speed)
-        # Only a stream asked for faster than the task runs speeds it up (and only until
-        # no stream is that fast any more): at the default rates nothing here changes.
-        hz = mavlink_rate_for(self.endpoint.shortest_stream_interval_s())
-        if hz != self._mavlink_hz:
-            self._mavlink_hz = hz
-            self.scheduler.set_rate("mavlink", hz)
+
+    def _follow_stream_intervals(self, shortest_s: float) -> None:
+        """Run the MAVLink task as often as the fastest stream needs: only a stream asked
+        for faster than 50 Hz speeds it up, until none is that fast any more (at the
+        default rates nothing changes). Called from a poll, between two steps."""
+        self.scheduler.set_rate("mavlink", mavlink_rate_for(shortest_s))
 
     def _replay_wait(self, _timeout_s: float) -> None:
         """The polls the recorded flight made at this step, in order."""
