@@ -145,6 +145,10 @@ def test_answers_are_replies_of_at_most_70_bytes_to_the_requester(shell):
         assert msg.device == DEVICE and msg.flags == REPLY and 0 < msg.count <= CHUNK
         assert to == shell.ADDR
         assert all(b == 0 for b in msg.data[msg.count :])
+        frame = msg.pack(shell.link.mav)
+        assert frame[10 + 79 : 10 + 81] == bytes([245, 190])  # the target extension
+        decoded = mavlink.MAVLink(None).parse_buffer(frame)[0]
+        assert bytes(decoded.data[: decoded.count]) == bytes(msg.data[: msg.count])
     assert f" {len(shell.host.vehicle.params)}/" in text
 
 

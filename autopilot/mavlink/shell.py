@@ -8,8 +8,10 @@ rely on (PX4's ``mavlink_receiver`` and ``mavlink_shell``):
   is someone's answer and is ignored, as are other devices (PX4 has no NAK for them). The
   first one from a requester starts its shell: nsh's greeting and prompt ``nsh> ``.
 - The shell answers in SERIAL_CONTROL flagged REPLY, device SHELL, at most 70 bytes each,
-  to the requester's address only; PX4 leaves the unused data bytes zero, and so does
-  this. A message without RESPOND and without data ends its shell (``mavlink_shell.py``'s
+  to the requester's address only, its system and component in the message's target
+  extension (as PX4 v1.16; pymavlink's dialect may not know those fields and reads the
+  rest as usual); PX4 leaves the unused data bytes zero, and so does this.
+- A message without RESPOND and without data ends its shell (``mavlink_shell.py``'s
   close). Data without RESPOND is typed in and what the shell prints meanwhile is
   dropped, as PX4's (whose shell reads what was written, then ends): a script that sends
   commands without reading the answers still has them run. PX4 then starts a new shell
@@ -32,6 +34,7 @@ commands themselves are ``autopilot.mavlink.console``'s.
 
 from __future__ import annotations
 
+import struct
 import sys
 from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable
@@ -63,6 +66,23 @@ MAX_PENDING = 4096
 _BASE_PAYLOAD = 79
 
 _ESC, _BS, _DEL = 0x1B, 0x08, 0x7F
+
+
+class ShellReply(mavlink.MAVLink_serial_control_message):
+    """One answer of the shell: up to 70 bytes of its output for ``target`` (system,
+    component), packed with the target extension this pymavlink dialect may lack."""
+
+    def __init__(self, data: bytes, target: tuple[int, int]) -> None:
+        padded = data.ljust(CHUNK, b"\0")
+        super().__init__(DEVICE, mavlink.SERIAL_CONTROL_FLAG_REPLY, 0, 0, len(data), list(padded))
+        self.payload_data = padded
+        self.target = target
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        payload = struct.pack("<IHBBB70s", 0, 0, DEVICE, self.flags, self.count, self.payload_data)
+        if not force_mavlink1:  # MAVLink 1 has no extensions
+            payload += bytes(self.target)
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
 class ShellSession:
@@ -276,10 +296,6 @@ class MavlinkShell:
                 session.output.clear()  # nobody reads it (PX4's shell writes to no one)
             while session.output and self._tokens >= 1.0:
                 self._tokens -= 1.0
-                data = session.take_output(CHUNK)
-                link.send(link.mav.serial_control_encode(
-                    DEVICE, mavlink.SERIAL_CONTROL_FLAG_REPLY, 0, 0, len(data),
-                    list(data) + [0] * (CHUNK - len(data)),
-                ), addr)  # fmt: skip
+                link.send(ShellReply(session.take_output(CHUNK), requester[2]), addr)
             if session.ended and not session.output:
                 self.sessions.pop(requester, None)
