@@ -18,7 +18,8 @@ order, which a file system does not define).
   bytes are sent (in whole 90-byte pieces, as PX4) or the file as listed ends. A new
   request replaces the requester's one in progress: this is how MAVSDK asks for the file
   in chunks and for the pieces it missed. An id that is not listed, or an ``ofs`` at or
-  beyond the end, stops the requester's download and gets no answer (PX4's).
+  beyond the end, stops the requester's download and gets no answer (PX4's). A request
+  before any list lists the folder first (PX4 ignores it; the ids are the same).
 - ``LOG_REQUEST_END`` stops the requester's transfer; ``LOG_ERASE`` stops every transfer
   and removes everything below ``log/`` (links are neither listed nor followed).
 
