@@ -182,7 +182,6 @@ def _status(r, t: VehicleTopics) -> list[Field]:
         ("system_type", 2, "i"),  # MAV_TYPE_QUADROTOR
         ("rc_signal_lost", not r.rc_available, "b"),
         ("pre_flight_checks_pass", not r.health.failures(), "b"),
-        ("geofence_breach", int(r.fence_breach), "i"),
     ]
 
 
@@ -257,6 +256,30 @@ def _mission_result(r, t: VehicleTopics) -> list[Field]:
     ]
 
 
+def _distance_sensor(r, t: VehicleTopics) -> list[Field]:
+    return [
+        ("timestamp", _us(r.time_s), "u64"),
+        ("min_distance", float(r.min_distance_m), "f"),
+        ("max_distance", float(r.max_distance_m), "f"),
+        ("current_distance", float(r.current_distance_m), "f"),
+        ("variance", float(r.variance_m2), "f"),
+        ("signal_quality", int(r.signal_quality), "i"),
+        ("type", 0, "i"),  # MAV_DISTANCE_SENSOR_LASER
+        ("orientation", int(r.orientation), "i"),
+    ]
+
+
+def _wind(r, t: VehicleTopics) -> list[Field]:
+    vn, ve, _ = _vec(r.velocity_ned)
+    sn, se, _ = _vec(r.gust_std_ned)
+    return [
+        ("timestamp", _us(t.time_s), "u64"),
+        ("timestamp_sample", _us(t.time_s), "u64"),
+        ("windspeed_north", vn, "f"), ("windspeed_east", ve, "f"),
+        ("variance_north", sn * sn, "f"), ("variance_east", se * se, "f"),
+    ]  # fmt: skip
+
+
 #: PX4 topic name -> (the VehicleTopics member it is printed from, its fields).
 PX4_TOPICS: dict[str, tuple[str, Callable[[object, VehicleTopics], list[Field]]]] = {
     "vehicle_local_position": ("vehicle_local_position", _local_position),
@@ -276,6 +299,8 @@ PX4_TOPICS: dict[str, tuple[str, Callable[[object, VehicleTopics], list[Field]]]
     "trajectory_setpoint": ("trajectory_setpoint", _trajectory_setpoint),
     "manual_control_setpoint": ("manual_control_setpoint", _manual_control),
     "mission_result": ("mission_result", _mission_result),
+    "distance_sensor": ("distance_sensor", _distance_sensor),
+    "wind": ("wind", _wind),
 }
 
 
