@@ -13,7 +13,8 @@
 - Flight stack -> wire: ``VehicleStatus``, ``VehicleLocalPosition``,
   ``VehicleGlobalPosition``, ``VehicleAttitude``, ``HomePosition``, ``BatteryStatus``,
   ``SensorReadings``, ``DistanceSensor``, ``Wind``, ``VehicleAttitudeSetpoint``,
-  ``ActuatorMotors``, ``MissionResult``, ``OrbitStatus``, ``LandingTarget``,
+  ``VehicleRatesSetpoint``, ``ActuatorMotors``, ``PidaStatus``, ``PpnStatus``,
+  ``MissionResult``, ``OrbitStatus``, ``LandingTarget``,
   ``VehicleGroundTruth``, ``VehicleCommandAck`` and ``LogMessage``, one vehicle each.
 - Wire -> flight stack: ``VehicleCommand``, ``OffboardSetpoint``,
   ``ManualControlSetpoint``, ``FollowTarget``.
@@ -391,6 +392,45 @@ class VehicleRatesSetpoint:
 
     rates: np.ndarray
     thrust: float
+
+
+@dataclass(frozen=True)
+class PidaStatus:
+    """``pida_status`` (the paper's controller): the four PIDA loops at their last control
+    step, each field (4,) per channel [roll, pitch, yaw, altitude]: the setpoint and the
+    measurement it was compared with (rad; altitude m above home, up), the error, the P, I,
+    D and A terms of Eq 25 and the output within its limits (N m; altitude N beyond the
+    hover thrust)."""
+
+    setpoint: np.ndarray
+    measurement: np.ndarray
+    error: np.ndarray
+    p: np.ndarray
+    i: np.ndarray
+    d: np.ndarray
+    a: np.ndarray
+    output: np.ndarray
+
+
+@dataclass(frozen=True)
+class PpnStatus:
+    """``ppn_status``: the pure proportional navigation of the vision approach at its last
+    step (``time_s``, s): the approach's state, the navigation constant N, the line of
+    sight to the stop point (m, NED) with its range (m), azimuth from north and elevation
+    (rad), its rotation rate (Eq 37, rad/s), the PPN acceleration (Eq 36) and the whole
+    command with the closing term (m/s^2), and the velocity command it steered (m/s)."""
+
+    time_s: float
+    state: str
+    nav_constant: float
+    los: np.ndarray
+    range_m: float
+    los_azimuth: float
+    los_elevation: float
+    los_rate: np.ndarray
+    acc_ppn: np.ndarray
+    acc_cmd: np.ndarray
+    velocity_cmd: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import pytest
 from pyulog import ULog
 
 from autopilot.control.pida import PIDA, PIDAGains, pida_terms
+from autopilot.guidance.ppn import los_rate, ppn_acceleration
 from autopilot.logging.logged_topics import DEFAULT_TOPICS, FORMATS, logged_topics
 from autopilot.logging.logger import FlightLogger, log_path
 from autopilot.logging.ulog_writer import (
@@ -26,6 +27,7 @@ from autopilot.logging.ulog_writer import (
     ULogWriter,
     data_records,
 )
+from autopilot.vehicle.topics import PublishedTopics
 from autopilot.vehicle.vehicle import Vehicle
 from common.records import ManualControlSetpoint, Severity
 
@@ -251,6 +253,24 @@ def test_pida_status_holds_each_channel_and_its_terms(flown):
     assert d["altitude_setpoint"].max() == pytest.approx(4.0, abs=0.2)
 
 
+def test_the_published_pida_status_is_the_logged_one(tmp_path):
+    f = _Flight(tmp_path)
+    v = f.vehicle
+    f.fly(0.5)
+    assert PublishedTopics(v).pida_status is None  # not flying
+    assert v.arm().accepted and v.takeoff(None).accepted
+    f.fly(3.0)
+    v.navigation_tick()
+    f.logger.tick()
+    record = PublishedTopics(v).pida_status
+    f.logger.close()
+    d = ULog(str(f.files()[0])).get_dataset("pida_status").data
+    for k, ch in enumerate(("roll", "pitch", "yaw", "altitude")):
+        for q in ("setpoint", "measurement", "error", "p", "i", "d", "a", "output"):
+            assert d[f"{ch}_{q}"][-1] == pytest.approx(getattr(record, q)[k], abs=1e-6), (ch, q)
+    assert PublishedTopics(v).vehicle_rates_setpoint is None  # no offboard rate control
+
+
 def test_status_texts_and_parameters_are_logged(flown):
     f, _, arm_s, files = flown
     u = ULog(str(files[0]))
@@ -348,7 +368,9 @@ def test_guidance_and_vision_fixes_are_logged_while_they_run(tmp_path):
         )  # fmt: skip
         f.logger.tick()
         v.physics_ticks(10)
+    published = PublishedTopics(v).ppn_status
     approach.stop()
+    assert PublishedTopics(v).ppn_status is None
     f.fly(0.2)
     assert v.disarm().accepted
     f.fly(0.1)
@@ -359,6 +381,11 @@ def test_guidance_and_vision_fixes_are_logged_while_they_run(tmp_path):
     assert ppn["los_azimuth"][0] == pytest.approx(math.atan2(2.0, 6.0), rel=1e-6)
     assert ppn["acc_cmd[0]"][0] == pytest.approx(0.2)
     assert ppn["nav_constant"][0] == pytest.approx(float(v.params["PPN_N"]))
+    assert published.range_m == pytest.approx(ppn["range"][-1], rel=1e-6)
+    assert published.acc_ppn == pytest.approx([ppn[f"acc_ppn[{i}]"][-1] for i in range(3)])
+    r, vel, n = np.array([6.0, 2.0, -3.0]), np.array([1.0, 0.5, 0.0]), published.nav_constant
+    assert published.los_rate == pytest.approx(los_rate(r, vel))
+    assert published.acc_ppn == pytest.approx(ppn_acceleration(r, vel, None, n))
     vision = u.get_dataset("vision_target").data
     assert len(vision["timestamp"]) == 3 and vision["source"][0] == 1
     assert vision["box[2]"][0] == 140.0 and vision["position_ned[0]"][0] == 6.5

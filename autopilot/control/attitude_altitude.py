@@ -21,7 +21,7 @@ import numpy as np
 
 from autopilot.control.body_rates import integrate_body_rates_into
 from autopilot.control.mixer import limit_yaw, mix_into
-from autopilot.control.pida import PIDAGains, pida_update
+from autopilot.control.pida import PIDAGains, pida_terms, pida_update
 from autopilot.control.vehicle_model import VehicleModel
 from autopilot.params.definitions import CHANNELS, GAIN_TERMS, gain_param_name
 from autopilot.params.registry import ParamRegistry
@@ -94,6 +94,29 @@ def control_constants(
             rate_leash_rad,
             *(float(m) for m in derivative_on_measurement),
         ]
+    )
+
+
+#: What ``pida_status_of`` gives per channel, in order.
+PIDA_STATUS_FIELDS = ("setpoint", "measurement", "error", "p", "i", "d", "a", "output")
+
+
+def pida_status_of(ctl: np.ndarray, pida_state: np.ndarray, pida_gains: np.ndarray) -> np.ndarray:
+    """The four PIDA loops at their last control step, ``(..., 4, 8)``: per channel (roll,
+    pitch, yaw, altitude) ``PIDA_STATUS_FIELDS``, from control rows ``ctl`` (..., ``CONTROL_SIZE``)
+    and the packed PIDA state (..., 4, 5) and gains (..., 4, 8): the setpoint the step flew
+    and the measurement it compared it with (rad; altitude m above home), the error, the
+    P, I, D, A terms (``autopilot.control.pida.pida_terms``) and their sum within the
+    output limits (N m; altitude N beyond the hover thrust)."""
+    setpoint = ctl[..., CTL_SETPOINT_PREV : CTL_SETPOINT_PREV + 4]
+    error = pida_state[..., 1]
+    measurement = setpoint - error
+    measurement[..., 2] = (measurement[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    terms = pida_terms(pida_state, pida_gains)
+    output = np.clip(terms.sum(axis=-1), pida_gains[..., 6], pida_gains[..., 7])
+    return np.concatenate(
+        (setpoint[..., None], measurement[..., None], error[..., None], terms, output[..., None]),
+        axis=-1,
     )
 
 

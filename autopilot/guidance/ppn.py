@@ -45,6 +45,26 @@ def ppn_acceleration(
     return n * np.cross(los_rate(r, v_m, v_t), v)
 
 
+def los_geometry(
+    r: np.ndarray, v_m: np.ndarray, n: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The line of sight of relative positions ``r`` (m, NED, (..., 3)) seen by a pursuer
+    at ``v_m`` (m/s, the target at rest), for telemetry and logs: range (m), azimuth from
+    north and elevation above the horizon (rad), Eq 37's rotation rate (rad/s, (..., 3))
+    and Eq 36's acceleration with navigation constant ``n`` (m/s^2, (..., 3)); as
+    ``los_rate`` and ``ppn_acceleration``, row by row."""
+    r = np.asarray(r, float)
+    v = np.asarray(v_m, float)
+    r2 = (r * r).sum(axis=-1)
+    near = r2 < MIN_RANGE_M**2
+    rate = np.cross(v, r) / np.where(near, 1.0, r2)[..., None]
+    rate[near] = 0.0
+    acc = np.asarray(n, float)[..., None] * np.cross(rate, v)
+    azimuth = np.arctan2(r[..., 1], r[..., 0])
+    elevation = np.arctan2(-r[..., 2], np.hypot(r[..., 0], r[..., 1]))
+    return np.sqrt(r2), azimuth, elevation, rate, acc
+
+
 @dataclass(frozen=True)
 class ClosingLaw:
     """How fast to close along the line of sight and how hard to steer.

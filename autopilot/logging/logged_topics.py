@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from autopilot.control.attitude_altitude import PIDA_STATUS_FIELDS
 from autopilot.logging.ulog_writer import Field, Format
 
 #: The navigation period the records are sampled at, ms.
@@ -148,7 +149,7 @@ _PX4_FORMATS: dict[str, str] = {
 
 #: The PIDA channels as ``pida_status`` names its fields, and the quantities of each.
 PIDA_CHANNELS = ("roll", "pitch", "yaw", "altitude")
-PIDA_QUANTITIES = ("setpoint", "measurement", "error", "p", "i", "d", "a", "output")
+PIDA_QUANTITIES = PIDA_STATUS_FIELDS
 
 _OWN_FORMATS: dict[str, str] = {
     # The paper's four PIDA loops at their last control step: setpoint and measurement

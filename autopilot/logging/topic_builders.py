@@ -20,11 +20,10 @@ from autopilot.control.attitude_altitude import (
     CTL_RATE_MODE,
     CTL_RATES,
     CTL_SETPOINT,
-    CTL_SETPOINT_PREV,
     MODE_ALTITUDE,
     MODE_OFF,
+    pida_status_of,
 )
-from autopilot.control.pida import pida_terms
 from autopilot.control.position import (
     SP_ACCEL_DOWN,
     SP_ACCEL_NE,
@@ -47,7 +46,7 @@ from autopilot.estimation.complementary import (
     PACKED_TIME,
     PACKED_VELOCITY,
 )
-from autopilot.guidance.ppn import ppn_acceleration
+from autopilot.guidance.ppn import los_geometry
 from autopilot.logging.flight_samples import (
     COL_CTL,
     COL_EST,
@@ -278,24 +277,12 @@ def vehicle_gps_position(b: SampleBlock, idx, f, ctx: LogContext) -> None:
 
 
 def pida_status(b: SampleBlock, idx, f, _ctx) -> None:
-    """The four PIDA loops at their last control step (``autopilot.control.pida``)."""
-    state, gains = b.pida[idx], b.gains[idx]
-    terms = pida_terms(state, gains)
-    setpoint = b.ctl[idx, CTL_SETPOINT_PREV : CTL_SETPOINT_PREV + 4]
-    error = state[:, :, 1]
-    measurement = setpoint - error
-    measurement[:, 2] = wrap_pi(measurement[:, 2])
-    output = np.clip(terms.sum(axis=2), gains[:, :, 6], gains[:, :, 7])
+    """The four PIDA loops at their last control step (``pida_status_of``)."""
+    status = pida_status_of(b.ctl[idx], b.pida[idx], b.gains[idx])
     f["timestamp"] = b.t_us[idx]
-    # Per channel: setpoint, measurement, error, P, I, D, A, output (PIDA_QUANTITIES), all
-    # float and in that order after the timestamp: one strided view takes them at once.
-    values = np.concatenate(
-        (setpoint[:, :, None], measurement[:, :, None], error[:, :, None], terms,
-         output[:, :, None]), axis=2,
-    )  # fmt: skip
-    float_columns(f, "roll_setpoint", values.shape[1] * values.shape[2])[...] = values.reshape(
-        len(idx), -1
-    )
+    # Per channel PIDA_STATUS_FIELDS, all float and in that order after the timestamp (as
+    # logged_topics lays them out): one strided view takes them at once.
+    float_columns(f, "roll_setpoint", status[0].size)[...] = status.reshape(len(idx), -1)
 
 
 def _setpoint_ned(b: SampleBlock, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -474,17 +461,12 @@ def manual_control_setpoint(samples: list[tuple], f, _ctx) -> None:
 #: velocity command (3), the whole acceleration command (3).
 def ppn_status(samples: list[tuple], f, _ctx) -> None:
     t, state, n, los, v_cmd, a_cmd = zip(*samples, strict=True)
-    r = np.array(los, float)
-    v = np.array(v_cmd, float)
-    r2 = np.maximum((r * r).sum(axis=1), 1e-12)
+    r, v = np.array(los, float), np.array(v_cmd, float)
     f["timestamp"] = _us(t)
     f["state"], f["nav_constant"] = state, n
     f["los"], f["velocity_cmd"], f["acc_cmd"] = r, v, np.array(a_cmd, float)
-    f["range"] = np.sqrt(r2)
-    f["los_azimuth"] = np.arctan2(r[:, 1], r[:, 0])
-    f["los_elevation"] = np.arctan2(-r[:, 2], np.hypot(r[:, 0], r[:, 1]))
-    f["los_rate"] = np.cross(v, r) / r2[:, None]  # Eq 37, the target at rest
-    f["acc_ppn"] = [ppn_acceleration(ri, vi, None, ni) for ri, vi, ni in zip(r, v, n, strict=True)]
+    geometry = los_geometry(r, v, np.asarray(n, float))
+    f["range"], f["los_azimuth"], f["los_elevation"], f["los_rate"], f["acc_ppn"] = geometry
 
 
 #: vision_target samples: time, the frame's time, visible, source, score, box (4 or

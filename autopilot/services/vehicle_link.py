@@ -34,6 +34,8 @@ from common.records import (
     MissionResult,
     OffboardSetpoint,
     OrbitStatus,
+    PidaStatus,
+    PpnStatus,
     SensorReadings,
     Severity,
     TrajectorySetpoint,
@@ -44,6 +46,7 @@ from common.records import (
     VehicleGlobalPosition,
     VehicleGroundTruth,
     VehicleLocalPosition,
+    VehicleRatesSetpoint,
     VehicleStatus,
     Wind,
 )
@@ -108,6 +111,12 @@ class VehicleTopics(Protocol):
 
     @property
     def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None: ...
+    @property
+    def vehicle_rates_setpoint(self) -> VehicleRatesSetpoint | None: ...
+    @property
+    def pida_status(self) -> PidaStatus | None: ...
+    @property
+    def ppn_status(self) -> PpnStatus | None: ...
     @property
     def trajectory_setpoint(self) -> TrajectorySetpoint | None: ...
     @property

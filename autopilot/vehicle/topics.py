@@ -12,6 +12,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from autopilot.control.attitude_altitude import PIDA_STATUS_FIELDS, pida_status_of
+from autopilot.guidance.ppn import los_geometry
+from autopilot.vehicle.core import Motors
 from common.flight_mode import FlightMode
 from common.geodesy import GeoPoint, ned_point_to_geodetic, ned_to_geodetic
 from common.records import (
@@ -24,6 +27,8 @@ from common.records import (
     ManualControlSetpoint,
     MissionResult,
     OrbitStatus,
+    PidaStatus,
+    PpnStatus,
     SensorReadings,
     TrajectorySetpoint,
     VehicleAttitude,
@@ -31,6 +36,7 @@ from common.records import (
     VehicleGlobalPosition,
     VehicleGroundTruth,
     VehicleLocalPosition,
+    VehicleRatesSetpoint,
     VehicleStatus,
     Wind,
 )
@@ -139,6 +145,42 @@ class PublishedTopics:
     def vehicle_attitude_setpoint(self) -> VehicleAttitudeSetpoint | None:
         sp = self._v.core.attitude_setpoint
         return None if sp is None else VehicleAttitudeSetpoint(*sp)
+
+    @property
+    def vehicle_rates_setpoint(self) -> VehicleRatesSetpoint | None:
+        """Offboard body-rate control's setpoint while it flies; None otherwise (the PIDA
+        angle loops turn attitude errors into torques, with no rate loop between)."""
+        core = self._v.core
+        target = core.attitude_target
+        if core.motors is not Motors.FLYING or not isinstance(target, VehicleRatesSetpoint):
+            return None
+        return target
+
+    @property
+    def pida_status(self) -> PidaStatus | None:
+        """The four PIDA loops at their last control step; None while not flying."""
+        core = self._v.core
+        if core.motors is not Motors.FLYING:
+            return None
+        c = core.controllers
+        status = pida_status_of(c.rows[0], c.pida_state[0], c.pida_gains[0])
+        return PidaStatus(*(status[:, k].copy() for k in range(len(PIDA_STATUS_FIELDS))))
+
+    @property
+    def ppn_status(self) -> PpnStatus | None:
+        """The vision approach's guidance at its last PPN step; None when it is not
+        guiding (no approach, or no target yet)."""
+        v = self._v
+        engaged = v.approach.approach
+        if engaged is None or engaged.guidance is None:
+            return None
+        los, v_cmd, a_cmd = engaged.guidance
+        n = float(engaged.config.n)
+        range_m, azimuth, elevation, rate, acc = los_geometry(los, v_cmd, n)
+        return PpnStatus(
+            v.time_s, engaged.state.value, n, los.copy(), float(range_m), float(azimuth),
+            float(elevation), rate, acc, a_cmd.copy(), v_cmd.copy(),
+        )  # fmt: skip
 
     @property
     def trajectory_setpoint(self) -> TrajectorySetpoint | None:
