@@ -295,6 +295,18 @@ def test_paths_outside_the_root_are_refused(server, tmp_path, path):
     assert not server.sessions
 
 
+def test_a_fifo_or_folder_is_refused_without_blocking(server):
+    os.mkfifo(server.root / "pipe")  # opening it for reading would wait for a writer
+    (server.root / "folder").mkdir()
+    client = _Client(server)
+    for opcode in (Opcode.OPEN_FILE_RO, Opcode.OPEN_FILE_WO, Opcode.CALC_FILE_CRC32):
+        reply = client(opcode, b"pipe")  # write-only with no reader: ENXIO at once
+        assert _nak(reply) == NakCode.FAIL_ERRNO and reply.data[1] in (errno.EINVAL, errno.ENXIO)
+        reply = client(opcode, b"folder")
+        assert _nak(reply) == NakCode.FAIL_ERRNO and reply.data[1] == errno.EISDIR
+    assert not server.sessions
+
+
 def test_absolute_paths_and_mav_log_stay_below_the_root(server):
     (server.root / "log").mkdir()
     (server.root / "log" / "flight.ulg").write_bytes(b"ULog")

@@ -367,15 +367,7 @@ class FtpServer:
     def _open(self, req: Payload, who: Requester, flags: int) -> Payload:
         if len(self.sessions) >= MAX_SESSIONS:
             raise FtpError(NakCode.NO_SESSIONS_AVAILABLE)
-        path = self.resolve(req.text())
-        fd = os.open(path, flags | getattr(os, "O_CLOEXEC", 0), 0o666)
-        try:
-            info = os.fstat(fd)
-            if not stat.S_ISREG(info.st_mode):
-                raise FtpError(NakCode.FAIL_ERRNO, errno.EISDIR)
-        except BaseException:
-            os.close(fd)
-            raise
+        fd, info = _open_regular(self.resolve(req.text()), flags)
         used = {s.id for s in self.sessions}
         sid = req.session if req.session not in used else min(set(range(256)) - used)
         size = info.st_size & 0xFFFFFFFF
@@ -391,8 +383,9 @@ class FtpServer:
         return replace(req, size=len(data), data=data)
 
     def _crc(self, raw: bytes) -> int:
+        fd, _info = _open_regular(self.resolve(raw), os.O_RDONLY)
         crc = 0
-        with open(self.resolve(raw), "rb") as f:
+        with open(fd, "rb") as f:
             while chunk := f.read(65536):
                 crc = crc32(chunk, crc)
         return crc
@@ -462,6 +455,23 @@ class FtpServer:
                 out = replace(head, size=len(data), data=data, burst_complete=int(done))
         self._remember(out, s.owner)
         return out
+
+
+def _open_regular(path: Path, flags: int) -> tuple[int, os.stat_result]:
+    """``path`` opened with ``flags`` (mode 666 where it is created) and its status, if it
+    is a regular file; a folder is ``EISDIR`` and anything else (a FIFO, a device)
+    ``EINVAL``, opened without blocking so that neither can stall the vehicle."""
+    fd = os.open(path, flags | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            err = errno.EISDIR if stat.S_ISDIR(info.st_mode) else errno.EINVAL
+            raise FtpError(NakCode.FAIL_ERRNO, err)
+        os.set_blocking(fd, True)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, info
 
 
 def _dirent(entry: os.DirEntry, with_time: bool) -> bytes:
