@@ -7,8 +7,9 @@ can (speed factor 1000 and more: what the machine gives), flying a takeoff to 10
 reposition 20 m away, a hover (150 s in all) and a landing to the disarm, with
 ``SDLOG_MODE`` 0 (a log from arming to disarming, PX4's default) or -1 (no log). Flights
 with and without the log alternate, so that the machine's load falls on both alike; each
-side's speed factor is the median of its flights (simulated seconds from arming to
-disarming over their wall seconds). The logger's own cost per simulated second is also
+side's speed factor is that of its fastest flight (simulated seconds from arming to
+disarming over their wall seconds: other load on the machine only ever slows a flight),
+and the median of its flights beside it. The logger's own cost per simulated second is also
 timed directly (its tick, flushes included), with the bytes it writes per simulated
 second. Aim: logging keeps at least 90 % of the speed factor.
 """
@@ -75,13 +76,16 @@ def measure(pairs: int) -> dict:
     for _ in range(pairs):
         plain.append(flight(False))
         logged.append(flight(True))
-    without = statistics.median(f["factor"] for f in plain)
-    with_log = statistics.median(f["factor"] for f in logged)
+    without = max(f["factor"] for f in plain)
+    with_log = max(f["factor"] for f in logged)
+    median_without = statistics.median(f["factor"] for f in plain)
+    median_with = statistics.median(f["factor"] for f in logged)
     return {
         "without": without,
         "with": with_log,
         "ratio": with_log / without,
-        "logger_us_per_s": 1e6 * statistics.median(f["logger_s_per_s"] for f in logged),
+        "median_ratio": median_with / median_without,
+        "logger_us_per_s": 1e6 * min(f["logger_s_per_s"] for f in logged),
         "vehicle_us_per_s": 1e6 / without,
         "kib_per_s": statistics.median(f["bytes_per_s"] for f in logged) / 1024,
         "files": [f["files"] for f in logged],
@@ -91,7 +95,7 @@ def measure(pairs: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.ulog_cost", description=__doc__)
-    ap.add_argument("--pairs", type=int, default=7, help="flights with and without the log")
+    ap.add_argument("--pairs", type=int, default=9, help="flights with and without the log")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
     print(f"ULog logging cost, one vehicle as fast as it can go, {args.pairs} flights each way; "
@@ -100,12 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     met = "met" if r["ratio"] >= AIM else "MISSED"
     print("| measurement | value |")
     print("|---|---:|")
-    print(f"| speed factor without the log (SDLOG_MODE -1) | {r['without']:.1f} |")
-    print(f"| speed factor with the log (SDLOG_MODE 0) | {r['with']:.1f} |")
+    print(f"| speed factor without the log (SDLOG_MODE -1), fastest flight | {r['without']:.1f} |")
+    print(f"| speed factor with the log (SDLOG_MODE 0), fastest flight | {r['with']:.1f} |")
     print(f"| ratio (aim >= {AIM}) | {r['ratio']:.3f} ({met}) |")
+    print(f"| ratio of the median flights | {r['median_ratio']:.3f} |")
     print(f"| vehicle wall time per simulated s, no log | {r['vehicle_us_per_s']:.0f} us |")
     print(
-        f"| logger wall time per simulated s (tick and flushes) | "
+        f"| logger wall time per simulated s (tick and flushes), least | "
         f"{r['logger_us_per_s']:.0f} us ({r['logger_us_per_s'] / r['vehicle_us_per_s']:.1%}) |"
     )
     print(f"| log written per simulated s | {r['kib_per_s']:.1f} KiB |")

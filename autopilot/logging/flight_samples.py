@@ -37,6 +37,8 @@ COL_GAINS = COL_PIDA + 4 * 5
 COL_READINGS = COL_GAINS + 4 * 8
 COL_SP = COL_READINGS + READINGS_SIZE
 ROW_SIZE = COL_SP + SP_SIZE
+#: Rows of the stage a tick writes into (one second of navigation ticks).
+STAGE_ROWS = 50
 
 
 class SampleBuffer:
@@ -44,11 +46,17 @@ class SampleBuffer:
     ``drain`` calls (see module docstring), and the slow samples beside them."""
 
     def __init__(self, vehicle: Vehicle, capacity: int) -> None:
+        """``capacity``: rows, rounded up to whole stages (``STAGE_ROWS``)."""
         self.vehicle = vehicle
+        capacity = -(-capacity // STAGE_ROWS) * STAGE_ROWS
         self.rows = np.zeros((capacity, ROW_SIZE))
         self.capacity = capacity
-        # Each row's view made once: indexing a list is cheaper than slicing the array.
-        self._row_views = list(self.rows)
+        # A tick writes into a small stage that stays in the processor's cache (a row of
+        # the large buffer, written once a block, would be fetched from memory first),
+        # and a full stage goes into the buffer in one sequential copy.
+        self._stage = np.zeros((STAGE_ROWS, ROW_SIZE))
+        self._stage_views = list(self._stage)  # indexing a list beats slicing the array
+        self._staged = 0
         #: Rows taken since the last drain.
         self.n = 0
         #: Navigation ticks sampled since the log started (the index of the next row).
@@ -71,13 +79,21 @@ class SampleBuffer:
             core.setpoint_row[0],
         )
 
-    def take(self) -> None:
-        """Copy this navigation tick's state into the next row."""
-        row = self._row_views[self.n]
-        row[COL_TIME] = self._loop.time_s
+    def take(self) -> float:
+        """Copy this navigation tick's state into the next row; the tick's time (s)."""
+        staged = self._staged
+        row = self._stage_views[staged]
+        t = row[COL_TIME] = self._loop.time_s
         np.concatenate(self._sources, out=row[COL_EST:])
+        staged += 1
+        if staged == STAGE_ROWS:
+            stored = self.n + 1 - staged
+            self.rows[stored : stored + staged] = self._stage
+            staged = 0
+        self._staged = staged
         self.n += 1
         self.tick += 1
+        return t
 
     def add(self, topic: str, sample: tuple) -> None:
         """A slow sample of ``topic``."""
@@ -90,7 +106,10 @@ class SampleBuffer:
         """The rows taken since the last drain (a view: read them before the next
         ``take``), the tick index of the first, and the slow samples; the buffer starts
         empty."""
-        rows, first = self.rows[: self.n], self.tick - self.n
+        n, staged = self.n, self._staged
+        if staged:
+            self.rows[n - staged : n] = self._stage[:staged]
+        rows, first = self.rows[:n], self.tick - n
         slow, self.slow = self.slow, {}
-        self.n = 0
+        self.n = self._staged = 0
         return rows, first, slow

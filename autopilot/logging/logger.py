@@ -175,8 +175,7 @@ class FlightLogger:
         s = self._samples
         if s is None:
             return
-        s.take()
-        t = self._loop.time_s
+        t = s.take()
         if (
             armed is not self._status_armed
             or commander.mode is not self._status_mode
@@ -308,7 +307,8 @@ class FlightLogger:
         self._loop = v.core.loop
         self._approach = v.approach
         self._messages = v.outbox.log_messages
-        v.commander.say(6, f"[logger] ./{path.relative_to(self.log_dir.parent)}")
+        # Word for word PX4's, down to the trailing tab (its mark of a text for logs only).
+        v.commander.say(6, f"[logger] ./{path.relative_to(self.log_dir.parent)}\t")
         return path
 
     def stop(self) -> None:
