@@ -24,6 +24,7 @@ from pathlib import Path
 
 import pytest
 from mavsdk_helpers import classic_system, native_system
+from mavsdk_helpers import wait_for as _wait
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.ftp import (
@@ -189,17 +190,21 @@ def test_open_read_terminate_and_the_naks_of_reads(server):
 def test_sessions_are_limited_and_reset_closes_every_clients(server):
     (server.root / "f").write_bytes(b"x")
     client, other = _Client(server), _Client(server, OTHER)
-    ids = [_ack(client(Opcode.OPEN_FILE_RO, b"f", session=7), Opcode.OPEN_FILE_RO).session]
+    ids = [_ack(client(Opcode.OPEN_FILE_RO, b"f", session=0), Opcode.OPEN_FILE_RO).session]
     ids += [_ack(other(Opcode.OPEN_FILE_RO, b"f", session=0), Opcode.OPEN_FILE_RO).session]
     ids += [_ack(other(Opcode.OPEN_FILE_RO, b"f", session=0), Opcode.OPEN_FILE_RO).session]
-    assert ids == [7, 0, 1]  # the id asked for where free (MAVProxy picks its own)
+    # the id asked for unless the client has it already (MAVSDK always asks for 0)
+    assert ids == [0, 0, 1]
+    assert _ack(client(Opcode.READ_FILE, session=0, size=1), Opcode.READ_FILE).body == b"x"
+    assert _ack(other(Opcode.READ_FILE, session=1, size=1), Opcode.READ_FILE).body == b"x"
     assert len(ids) == MAX_SESSIONS
     assert _nak(client(Opcode.OPEN_FILE_RO, b"f")) == NakCode.NO_SESSIONS_AVAILABLE
     assert _nak(client(Opcode.CREATE_FILE, b"g")) == NakCode.NO_SESSIONS_AVAILABLE
     _ack(client(Opcode.RESET_SESSIONS), Opcode.RESET_SESSIONS)
     assert not server.sessions
     assert _nak(other(Opcode.READ_FILE, session=0, size=1)) == NakCode.INVALID_SESSION
-    _ack(client(Opcode.OPEN_FILE_RO, b"f"), Opcode.OPEN_FILE_RO)
+    # MAVProxy picks its own id
+    assert _ack(client(Opcode.OPEN_FILE_RO, b"f", session=137), Opcode.OPEN_FILE_RO).session == 137
 
 
 def test_idle_sessions_are_closed_after_30_s(server):
@@ -539,6 +544,7 @@ def test_mavsdk_classic_ftp_lists_downloads_uploads_and_refuses_dotdot(sitl, tmp
 def test_mavsdk_native_ftp_lists_downloads_uploads_and_refuses_dotdot(sitl, tmp_path):
     pytest.importorskip("mavsdk")
     from mavsdk.plugins.ftp import Ftp, FtpError, FtpResult
+    from mavsdk.plugins.telemetry import Telemetry
 
     data = _vehicle_files(sitl.root_dir)
     with native_system(sitl.url) as system:
@@ -554,12 +560,24 @@ def test_mavsdk_native_ftp_lists_downloads_uploads_and_refuses_dotdot(sitl, tmp_
                 results.append(result)
                 done.set()
 
+        stamps: list[int] = []
+        telemetry = Telemetry(system)
+        telemetry.subscribe_attitude_quaternion(lambda q, _ud: stamps.append(q.timestamp_us))
+        _wait(lambda: len(stamps) > 5, 10, "attitude")
         start = time.monotonic()
+        first_stamp = len(stamps)
         ftp.download_async("/big.bin", str(tmp_path), True, on_download)
         assert done.wait(60), "download never ended"
         elapsed = time.monotonic() - start
+        during = stamps[first_stamp:]
         assert results == [FtpResult.SUCCESS]
         assert (tmp_path / "big.bin").read_bytes() == data
+        # Telemetry kept flowing: ATTITUDE_QUATERNION at 50 Hz of vehicle time, no gap of
+        # more than a few periods while the megabyte came.
+        assert len(during) >= 10
+        gaps = [(b - a) * 1e-6 for a, b in itertools.pairwise(during)]
+        assert max(gaps) < 0.2, f"telemetry stalled {max(gaps):.2f} s"
+        assert len(during) >= 0.8 * 50 * (during[-1] - during[0]) * 1e-6
         up = tmp_path / "upload.bin"
         up.write_bytes(random.Random(8).randbytes(5_000))
         done.clear()

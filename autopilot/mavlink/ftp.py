@@ -20,9 +20,10 @@ request's opcode, ``opcode`` ACK or NAK; a NAK carries its ``NakCode`` in ``data
   ``ResetSessions`` closes every session of every client, as the protocol says. Sessions
   idle for ``IDLE_CLOSE_S`` (wall clock; a burst in progress counts as activity) are
   closed. PX4 hands out the session id in the open's ACK; here that id is the one the
-  client put in its open request when no other open session has it (else the lowest
-  free one), so clients that pick their own (MAVProxy, as for ArduPilot) and clients that
-  always send 0 (MAVSDK) both find their session in every reply.
+  client put in its open request unless the client has a session of that id open already
+  (then the lowest free one; ids are told apart by their owner), so clients that pick
+  their own (MAVProxy, as for ArduPilot) and clients that always send 0 and ignore the
+  ACK's id (MAVSDK) both find their session, whoever else has files open.
 - A request repeated with the sequence number of the last one answered (its reply lost)
   gets that reply again without being run again, for replies of at most 4 data bytes
   (the ones with effects: opens, writes, removes...), as PX4 keeps them; longer replies
@@ -368,7 +369,7 @@ class FtpServer:
         if len(self.sessions) >= MAX_SESSIONS:
             raise FtpError(NakCode.NO_SESSIONS_AVAILABLE)
         fd, info = _open_regular(self.resolve(req.text()), flags)
-        used = {s.id for s in self.sessions}
+        used = {s.id for s in self.sessions if s.owner == who}
         sid = req.session if req.session not in used else min(set(range(256)) - used)
         size = info.st_size & 0xFFFFFFFF
         self.sessions.append(Session(sid, who, fd, size))
