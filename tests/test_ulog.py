@@ -285,8 +285,10 @@ def test_status_texts_and_parameters_are_logged(flown):
     assert value == pytest.approx(1.1)
     assert abs(t_xy - round((arm_s + 8.0) * 1e6)) <= 40_000  # logged at the next tick
     assert changed["MPC_XY_CRUISE"][1] == pytest.approx(6.0)
-    defaults = u.get_default_parameters(0)
-    assert defaults["MIS_TAKEOFF_ALT"] == 2.5  # changed from its default: the default logged
+    system, airframe = u.get_default_parameters(0), u.get_default_parameters(1)
+    assert system["MIS_TAKEOFF_ALT"] == airframe["MIS_TAKEOFF_ALT"] == 2.5  # changed: defaults
+    tuned = f.vehicle.params.definition("PIDA_ROLL_KP")  # the airframe's gains, as they are
+    assert system["PIDA_ROLL_KP"] == pytest.approx(tuned.default) and "PIDA_ROLL_KP" not in airframe
     assert u.msg_info_dict["sys_name"] == "PX4" and u.msg_info_dict["ver_hw"] == "PX4_SITL"
     assert re.fullmatch(r"[0-9a-f]{40}", u.msg_info_dict["ver_sw"])
     assert re.fullmatch(r"[0-9a-f]{24}", u.msg_info_dict["sys_uuid"])

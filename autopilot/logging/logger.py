@@ -43,7 +43,8 @@ from autopilot.logging.ulog_writer import (
     ULogWriter,
     data_records,
 )
-from autopilot.params.registry import ParamType
+from autopilot.params.airframe import AIRFRAME_FILE
+from autopilot.params.registry import ParamError, ParamType, read_param_file
 from common.records import LogMessage
 
 if TYPE_CHECKING:
@@ -344,17 +345,26 @@ class FlightLogger:
             w.format(FORMATS[name])
 
     def _write_parameters(self, w: ULogWriter) -> None:
-        """Every parameter ('P'), and the defaults of those changed ('Q', as PX4: the
-        system default, and the airframe's where the airframe changed it)."""
+        """Every parameter ('P'), and for those not at their default the defaults ('Q'),
+        as PX4's logger: the system's and the airframe's (``AIRFRAME_FILE``, the current
+        setup's) in one message where they agree, each of its own where they differ."""
         params = self.vehicle.params
         values = self._params
         for name, value in values.items():
             w.parameter(name, value, params.definition(name).type is ParamType.INT32)
+        setup = _airframe_defaults()
         for name, value in values.items():
             d = params.definition(name)
+            is_int = d.type is ParamType.INT32
+            airframe = setup.get(name, d.default)
+            if airframe == d.default:
+                if value != d.default:
+                    w.parameter_default(name, d.default, is_int, DEFAULT_SYSTEM | DEFAULT_SETUP)
+                continue
+            if value != airframe:
+                w.parameter_default(name, airframe, is_int, DEFAULT_SETUP)
             if value != d.default:
-                w.parameter_default(name, d.default, d.type is ParamType.INT32,
-                                    DEFAULT_SYSTEM | DEFAULT_SETUP)  # fmt: skip
+                w.parameter_default(name, d.default, is_int, DEFAULT_SYSTEM)
 
     def flush(self) -> None:
         """Turn the samples held into messages and write them, then the parameters that
@@ -448,6 +458,15 @@ class FlightLogger:
             acceptance_radius_m=float(p["NAV_ACC_RAD"]),
             altitude_acceptance_m=float(p["NAV_MC_ALT_RAD"]),
         )
+
+
+@functools.cache
+def _airframe_defaults() -> dict[str, float]:
+    """The values the airframe file sets (PX4's airframe defaults)."""
+    try:
+        return read_param_file(AIRFRAME_FILE)
+    except ParamError:
+        return {}
 
 
 @functools.cache
