@@ -351,6 +351,22 @@ def test_sticks_are_logged_while_they_arrive(tmp_path):
     assert d["valid"].all()
 
 
+def test_a_log_that_cannot_be_written_leaves_the_vehicle_flying(tmp_path):
+    (tmp_path / "log").write_text("not a folder")
+    f = _Flight(tmp_path)
+    v = f.vehicle
+    f.fly(0.5)
+    said = []
+    v.outbox.log_messages.clear()
+    assert v.arm().accepted and v.takeoff(None).accepted
+    v.navigation_tick()
+    f.logger.tick()
+    said += [text for _, text in v.outbox.log_messages]
+    assert any(t.startswith("[logger] failed to write") for t in said), said
+    f.fly(3.0)
+    assert not f.logger.logging and -v.core.truth_position_ned[2] > 1.0
+
+
 def test_guidance_and_vision_fixes_are_logged_while_they_run(tmp_path):
     from autopilot.vision.perception import TargetMeasurement
 

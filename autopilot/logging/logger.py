@@ -24,6 +24,7 @@ stack's state (``autopilot.logging.flight_samples``) and a few checks; every
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import time
@@ -291,20 +292,24 @@ class FlightLogger:
             return None
         v = self.vehicle
         now_s = v.time_s
-        path = log_path(self.log_dir, self._unix_start() + now_s + self._utc_offset_s)
+        utc_s = math.floor(self._unix_start() + now_s + self._utc_offset_s)
+        path = log_path(self.log_dir, utc_s)
         while path in self.files or path.exists():  # two logs in one second: the next name
-            stamp = time.mktime(time.strptime(f"{path.parent.name} {path.stem}",
-                                              "%Y-%m-%d %H_%M_%S")) - time.timezone + 1  # fmt: skip
-            path = log_path(self.log_dir, stamp)
+            utc_s += 1
+            path = log_path(self.log_dir, utc_s)
         self._reset_flight_state()
-        writer = ULogWriter(path, round(now_s * 1e6))
-        self._writer = writer
+        self._params = v.params.values()
+        try:
+            writer = ULogWriter(path, round(now_s * 1e6))
+            self._writer = writer
+            self._write_definitions(writer)
+            self._write_parameters(writer)
+        except OSError as exc:
+            self._failed(exc, path)
+            return None
         self._started_s = now_s
         self.files.append(path)
-        self._write_definitions(writer)
         self._samples = SampleBuffer(v, max(1, round(FLUSH_EVERY_S * 1000 / SAMPLE_PERIOD_MS)))
-        self._params = v.params.values()
-        self._write_parameters(writer)
         self._loop = v.core.loop
         self._approach = v.approach
         self._messages = v.outbox.log_messages
@@ -312,12 +317,28 @@ class FlightLogger:
         v.commander.say(6, f"[logger] ./{path.relative_to(self.log_dir.parent)}\t")
         return path
 
+    def _failed(self, exc: OSError, path: Path) -> None:
+        """The file cannot be written (the disk full, the folder not writable): this log
+        ends, as PX4's on a write error, and the vehicle flies on."""
+        self.vehicle.commander.say(3, f"[logger] failed to write {path}: {exc.strerror or exc}")
+        if self._writer is not None:
+            with contextlib.suppress(OSError):
+                self._writer.close()
+        self._writer = None
+        self._samples = None
+
     def stop(self) -> None:
         """Write what is held and close the log."""
         if self._writer is None:
             return
         self.flush()
-        self._writer.close()
+        if self._writer is None:  # the flush failed
+            return
+        try:
+            self._writer.close()
+        except OSError as exc:
+            self._failed(exc, self._writer.path)
+            return
         self._writer = None
         self._samples = None
 
@@ -373,6 +394,12 @@ class FlightLogger:
         w, s = self._writer, self._samples
         if w is None or s is None:
             return
+        try:
+            self._flush(w, s)
+        except OSError as exc:
+            self._failed(exc, w.path)
+
+    def _flush(self, w: ULogWriter, s: SampleBuffer) -> None:
         rows, first, slow = s.drain()
         w.sync()
         out: list[bytes] = []
