@@ -27,6 +27,7 @@ from autopilot.mavlink.component_metadata import (
     ComponentMetadata,
     MAVLink_component_information_message,
     MAVLink_component_metadata_message,
+    component_metadata_for,
     register_messages,
 )
 from autopilot.mavlink.ftp import crc32
@@ -120,6 +121,13 @@ def test_files_in_etc_extras_with_pxs_uris_and_crcs(tmp_path):
     assert info.general_metadata_uri == msg.uri
     assert info.general_metadata_file_crc == msg.file_crc
     assert (info.peripherals_metadata_uri, info.peripherals_metadata_file_crc) == ("", 0)
+
+
+def test_a_root_that_takes_no_files_leaves_the_vehicle_without_metadata(tmp_path, capsys):
+    (tmp_path / "etc").write_text("a file where the folder would go")
+    assert component_metadata_for(tmp_path, default_registry()) is None
+    assert "no component metadata" in capsys.readouterr().err
+    assert component_metadata_for(None, default_registry()) is None
 
 
 def _crc_extra(name: str, fields: list[tuple[str, str, int]]) -> int:

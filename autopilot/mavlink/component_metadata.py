@@ -21,6 +21,7 @@ import functools
 import json
 import lzma
 import struct
+import sys
 from pathlib import Path
 from typing import ClassVar
 
@@ -171,6 +172,21 @@ def _files(definitions: tuple[ParamDef, ...]) -> tuple[bytes, bytes, int]:
     return params_xz, general_xz, crc32(general_json)
 
 
+def component_metadata_for(
+    files_root: Path | None, registry: ParamRegistry
+) -> ComponentMetadata | None:
+    """The metadata of a vehicle with ``files_root`` (None: it has no folder, or the files
+    could not be written there, which is said in one line on stderr and leaves the
+    vehicle without component metadata rather than stopping it)."""
+    if files_root is None:
+        return None
+    try:
+        return ComponentMetadata(files_root, registry)
+    except OSError as exc:
+        print(f"pida-sitl: no component metadata: {exc}", file=sys.stderr)
+        return None
+
+
 class ComponentMetadata:
     """The metadata files of one vehicle, written below ``files_root`` (its FTP root) for
     the definitions of ``registry``, and the messages that name them."""
@@ -201,5 +217,6 @@ __all__ = [
     "ComponentMetadata",
     "MAVLink_component_information_message",
     "MAVLink_component_metadata_message",
+    "component_metadata_for",
     "register_messages",
 ]

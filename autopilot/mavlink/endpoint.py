@@ -29,7 +29,7 @@ from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.component_metadata import (
     MAVLINK_MSG_ID_COMPONENT_INFORMATION,
     MAVLINK_MSG_ID_COMPONENT_METADATA,
-    ComponentMetadata,
+    component_metadata_for,
 )
 from autopilot.mavlink.console import Console
 from autopilot.mavlink.ftp import FtpService
@@ -140,11 +140,7 @@ class MavlinkEndpoint:
         self.logs = LogTransferService(services.files_root, clock=self.timeline.now)
         #: MAVLink FTP over the instance's folder, and the metadata files it serves.
         self.ftp = FtpService(self.links, services.files_root, clock=self.timeline.now)
-        self.component_metadata = (
-            None
-            if services.files_root is None
-            else ComponentMetadata(services.files_root, services.params)
-        )
+        self.component_metadata = component_metadata_for(services.files_root, services.params)
         self.params = ParamService(
             services.params,
             on_change=services.on_param_change,
