@@ -241,6 +241,25 @@ def test_the_log_holds_the_topics_at_px4s_rates(flown):
     assert 0.3 < np.median(motors["control[0]"]) < 0.7 and np.isnan(motors["control[4]"]).all()
 
 
+def test_pyulog_console_tools_read_a_flight(flown, tmp_path):
+    _, _, _, files = flown
+    path = str(files[0])
+
+    def run(tool: str, *args: str) -> str:
+        done = subprocess.run([str(BIN / tool), *args, path], capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    info = run("ulog_info")
+    assert all(name in info for name in FLIGHT_TOPICS) and "ver_hw: PX4_SITL" in info
+    assert "MIS_TAKEOFF_ALT,4" in run("ulog_params")
+    assert "Landing detected" in run("ulog_messages")
+    run("ulog2csv", "-o", str(tmp_path))
+    csv = sorted(p.name for p in tmp_path.glob("*.csv"))
+    assert all(any(n.endswith(f"_{name}_0.csv") for n in csv) for name in FLIGHT_TOPICS), csv
+
+
 def test_pida_status_holds_each_channel_and_its_terms(flown):
     _, _, _, files = flown
     d = ULog(str(files[0])).get_dataset("pida_status").data
