@@ -55,8 +55,11 @@ class SampleBuffer:
         # the large buffer, written once a block, would be fetched from memory first),
         # and a full stage goes into the buffer in one sequential copy.
         self._stage = np.zeros((STAGE_ROWS, ROW_SIZE))
-        self._stage_views = list(self._stage)  # indexing a list beats slicing the array
+        # Each stage row's packed part as a view made once (indexing a list is cheaper
+        # than slicing the array); the times go into a list, set into the rows at drain.
+        self._stage_tails = [row[COL_EST:] for row in self._stage]
         self._staged = 0
+        self._times: list[float] = []
         #: Rows taken since the last drain.
         self.n = 0
         #: Navigation ticks sampled since the log started (the index of the next row).
@@ -82,9 +85,9 @@ class SampleBuffer:
     def take(self) -> float:
         """Copy this navigation tick's state into the next row; the tick's time (s)."""
         staged = self._staged
-        row = self._stage_views[staged]
-        t = row[COL_TIME] = self._loop.time_s
-        np.concatenate(self._sources, out=row[COL_EST:])
+        t = self._loop.time_s
+        self._times.append(t)
+        np.concatenate(self._sources, out=self._stage_tails[staged])
         staged += 1
         if staged == STAGE_ROWS:
             stored = self.n + 1 - staged
@@ -110,6 +113,8 @@ class SampleBuffer:
         if staged:
             self.rows[n - staged : n] = self._stage[:staged]
         rows, first = self.rows[:n], self.tick - n
+        rows[:, COL_TIME] = self._times
+        self._times = []
         slow, self.slow = self.slow, {}
         self.n = self._staged = 0
         return rows, first, slow
