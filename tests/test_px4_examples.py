@@ -21,11 +21,14 @@ from __future__ import annotations
 import asyncio
 import math
 import string
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from mavlink_helpers import gcs_client, take_off
 from mavsdk_helpers import classic_system, classic_take_off, first, native_system, wait_for
+from pymavlink import mavutil
 
 from autopilot.mavlink import telemetry
 from autopilot.services.vehicle_link import SoftwareVersion
@@ -34,7 +37,7 @@ from autopilot.vehicle.scheduler import LockstepScheduler
 from autopilot.vehicle.topics import PublishedTopics
 from autopilot.vehicle.vehicle import Vehicle
 from autopilot.vehicle.version import software_version
-from groundstation.mavlink_client import mavlink
+from groundstation.mavlink_client import MavlinkClient, mavlink
 from groundstation.pytest_plugin import start_vehicle
 from sim.disturbance import DisturbanceParams
 from sim.sensors import ORIENTATION_DOWN, Rangefinder, RangefinderParams
@@ -114,6 +117,49 @@ def test_scheduler_rate_change_runs_the_task_faster_and_back():
     assert sched._runs == before  # the batching of the default rate is back
     sched.run(lambda: True, until_s=3.0)
     assert runs["fast"] == 50 + 250 + 50 and runs["physics"] == 1500
+
+
+@pytest.mark.slow
+def test_a_flight_with_a_high_rate_stream_replays_bit_for_bit(tmp_path):
+    """The MAVLink task's rate changes at the step the request came in, in the replay too."""
+    logs = tmp_path / "logs"
+    vehicle = start_vehicle(speed_factor=5.0, extra=["--log-dir", str(logs)])
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
+    try:
+        assert client.recv("ATTITUDE", 10.0) is not None  # the vehicle's time is known
+        imu = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+        for interval_us in (1e6 / HIGH_RATE_HZ, 0):
+            ack = client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, imu, interval_us)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            client.wait_sim(1.0)
+    finally:
+        client.close()
+        assert vehicle.stop() == 0
+    (log,) = logs.glob("*.replay")
+    (tlog,) = logs.glob("*.tlog")
+    command = [sys.executable, "-m", "autopilot.vehicle.cli", "--replay", str(log)]
+    out = tmp_path / "again"
+    done = subprocess.run(
+        [*command, "--log-dir", str(out)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "tlog identical" in done.stdout
+    stamps = np.array(
+        [m.time_usec * 1e-6 for m in _messages(tlog) if m.get_type() == "HIGHRES_IMU"]
+    )
+    gaps = np.diff(stamps)
+    assert np.sum(gaps < 0.01) >= 0.9 * HIGH_RATE_HZ  # a second of them at 200 Hz
+    default_s = 1 / telemetry.ONBOARD_RATES["HIGHRES_IMU"]
+    assert np.all(gaps[-5:] >= 0.9 * default_s)  # back at the default once asked to
+
+
+def _messages(tlog):
+    reader = mavutil.mavlink_connection(str(tlog), dialect="common")
+    try:
+        while (msg := reader.recv_match()) is not None:
+            yield msg
+    finally:
+        reader.close()
 
 
 # -- the new telemetry's values ----------------------------------------------------------------

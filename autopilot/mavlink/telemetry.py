@@ -588,14 +588,15 @@ def custom_versions(software: SoftwareVersion) -> CustomVersions:
 
     The firmware's hash is its source's git commit, or (not run from a checkout) a SHA-1 of
     the package's name and version; the OS's, which PX4 takes from NuttX's git (0 in SITL),
-    is a SHA-1 of the name and release of the OS the vehicle runs on.
+    is a SHA-1 of the name of the OS the vehicle runs on (its name alone, so that a flight
+    replayed on another machine sends the same).
     """
     try:
         firmware = _hash_binary(software.git_hash)
     except ValueError:  # no commit known
         package = f"{software.name} {software.version}".encode()
         firmware = _hash_binary(hashlib.sha1(package).hexdigest())
-    system = f"{platform.system()} {platform.release()}".encode()
+    system = platform.system().encode()
     os_version = _hash_binary(hashlib.sha1(system).hexdigest())
     sent = (firmware & _GIT_BYTES_SENT).to_bytes(8, "little")
     return list(sent), list(sent), list(os_version.to_bytes(8, "little"))
