@@ -1,7 +1,7 @@
 """The MAVLink shell: SERIAL_CONTROL on device SHELL, as PX4's nsh over MAVLink.
 
-What MAVSDK's ``shell``, QGroundControl's MAVLink console and PX4's ``mavlink_shell.py``
-rely on (PX4's ``mavlink_receiver`` and ``mavlink_shell``):
+What MAVSDK's ``shell``, QGroundControl's MAVLink console, PX4's ``mavlink_shell.py`` and
+MAVProxy's ``nsh`` module rely on (PX4's ``mavlink_receiver`` and ``mavlink_shell``):
 
 - A SERIAL_CONTROL with device ``SERIAL_CONTROL_DEV_SHELL`` (10) and without the REPLY
   flag carries up to 70 bytes typed into the shell (``count`` of them); one flagged REPLY
