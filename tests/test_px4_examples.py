@@ -333,6 +333,15 @@ def test_takeoff_to_an_altitude_below_home_climbs_to_the_minimum():
     client = gcs_client(vehicle)
     try:
         assert client.wait_armable(60.0) is not None
+        request = mavlink.MAV_CMD_REQUEST_MESSAGE
+        ack = client.command(request, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        origin = client.recv("GPS_GLOBAL_ORIGIN", 5.0)
+        assert (origin.latitude, origin.longitude) == (473977420, 85455940)
+        assert origin.altitude == pytest.approx(HOME_ALT_M * 1000, abs=1)
+        # As PX4, a message with nothing to say is DENIED: no attitude setpoint on the ground.
+        ack = client.command(request, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED
         arm = client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert arm is not None and arm.result == mavlink.MAV_RESULT_ACCEPTED
         nan = math.nan

@@ -95,7 +95,12 @@ class LinkRequests:
             return Result.TEMPORARILY_REJECTED, None
         if not ep.can_build(msg_id):
             return Result.UNSUPPORTED, None
-        return Result.ACCEPTED, lambda: ep.send_message_id(msg_id, link, to=_requester(cmd))
+        msg = ep.build(msg_id, link)
+        if msg is None:
+            # As PX4: a message with nothing to say now is DENIED (GPS_GLOBAL_ORIGIN before
+            # the position estimate, ATTITUDE_TARGET on the ground).
+            return Result.DENIED, None
+        return Result.ACCEPTED, lambda: link.send(msg, _requester(cmd))
 
     def _request_flight_information(self, cmd: VehicleCommand, link) -> Answer:
         """The legacy request MAVSDK's ``info.get_flight_information()`` sends."""
