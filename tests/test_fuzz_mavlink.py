@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 import pytest
 from mavlink_helpers import take_off
 
+from autopilot.mavlink.link import MAX_DATAGRAMS_PER_PEER
 from autopilot.params.registry import ParamType
 from autopilot.vehicle.process import SitlProcess
 from autopilot.vehicle.vehicle import vehicle_registry
@@ -66,11 +67,15 @@ SPEED_FACTOR = 5.0
 #: Lines the vehicle may write on stderr (one per kind of contained failure and link).
 MAX_STDERR_LINES = 20
 #: Datagrams of one burst, and the bytes the kernel charges for them at most (a loopback
-#: datagram costs about its length plus 1 kB of the 208 kB default receive buffer).
-BURST_DATAGRAMS = 64
+#: datagram costs about its length plus 1 kB of the 208 kB default receive buffer). Half
+#: the vehicle's per-peer share of one read: the vehicle thread may still be in the read
+#: that emptied its socket when the next burst comes, and two bursts must fit its share.
+BURST_DATAGRAMS = MAX_DATAGRAMS_PER_PEER // 2
 BURST_BYTES = 120_000
 #: Wall seconds the vehicle may take to read a burst, or to answer, before it has stalled.
 STALL_S = 5.0
+#: A collection that keeps making progress ends after this many ``STALL_S`` at most.
+MAX_STALLS = 6
 
 NAN, INF = math.nan, math.inf
 FLT_MAX = 3.4028234663852886e38
@@ -414,14 +419,18 @@ class Peer:
 
     def collect(self, want, timeout: float = STALL_S) -> list:
         """Messages for which ``want(msg)`` is true, until it returns "done" for one or
-        ``timeout`` (wall s) passes."""
+        ``timeout`` (wall s) passes with no message wanted; ``MAX_STALLS`` timeouts in all
+        at most. (A reply of PX4's whole parameter set takes a loaded machine longer than
+        a few seconds, but never stalls.)"""
         got = []
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
         while time.monotonic() < deadline:
             for m in self.messages():
                 verdict = want(m)
                 if verdict:
                     got.append(m)
+                    deadline = min(time.monotonic() + timeout, start + MAX_STALLS * timeout)
                 if verdict == "done":
                     return got
             time.sleep(0.001)
@@ -744,6 +753,14 @@ def _param_set_frame(name: bytes, value_bits: bytes, ptype: int, target: tuple[i
     return frame(mavlink.MAVLINK_MSG_ID_PARAM_SET, payload)
 
 
+def _real32(x: float) -> float:
+    """``x`` as the nearest REAL32 (a bound beyond REAL32's range: infinite)."""
+    try:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
 def _value_bits(msg) -> bytes:
     """PARAM_VALUE.param_value as the four bytes on the wire (an INT32 value's bytes may
     spell a NaN that a Python float would not keep)."""
@@ -834,8 +851,9 @@ class ParamFuzz:
             v = struct.unpack("<i", bits)[0]
             ok = d.min <= v <= d.max
         else:
+            # bounds compared as REAL32s: a bound read from the wire may be written back
             v = struct.unpack("<f", bits)[0]
-            ok = math.isfinite(v) and d.min <= v <= d.max
+            ok = math.isfinite(v) and _real32(d.min) <= v <= _real32(d.max)
         return bits if ok else self.values[name]
 
     def round(self) -> None:

@@ -284,7 +284,24 @@ def test_a_burst_of_sets_releases_at_most_max_held_echoes_at_once():
         msg = mav.param_set_encode(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
         service.set(msg, echoes.append)
     service.tick()  # the same instant: the rest wait for SAVE_INTERVAL_S
-    assert writes == [0, 1, 257] and len(echoes) == 1 + 2 * ParamService.MAX_HELD_ECHOES
+    held = ParamService.MAX_HELD_ECHOES
+    # The first change is written at once, then one write per ``held`` changes.
+    assert writes == [0] + [1 + k * held for k in range(len(writes) - 1)]
+    assert len(echoes) == writes[-1] + held and len(names) - len(echoes) < held
+    before = len(writes)
     service.clock = lambda: 5.0 + 2 * ParamService.SAVE_INTERVAL_S
     service.tick()
-    assert sorted(echoes) == sorted(names) and len(writes) == 4
+    assert sorted(echoes) == sorted(names) and len(writes) == before + 1
+
+
+def test_a_real32_bound_read_back_from_the_wire_is_accepted():
+    """LPE_VIS_DELAY's default is its maximum, 0.1: a client writes back 0.1 as the REAL32
+    it read (0.100000001), as PX4 takes it; past the bound as a REAL32 is still refused."""
+    import struct
+
+    r = default_registry()
+    as_read = struct.unpack("<f", struct.pack("<f", 0.1))[0]
+    assert as_read > 0.1 == r.definition("LPE_VIS_DELAY").max
+    assert r.set("LPE_VIS_DELAY", as_read) == as_read
+    with pytest.raises(ParamError):
+        r.set("LPE_VIS_DELAY", 0.1000001)

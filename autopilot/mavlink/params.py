@@ -19,7 +19,7 @@ survives a kill; changes that come faster than ``SAVE_INTERVAL_S`` apart are wri
 together, their echoes held until then, so that a flood of PARAM_SETs costs a few writes
 a second instead of one each; ``MAX_HELD_ECHOES`` held echoes are written at once, so that
 a burst of sets (a parameter file of PX4's whole set) never releases more echoes at a time
-than a link queues.
+than a link busy with telemetry queues.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ class ParamService:
     #: Shortest wall time between two writes of the parameters, s.
     SAVE_INTERVAL_S = 0.1
     #: Held echoes that are written and sent without waiting for ``SAVE_INTERVAL_S``.
-    MAX_HELD_ECHOES = 256
+    MAX_HELD_ECHOES = 64
 
     def __init__(
         self, registry: ParamRegistry, on_change=None, say=None, save=None, clock=time.monotonic

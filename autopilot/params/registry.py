@@ -13,6 +13,7 @@ MAVProxy's ``param load`` reads); the reader also accepts QGroundControl's tab-s
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from enum import Enum
@@ -60,6 +61,20 @@ class ParamDef:
             raise ValueError(f"parameter name longer than 16 characters: {self.name}")
         if not self.min <= self.default <= self.max:
             raise ValueError(f"default of {self.name} outside its range")
+
+
+def _real32(x: float) -> float:
+    """``x`` rounded to the nearest REAL32, the value a PARAM_VALUE carries."""
+    try:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
+def _within_real32(v: float, d: ParamDef) -> bool:
+    """Whether ``v`` is within ``d``'s range as REAL32s: a client that read a bound (say
+    0.1, carried as 0.100000001) may write it back."""
+    return _real32(d.min) <= _real32(v) <= _real32(d.max)
 
 
 class ParamRegistry:
@@ -132,7 +147,7 @@ class ParamRegistry:
             raise ParamError(f"{name}: value must be finite, got {value!r}")
         if d.type is ParamType.INT32 and v != int(v):
             raise ParamError(f"{name} is an integer parameter, got {value!r}")
-        if not d.min <= v <= d.max:
+        if not d.min <= v <= d.max and not (d.type is ParamType.REAL32 and _within_real32(v, d)):
             raise ParamError(f"{name}={value!r} outside its range [{d.min:g}, {d.max:g}]")
         return self._cast(d, v)
 
