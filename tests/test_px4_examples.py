@@ -85,6 +85,35 @@ def test_a_requested_rate_above_the_tick_rate_holds_in_the_vehicles_time():
     assert mavlink_rate_for(table.shortest_interval_s) == MAVLINK_HZ
 
 
+def test_a_requested_rate_is_capped_beyond_speed_factor_twenty():
+    """MAVSDK asks for EXTENDED_SYS_STATE at 1 Hz on connecting: at speed factor 1000 it
+    costs no more than a default stream (50 a wall second); 200 Hz asked holds at speed
+    factor 20 and is capped at 20 times its rate a wall second beyond."""
+
+    def asked() -> telemetry.StreamTable:
+        table = telemetry.StreamTable(telemetry.ONBOARD_RATES)
+        assert table.set_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1e6)
+        assert table.set_interval(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 1e6 / HIGH_RATE_HZ)
+        return table
+
+    for speed, imu_hz in ((20.0, HIGH_RATE_HZ), (40.0, HIGH_RATE_HZ / 2)):
+        table = asked()
+        sent: dict[str, int] = {}
+        for k in range(250 * 60):  # a minute of the vehicle's time, 250 ticks a second
+            sim_s = 10.0 + k / 250.0
+            for name in table.due(sim_s, sim_s / speed):
+                sent[name] = sent.get(name, 0) + 1
+        # (the first quarter wall second's burst aside)
+        burst = HIGH_RATE_HZ * telemetry.REQUESTED_WALL_FACTOR * telemetry.REQUESTED_WALL_BURST_S
+        assert (sent["HIGHRES_IMU"] - burst) / 60.0 <= imu_hz * 1.02
+        assert sent["HIGHRES_IMU"] / 60.0 >= imu_hz * 0.98
+        assert sent["EXTENDED_SYS_STATE"] / 60.0 == pytest.approx(1.0, rel=0.05)
+    table, sent = asked(), 0
+    for k in range(50 * 1000):  # 1000 s of the vehicle's time in one wall second
+        sent += "EXTENDED_SYS_STATE" in table.due(k / 50.0, k / 50.0 / 1000.0)
+    assert sent <= telemetry.WALL_RATE_CAP_HZ * (1 + telemetry.REQUESTED_WALL_BURST_S) + 1
+
+
 def test_mavlink_task_rate_follows_the_fastest_stream():
     assert mavlink_rate_for(1 / 50) == 50.0
     assert mavlink_rate_for(1 / 100) == 100.0

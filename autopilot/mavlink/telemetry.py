@@ -7,8 +7,9 @@ profile's default rates are also capped in wall-clock rate at ``WALL_RATE_CAP_HZ
 client is not flooded when the simulation runs many times faster than real time. A rate a
 client sets with SET_MESSAGE_INTERVAL holds in the vehicle's time, as in PX4 SITL's
 lockstep, up to the MAVLink task's rate (``StreamTable.shortest_interval_s`` says how fast
-it must run); only the link's byte rate bounds it. Commands, ACKs and parameters never pass
-through here and are never capped.
+it must run) and up to speed factor ``REQUESTED_WALL_FACTOR``, beyond which it is capped at
+that many times its rate per wall second. Commands, ACKs and parameters never pass through
+here and are never capped.
 """
 
 from __future__ import annotations
@@ -34,6 +35,13 @@ WALL_RATE_CAP_HZ = 50.0
 #: period, since the MAVLink task's wall times jitter about it (at exactly the period, a
 #: 50 Hz stream at speed factor 1 lost every other message).
 MIN_WALL_INTERVAL_S = 0.8 / WALL_RATE_CAP_HZ
+#: A rate a client asks for holds in the vehicle's time up to this speed factor; beyond it
+#: the stream is capped at this many times its rate per wall second (``WALL_RATE_CAP_HZ`` at
+#: least, so that MAVSDK's own 1 Hz requests cost no more than the default streams).
+REQUESTED_WALL_FACTOR = 20.0
+#: The wall seconds of messages a requested stream may send at once: a MAVLink task faster
+#: than 50 Hz runs its ticks of one pacing period back to back.
+REQUESTED_WALL_BURST_S = 0.25
 
 #: What SYS_STATUS reports as present and enabled (plus the RC receiver while
 #: MANUAL_CONTROL arrives).
@@ -800,6 +808,29 @@ class Stream:
     next_sim_s: float = 0.0
     last_wall_s: float = -math.inf
     requested: bool = False
+    #: A requested stream's cap: messages per wall second, and those it may send now.
+    wall_rate_hz: float = 0.0
+    wall_tokens: float = 0.0
+
+    def ask(self, interval_s: float) -> None:
+        """A client set ``interval_s``: it holds in the vehicle's time, with the wall cap of
+        ``REQUESTED_WALL_FACTOR``."""
+        self.interval_s = interval_s
+        self.requested = True
+        self.wall_rate_hz = max(WALL_RATE_CAP_HZ, REQUESTED_WALL_FACTOR / interval_s)
+        self.wall_tokens = self.wall_rate_hz * REQUESTED_WALL_BURST_S
+
+    def wall_token(self, wall_s: float) -> bool:
+        """Whether the requested stream may send at ``wall_s`` (a token bucket: bursts of
+        the ticks of one pacing period pass, a sustained rate above the cap does not)."""
+        burst = self.wall_rate_hz * REQUESTED_WALL_BURST_S
+        tokens = min(burst, self.wall_tokens + (wall_s - self.last_wall_s) * self.wall_rate_hz)
+        self.last_wall_s = wall_s
+        if tokens < 1.0:
+            self.wall_tokens = tokens
+            return False
+        self.wall_tokens = tokens - 1.0
+        return True
 
     def due(self, sim_s: float, wall_s: float) -> bool:
         if self.interval_s is None or sim_s < self.next_sim_s:
@@ -808,7 +839,9 @@ class Stream:
         self.next_sim_s += self.interval_s
         if self.next_sim_s <= sim_s:
             self.next_sim_s = sim_s + self.interval_s
-        if not self.requested and wall_s - self.last_wall_s < MIN_WALL_INTERVAL_S:
+        if self.requested:
+            return self.wall_token(wall_s)
+        if wall_s - self.last_wall_s < MIN_WALL_INTERVAL_S:
             return False
         self.last_wall_s = wall_s
         return True
@@ -846,14 +879,13 @@ class StreamTable:
         if name is None:
             return False
         s = self.streams[name]
+        s.requested = False
         if interval_us == 0 or not math.isfinite(interval_us):
             s.interval_s = s.default_interval_s
         elif interval_us < 0:
             s.interval_s = None
         else:
-            s.interval_s = interval_us * 1e-6
-        # A rate a client asks for holds in the vehicle's time (no wall-clock cap).
-        s.requested = math.isfinite(interval_us) and interval_us > 0
+            s.ask(interval_us * 1e-6)
         s.next_sim_s = self._earliest_s = 0.0
         self._arrange()
         return True
@@ -885,14 +917,15 @@ class StreamTable:
                     names.append(s.name)
             if s.next_sim_s < earliest:
                 earliest = s.next_sim_s
-        for s in self._asked:  # in the vehicle's time alone
+        for s in self._asked:
             if sim_s >= s.next_sim_s:
                 interval = s.interval_s
                 next_sim_s = s.next_sim_s + interval
                 if next_sim_s <= sim_s:
                     next_sim_s = sim_s + interval
                 s.next_sim_s = next_sim_s
-                names.append(s.name)
+                if s.wall_token(wall_s):
+                    names.append(s.name)
             if s.next_sim_s < earliest:
                 earliest = s.next_sim_s
         self._earliest_s = earliest
