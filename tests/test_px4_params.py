@@ -305,3 +305,111 @@ def test_a_real32_bound_read_back_from_the_wire_is_accepted():
     assert r.set("LPE_VIS_DELAY", as_read) == as_read
     with pytest.raises(ParamError):
         r.set("LPE_VIS_DELAY", 0.1000001)
+
+
+# -- the table's builder, on a small PX4-like tree -------------------------------------------
+
+
+def _px4_tree(root):
+    """The files px4_facts_build reads, in PX4's layout, for a few made-up modules."""
+    files = {
+        "boards/px4/sitl/default.px4board": (
+            "CONFIG_MODULES_FOO=y\nCONFIG_MODULES_FW_ATT_CONTROL=y\nCONFIG_COMMON_SIMULATION=y\n"
+        ),
+        "src/modules/foo/Kconfig": 'menuconfig MODULES_FOO\n\tbool "foo"\n',
+        "src/modules/foo/foo_params.c": (
+            "/**\n * Foo gain.\n *\n * A longer text\n * over two lines.\n *\n"
+            " * @min 0.5\n * @max 2\n * @unit m/s\n * @decimal 2\n * @group Foo\n */\n"
+            "PARAM_DEFINE_FLOAT(FOO_GAIN, 1.5f);\n\n"
+            "/**\n * Foo mode\n *\n * @value 0 Off\n * @value 1 On\n * @reboot_required true\n"
+            " * @group Foo\n */\nPARAM_DEFINE_INT32(FOO_MODE, 0);\n\n"
+            "/**\n * Foo enabled\n *\n * @boolean\n * @group Foo\n */\n"
+            "PARAM_DEFINE_INT32(FOO_EN, 1);\n"
+        ),
+        "src/modules/foo/module.yaml": (
+            "module_name: FOO\n"
+            "actuator_output:\n  output_groups:\n    - param_prefix: FOO_OUT\n"
+            "      channel_label: Channel\n      num_channels: 2\n"
+            "parameters:\n  - group: Foo Sensors\n    definitions:\n"
+            "      FOO_S${i}_ID:\n        description:\n          short: Sensor ${i} id\n"
+            "        type: int32\n        num_instances: 2\n        instance_start: 1\n"
+            "        default: [7, 8]\n"
+            "      FOO_BITS:\n        description:\n          short: Foo bits\n"
+            "        type: bitmask\n        bit:\n          0: first\n          2: third\n"
+            "        default: 5\n"
+        ),
+        "src/modules/bar/Kconfig": "menuconfig MODULES_BAR\n",
+        "src/modules/bar/bar_params.c": "/**\n * Bar.\n */\nPARAM_DEFINE_INT32(BAR_X, 1);\n",
+        "src/modules/fw_att_control/Kconfig": "menuconfig MODULES_FW_ATT_CONTROL\n",
+        "src/modules/fw_att_control/fw_params.c": (
+            "/**\n * Fixed-wing only.\n */\nPARAM_DEFINE_FLOAT(FW_X, 1.0f);\n"
+        ),
+        "src/modules/simulation/Kconfig": (
+            "menuconfig COMMON_SIMULATION\n\tselect MODULES_SIMULATION_BAZ\n"
+        ),
+        "src/modules/simulation/baz/Kconfig": "menuconfig MODULES_SIMULATION_BAZ\n",
+        "src/modules/simulation/baz/parameters.c": (
+            "/**\n * Baz rate\n */\nPARAM_DEFINE_INT32(SIM_BAZ_RATE, 200);\n"
+        ),
+        "src/lib/mylib/params.c": "/**\n * Library value\n */\nPARAM_DEFINE_FLOAT(LIB_V, 0.0f);\n",
+        "src/lib/mixer_module/output_functions.yaml": (
+            "functions:\n  common:\n    Disabled: 0\n    Motor:\n      start: 101\n      count: 2\n"
+        ),
+        "ROMFS/px4fmu_common/init.d-posix/rcS": (
+            "param set-default FOO_MODE 1\n"
+            'if [ -n "$X" ]; then\n  param set-default LIB_V 9\nfi\n'
+            "param set-default NOT_A_PARAM 3\n"
+        ),
+        "ROMFS/px4fmu_common/init.d-posix/airframes/4001_gz_x500": (
+            ". ${R}etc/init.d/rc.mc_defaults\nparam set-default FOO_OUT_FUNC1 101\n"
+        ),
+        "ROMFS/px4fmu_common/init.d/rc.mc_defaults": (
+            "if param compare SIM_BAZ_RATE 200\nthen\n  param set-default SIM_BAZ_RATE 400\nfi\n"
+            "if param compare FOO_GAIN 9\nthen\n  param set-default FOO_GAIN 2\nfi\n"
+        ),
+        "ROMFS/px4fmu_common/init.d-posix/px4-rc.simulator": "param set-default FOO_GAIN 0.75\n",
+        "ROMFS/px4fmu_common/init.d-posix/px4-rc.gzsim": "",
+    }
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def test_the_builder_reads_px4s_definitions_for_the_sitl_build(tmp_path):
+    pytest.importorskip("yaml")
+    import json
+
+    from autopilot.params import px4_facts_build
+
+    _px4_tree(tmp_path / "px4")
+    out = tmp_path / "facts.json"
+    args = [str(tmp_path / "px4"), "--version", "v0.0.1", "--commit", "0" * 40, "--out", str(out)]
+    assert px4_facts_build.main(args) == 0
+    table = json.loads(out.read_text())
+    assert table["px4"]["version"] == "v0.0.1" and table["px4"]["count"] == 11
+    facts = {f["name"]: f for f in table["parameters"]}
+    # enabled modules, the simulation module it selects and libraries; not a module the
+    # board leaves out, nor a fixed-wing one
+    assert set(facts) == {
+        "FOO_GAIN", "FOO_MODE", "FOO_EN", "FOO_S1_ID", "FOO_S2_ID", "FOO_BITS",
+        "FOO_OUT_FUNC1", "FOO_OUT_FUNC2", "FOO_OUT_REV", "SIM_BAZ_RATE", "LIB_V",
+    }  # fmt: skip
+    gain = facts["FOO_GAIN"]
+    assert (gain["type"], gain["min"], gain["max"], gain["unit"]) == ("FLOAT", 0.5, 2.0, "m/s")
+    assert (gain["short"], gain["group"], gain["decimal"]) == ("Foo gain.", "Foo", 2)
+    # start-up defaults in PX4's order, the compiled default kept beside
+    assert (gain["default"], gain["px4_default"]) == (0.75, 1.5)
+    assert facts["FOO_MODE"]["default"] == 1 and facts["FOO_MODE"]["reboot_required"]
+    assert facts["FOO_MODE"]["values"] == [[0, "Off"], [1, "On"]]
+    assert facts["SIM_BAZ_RATE"]["default"] == 400  # "if param compare" held
+    assert facts["LIB_V"]["default"] == 0.0  # inside a shell test: skipped
+    assert facts["FOO_EN"]["values"] == [[0, "Disabled"], [1, "Enabled"]]
+    assert (facts["FOO_EN"]["min"], facts["FOO_EN"]["max"]) == (0, 1)
+    assert [facts[n]["default"] for n in ("FOO_S1_ID", "FOO_S2_ID")] == [7, 8]
+    assert facts["FOO_S2_ID"]["short"] == "Sensor 2 id"
+    bits = facts["FOO_BITS"]
+    assert (bits["bitmask"], bits["min"], bits["max"]) == ([[0, "first"], [2, "third"]], 0, 7)
+    func = facts["FOO_OUT_FUNC1"]
+    assert func["default"] == 101 and [101, "Motor 1"] in func["values"]
+    assert facts["FOO_OUT_REV"]["bitmask"] == [[0, "FOO Channel 1"], [1, "FOO Channel 2"]]

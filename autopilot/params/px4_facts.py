@@ -8,7 +8,9 @@ multicopter has, with PX4's type, range, unit, group, value and bit labels and t
 ground station or script finds, reads and sets any PX4 parameter (within PX4's range) at
 once instead of waiting for a timeout, while the vehicle flies as before.
 
-Where PX4 gives no range the type's full range applies (PX4 itself checks none).
+Where PX4 gives no range the type's full range applies (PX4 itself checks none); a
+boolean (``"boolean": true`` in the table) takes 0 or 1, labelled Disabled and Enabled as
+PX4's parameter metadata labels them.
 """
 
 from __future__ import annotations
@@ -55,9 +57,9 @@ def px4_source() -> dict[str, Any]:
 def facts() -> dict[str, dict[str, Any]]:
     """PX4's facts of each parameter, by name (``type`` INT32/FLOAT, ``default``, ``min``,
     ``max``, ``unit``, ``decimal``, ``group``, ``short``, ``values``, ``bitmask``,
-    ``reboot_required``, ``px4_default`` where the SITL quadcopter's start-up overrides
-    PX4's compiled default, and ``source``, the PX4 folder that defines it). Treat as
-    read-only."""
+    ``reboot_required``, ``boolean``, ``px4_default`` where the SITL quadcopter's start-up
+    overrides PX4's compiled default, and ``source``, the PX4 folder that defines it).
+    Treat as read-only."""
     return {f["name"]: f for f in _table()["parameters"]}
 
 

@@ -335,8 +335,8 @@ def apply_sitl_defaults(root: Path, facts: dict[str, dict]) -> None:
         posix / "px4-rc.gzsim",
     ):
         _set_defaults(script, defaults)
-    # rcS sets (not set-default) the airframe it was started with
-    defaults["SYS_AUTOSTART"] = int(AIRFRAME.split("_", 1)[0])
+    if "SYS_AUTOSTART" in defaults:  # rcS sets (not set-default) the airframe it started
+        defaults["SYS_AUTOSTART"] = int(AIRFRAME.split("_", 1)[0])
     for name, value in defaults.items():
         fact = facts[name]
         if value != fact["default"]:
@@ -362,9 +362,11 @@ def collect(root: Path) -> dict[str, dict]:
 
 
 def _tidy(fact: dict) -> dict:
-    if fact.pop("boolean", False):
+    if fact.get("boolean"):
+        # PX4 gives a boolean no range; it takes 0 or 1, labelled as PX4's metadata does
         fact.setdefault("min", 0)
         fact.setdefault("max", 1)
+        fact.setdefault("values", [[0, "Disabled"], [1, "Enabled"]])
     fact["default"] = int(fact["default"]) if fact["type"] == "INT32" else float(fact["default"])
     for key in ("min", "max"):
         if key in fact:
