@@ -444,6 +444,12 @@ def test_a_mission_flight_leaves_one_ulog_that_agrees_with_the_tlog(sitl):
     client = MavlinkClient(sitl.pymavlink_url, sitl.sysid)
     try:
         client.wait_armable(60.0)
+        # LOCAL_POSITION_NED every navigation tick of the vehicle's time, so that each of the
+        # log's samples has a tlog message of the same instant.
+        interval = client.command(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000
+        )
+        assert interval.result == 0
         lat, lon = 473977420, 85455940
         frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
         items = [
@@ -469,10 +475,9 @@ def test_a_mission_flight_leaves_one_ulog_that_agrees_with_the_tlog(sitl):
     status = u.get_dataset("vehicle_status").data
     assert 3 in status["nav_state"]  # AUTO_MISSION
     tlog = read_tlog(next(Path(sitl.tlog_dir).glob("*.tlog")), sitl.sysid)
-    # The tlog's LOCAL_POSITION_NED comes at a wall-clock rate (a few per simulated second
-    # at this speed factor), the log's vehicle_local_position every 100 ms of simulated time:
-    # at each tlog time within the log, the log's position (interpolated between its
-    # samples where the times differ; exact where they coincide) against the tlog's.
+    # The tlog has LOCAL_POSITION_NED every 20 ms of the vehicle's time (asked above), the
+    # log vehicle_local_position every 100 ms: at each tlog time within the log, the log's
+    # position interpolated between its samples, and exact at the log's own sample times.
     lp = u.get_dataset("vehicle_local_position").data
     t_log = lp["timestamp"] / 1e6
     ulog_ned = np.column_stack((lp["x"], lp["y"], lp["z"]))
