@@ -155,8 +155,9 @@ def register_messages(mavlink_map: dict) -> None:
 @functools.lru_cache(maxsize=4)
 def _files(definitions: tuple[ParamDef, ...]) -> tuple[bytes, bytes, int]:
     """The compressed parameters and general files and the general file's CRC (one
-    vehicle of a swarm computes them for all)."""
-    params_xz = lzma.compress(parameters_json(definitions), format=lzma.FORMAT_XZ, preset=9)
+    vehicle of a swarm computes them for all). xz preset 1: 8 ms for ~1700 parameters at
+    start where 9 takes 70 ms, for a file 8 % larger."""
+    params_xz = lzma.compress(parameters_json(definitions), format=lzma.FORMAT_XZ, preset=1)
     general = {
         "version": 1,
         "metadataTypes": [
@@ -168,7 +169,7 @@ def _files(definitions: tuple[ParamDef, ...]) -> tuple[bytes, bytes, int]:
         ],
     }
     general_json = json.dumps(general).encode("utf-8")
-    general_xz = lzma.compress(general_json, format=lzma.FORMAT_XZ, preset=9)
+    general_xz = lzma.compress(general_json, format=lzma.FORMAT_XZ, preset=1)
     return params_xz, general_xz, crc32(general_json)
 
 
