@@ -13,6 +13,7 @@ simulated time; ``poll`` answers what waits on its sockets.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from pathlib import Path
@@ -29,7 +30,7 @@ from autopilot.mavlink.timeline import (
 from autopilot.mavlink.tlog import TlogWriter
 from autopilot.params.persistence import ParamFile
 from autopilot.services.dataman import PlanFile, decode_plans, encode_plans, plans_file_for
-from autopilot.services.vehicle_link import VehicleServices
+from autopilot.services.vehicle_link import SoftwareVersion, VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
 from autopilot.vehicle.rootfs import InstanceRoot
 from autopilot.vehicle.topics import PublishedTopics
@@ -39,9 +40,8 @@ from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import Severity
 
 
-def _software_hash() -> str:
+def _software_hash(software: SoftwareVersion) -> str:
     """The source's git commit, or without one the SHA-1 of the package version (hex)."""
-    software = software_version()
     return software.git_hash or hashlib.sha1(software.version.encode()).hexdigest()
 
 
@@ -103,9 +103,20 @@ class VehicleHost:
                 lambda: self.unix_start_s + self.vehicle.time_s,
             )
         v = self.vehicle
+        # A replay flies the software version of its flight (its AUTOPILOT_VERSION, shell
+        # and log name that commit, not the one checked out now).
+        if replay is not None and replay.header.get("software") is not None:
+            software = SoftwareVersion(**replay.header["software"])
+        else:
+            software = software_version()
+        self.software = software
         #: The flight logger (PX4's logger: a ULog per flight in the instance's log folder).
         self.logger = FlightLogger(
-            v, self.root.log_dir, lambda: self.unix_start_s, self.sysid, _software_hash
+            v,
+            self.root.log_dir,
+            lambda: self.unix_start_s,
+            self.sysid,
+            lambda: _software_hash(software),
         )
         services = VehicleServices(
             topics=PublishedTopics(v),
@@ -118,7 +129,7 @@ class VehicleHost:
             hover_thrust=HOVER_THRUST,
             files_root=self.root.path,
             logger_status=self.logger.status,
-            software=software_version,
+            software=lambda: software,
         )
         if replay is not None:
             timeline = ReplayTimeline(replay)
@@ -156,6 +167,7 @@ class VehicleHost:
             "tlog": f"{stamp}-instance{self.instance}.tlog",
             "params": self.vehicle.params.values(),
             "plans": encode_plans(missions) if any(missions.versions.values()) else None,
+            "software": dataclasses.asdict(self.software),
         }
 
     @property
