@@ -14,8 +14,6 @@ import itertools
 import os
 import random
 import struct
-import subprocess
-import sys
 import threading
 import time
 import zlib
@@ -23,6 +21,7 @@ from collections import deque
 from pathlib import Path
 
 import pytest
+from mavproxy_helpers import MavproxySession, needs_mavproxy
 from mavsdk_helpers import classic_system, native_system
 from mavsdk_helpers import wait_for as _wait
 from pymavlink.dialects.v20 import common as mavlink
@@ -599,59 +598,25 @@ def test_mavsdk_native_ftp_lists_downloads_uploads_and_refuses_dotdot(sitl, tmp_
     assert sitl.alive()
 
 
-MAVPROXY_DIR = Path(os.environ.get("PIDA_MAVPROXY_PATH", Path(sys.prefix) / "mavproxy"))
-MAVPROXY = MAVPROXY_DIR / "bin" / "mavproxy.py"
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not MAVPROXY.exists(), reason=f"MAVProxy not installed in {MAVPROXY_DIR}")
+@needs_mavproxy
 @pytest.mark.sitl(speed_factor=1.0)
 def test_mavproxy_ftp_lists_fetches_and_refuses_dotdot(sitl, tmp_path):
     from groundstation.sitl import instance_ports
 
     _vehicle_files(sitl.root_dir)
-    gcs_port = instance_ports(sitl.instance)[1]
-    proc = subprocess.Popen(
-        [sys.executable, str(MAVPROXY), f"--master=udpout:127.0.0.1:{gcs_port}",
-         "--source-system=253", "--nowait"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(MAVPROXY_DIR)},
-    )  # fmt: skip
-    lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-
-    def wait_for(text: str, timeout_s: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not any(text in line for line in lines):
-            assert time.monotonic() < deadline, f"MAVProxy never printed {text!r}:\n" + "".join(
-                lines[-30:]
-            )
-            time.sleep(0.1)
-
-    def send(command: str) -> None:
-        proc.stdin.write(command + "\n")
-        proc.stdin.flush()
-
-    try:
-        wait_for("online system")
-        send("ftp list /")
-        wait_for("Total size")
-        listing = "".join(lines)
+    with MavproxySession(instance_ports(sitl.instance)[1], tmp_path) as mavproxy:
+        mavproxy.wait_for("online system")
+        mavproxy.send("ftp list /")
+        mavproxy.wait_for("Total size")
+        listing = mavproxy.output
         assert " D log" in listing and " D etc" in listing
         assert f"big.bin\t{BIG_BYTES}" in listing and "hello.txt\t23" in listing
-        send("ftp get hello.txt got.txt")
-        wait_for("Wrote 23 bytes to got.txt")
+        mavproxy.send("ftp get hello.txt got.txt")
+        mavproxy.wait_for("Wrote 23 bytes to got.txt")
         assert (tmp_path / "got.txt").read_text() == "hello from the vehicle\n"
-        send("ftp list /../")
-        wait_for("LIST: OP")
-        refused = next(line for line in lines if "LIST: OP" in line)
+        mavproxy.send("ftp list /../")
+        mavproxy.wait_for("LIST: OP")
+        refused = next(line for line in mavproxy.lines if "LIST: OP" in line)
         assert "opcode:129" in refused and f"[{NakCode.FILE_PROTECTED}]" in refused
-    finally:
-        proc.stdin.close()
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
     assert sitl.alive()

@@ -10,16 +10,14 @@ re-flown from its replay log.
 from __future__ import annotations
 
 import asyncio
-import os
 import re
 import struct
 import subprocess
 import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
+from mavproxy_helpers import MavproxySession, needs_mavproxy
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -582,53 +580,20 @@ def test_a_shell_session_replays_bit_for_bit(sitl_factory, tmp_path):
     assert "arm: accepted" in "".join(replies)
 
 
-MAVPROXY_DIR = Path(os.environ.get("PIDA_MAVPROXY_PATH", Path(sys.prefix) / "mavproxy"))
-MAVPROXY = MAVPROXY_DIR / "bin" / "mavproxy.py"
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not MAVPROXY.exists(), reason=f"MAVProxy not installed in {MAVPROXY_DIR}")
+@needs_mavproxy
 def test_mavproxy_nsh_module(sitl_factory, tmp_path):
     vehicle = sitl_factory(speed_factor=1.0)
-    gcs_port = instance_ports(vehicle.instance)[1]
-    proc = subprocess.Popen(
-        [sys.executable, str(MAVPROXY), f"--master=udpout:127.0.0.1:{gcs_port}",
-         "--source-system=253", "--nowait"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(MAVPROXY_DIR)},
-    )  # fmt: skip
-    chunks: list[str] = []
-    threading.Thread(target=lambda: chunks.extend(iter(lambda: proc.stdout.read(1), "")),
-                     daemon=True).start()  # fmt: skip
-
-    def wait_for(text: str, timeout_s: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while text not in "".join(chunks):
-            assert time.monotonic() < deadline, f"no {text!r} in {''.join(chunks)[-2000:]!r}"
-            time.sleep(0.1)
-
-    def send(command: str) -> None:
-        proc.stdin.write(command + "\n")
-        proc.stdin.flush()
-
-    try:
-        wait_for("online system")
-        send("module load nsh")
-        wait_for("Loaded module nsh")
-        send("nsh start")  # MAVProxy's lines end in \r\n; it polls with empty messages
-        send("listener vehicle_status")
-        wait_for("TOPIC: vehicle_status")
-        wait_for("    arming_state: 1")
-        send("nosuchcmd")
-        wait_for("nsh: nosuchcmd: command not found")
-        assert "".join(chunks).count("nsh: nosuchcmd") == 1  # \r\n runs the line once
-        send(".")  # leaves the shell
-    finally:
-        proc.stdin.close()
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    with MavproxySession(instance_ports(vehicle.instance)[1], tmp_path) as mavproxy:
+        mavproxy.wait_for("online system")
+        mavproxy.send("module load nsh")
+        mavproxy.wait_for("Loaded module nsh")
+        mavproxy.send("nsh start")  # MAVProxy's lines end in \r\n; it polls with empty messages
+        mavproxy.send("listener vehicle_status")
+        mavproxy.wait_for("TOPIC: vehicle_status")
+        mavproxy.wait_for("    arming_state: 1")
+        mavproxy.send("nosuchcmd")
+        mavproxy.wait_for("nsh: nosuchcmd: command not found")
+        assert mavproxy.output.count("nsh: nosuchcmd") == 1  # \r\n runs the line once
+        mavproxy.send(".")  # leaves the shell
     assert vehicle.alive()
