@@ -372,7 +372,12 @@ def _listed(vehicle) -> list[bytes]:
 
 
 def _paths(vehicle) -> list[Path]:
-    return sorted((vehicle.root_dir / "log").glob("*/*.ulg"))
+    """The vehicle's logs now (read again while an erase removes a folder under the scan)."""
+    while True:
+        try:
+            return sorted((vehicle.root_dir / "log").glob("*/*.ulg"))
+        except FileNotFoundError:
+            continue
 
 
 @pytest.mark.slow
