@@ -8,15 +8,17 @@ Installed with the package (entry point ``pytest11``), so any project's tests ca
                         params={"MIS_TAKEOFF_ALT": 10})
       def test_two(sitl):
           sitl.url              # MAVSDK URL of the first vehicle ("udpin://0.0.0.0:1454N")
-          sitl[1].pymavlink_url # the second vehicle; each has .instance, .sysid, .tlog_dir
+          sitl[1].pymavlink_url # the second vehicle; each has .instance, .sysid, .tlog_dir,
+                                # .root_dir (its folder: flight logs in log/, the FTP root)
 
   Defaults: one vehicle at ``--sitl-speed-factor`` (10), PX4's default home, default
   parameters. ``params`` is a ``{NAME: value}`` dict or a parameter file path.
   ``signing_key=bytes(32)-like key`` starts signed vehicles (``--signing-key``): each
   has ``.signing_key``, for ``MavlinkClient(..., signing_key=)`` or pymavlink's
   ``setup_signing``.
-  Each vehicle logs MAVLink to a ``.tlog`` and its inbound traffic to a ``.replay`` log;
-  when the test fails, both and a plot of its flight (trajectory, attitude) are kept
+  Each vehicle logs MAVLink to a ``.tlog`` and its inbound traffic to a ``.replay`` log,
+  and has its own folder (``--root``: its ULogs, the FTP root); when the test fails, the
+  logs and a plot of its flight (trajectory, attitude) are kept
   under ``--sitl-artifacts`` (default
   ``sitl-artifacts/`` beside the ``--junitxml`` report, else in the rootdir), one folder
   per test, and the terminal summary says where.
@@ -97,6 +99,8 @@ def _keep(vehicle: SitlVehicle, folder: Path) -> list[Path]:
         kept.append(Path(shutil.copy2(tlog, folder / tlog.name)))
     for log in sorted(Path(vehicle.tlog_dir).glob("*.replay")):
         shutil.copy2(log, folder / log.name)  # pida-sitl --replay re-flies it exactly
+    for ulog in sorted((Path(vehicle.tlog_dir) / "root" / "log").glob("*/*.ulg")):
+        shutil.copy2(ulog, folder / f"{ulog.parent.name}_{ulog.name}")  # the flight logs
     if kept:
         try:
             from groundstation.flight_log import read_tlog
@@ -133,7 +137,8 @@ def sitl(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         for k in range(int(options.get("count", 1))):
             log_dir = work / f"vehicle{k}"
             log_dir.mkdir()
-            extra = ["--log-dir", str(log_dir), "--seed", str(k)]
+            # Each vehicle its own folder (flight logs, FTP root), kept for a failed test.
+            extra = ["--log-dir", str(log_dir), "--seed", str(k), "--root", str(log_dir / "root")]
             extra += _param_args(options.get("params"), work, k)
             if "home" in options:
                 extra += ["--home", str(options["home"])]
@@ -165,7 +170,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
         terminalreporter.section("pida-sitl: flights of failed tests")
         for nodeid, folder in kept:
             terminalreporter.write_line(
-                f"{nodeid}: tlog, plots and replay log in {folder} "
+                f"{nodeid}: tlog, ULog, plots and replay log in {folder} "
                 f"(re-fly: pida-sitl --replay {folder}/vehicle0/*.replay)"
             )
 

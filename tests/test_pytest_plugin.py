@@ -48,7 +48,7 @@ def test_sitl_fixture_options_and_artifacts_of_a_failed_test(pytester):
     )
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(
-        ["*flights of failed tests*", "*test_that_fails: tlog, plots and replay log in*"]
+        ["*flights of failed tests*", "*test_that_fails: tlog, ULog, plots and replay log in*"]
     )
     (folder,) = [p for p in artifacts.iterdir() if "test_that_fails" in p.name]
     kept = {p.suffix for p in (folder / "vehicle0").iterdir()}
