@@ -589,3 +589,82 @@ class LogMessage(NamedTuple):
 
     severity: Severity
     text: str
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """What a camera is: vendor and model, its lens (focal length, mm) and sensor (mm),
+    its image (px) and frame rate (Hz of simulated time), the horizontal field of view
+    (deg) and the firmware version (CAMERA_INFORMATION's packing: 0xDDCCBBAA = A.B.C.D)."""
+
+    vendor: str
+    model: str
+    focal_length_mm: float
+    sensor_width_mm: float
+    sensor_height_mm: float
+    width_px: int
+    height_px: int
+    rate_hz: float
+    hfov_deg: float
+    firmware_version: int = 0
+
+
+@dataclass(frozen=True)
+class CameraCaptureStatus:
+    """``camera_capture_status``: the camera's mode (MAV_CAMERA_MODE), whether an interval
+    capture runs and at which interval (s), the images taken since the storage was last
+    formatted, and the simulated time (s) the last capture started (NaN if none)."""
+
+    mode: int
+    capturing: bool
+    interval_s: float
+    image_count: int
+    capture_started_s: float = float("nan")
+
+
+@dataclass(frozen=True)
+class CameraImageCaptured:
+    """``camera_capture``: one photo taken at ``time_s`` (simulated s), ``index`` its
+    sequence number (0 first since the storage was formatted), where the estimate put the
+    vehicle then (deg, m AMSL, m above home; NaN without a position estimate) and its
+    attitude (quaternion w x y z, body to NED), the image's path relative to the files
+    root ('' when writing failed) and whether it was written."""
+
+    time_s: float
+    index: int
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    relative_alt_m: float
+    quaternion: tuple[float, float, float, float]
+    file: str
+    written: bool
+
+
+@dataclass(frozen=True)
+class StorageStatus:
+    """The camera's storage: the disk holding its folder (MiB) and the images kept."""
+
+    total_mib: float
+    used_mib: float
+    available_mib: float
+    image_count: int
+
+
+@dataclass(frozen=True)
+class VideoStreamInfo:
+    """One video stream as VIDEO_STREAM_INFORMATION names it: its name and URI (e.g.
+    ``udp://0.0.0.0:5600``), resolution (px), frame rate (Hz), bit rate (bit/s), encoding
+    (MAV_VIDEO_STREAM_ENCODING), type (MAV_VIDEO_STREAM_TYPE), horizontal field of view
+    (deg) and whether it streams now."""
+
+    name: str
+    uri: str
+    width_px: int
+    height_px: int
+    framerate_hz: float
+    bitrate_bps: int
+    encoding: int
+    stream_type: int
+    hfov_deg: float
+    streaming: bool

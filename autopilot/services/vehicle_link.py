@@ -24,6 +24,9 @@ from common.geodesy import GeoPoint
 from common.records import (
     ActuatorMotors,
     BatteryStatus,
+    CameraCaptureStatus,
+    CameraImageCaptured,
+    CameraSpec,
     DistanceSensor,
     FollowTarget,
     GpsFix,
@@ -38,6 +41,7 @@ from common.records import (
     PpnStatus,
     SensorReadings,
     Severity,
+    StorageStatus,
     TrajectorySetpoint,
     VehicleAttitude,
     VehicleAttitudeSetpoint,
@@ -48,6 +52,7 @@ from common.records import (
     VehicleLocalPosition,
     VehicleRatesSetpoint,
     VehicleStatus,
+    VideoStreamInfo,
     Wind,
 )
 
@@ -194,6 +199,46 @@ class VehicleOutbox:
         return message
 
 
+class CameraControl(Protocol):
+    """The vehicle's camera (``autopilot.vehicle.camera_capture``), as its MAVLink
+    component (``autopilot.mavlink.camera_component``) drives it. Arguments are checked by
+    the caller: intervals finite and positive (s of simulated time), counts >= 0."""
+
+    @property
+    def spec(self) -> CameraSpec: ...
+    @property
+    def captured(self) -> deque[CameraImageCaptured]:
+        """Photos taken and not yet announced, oldest first (the wire takes them)."""
+        ...
+
+    def status(self) -> CameraCaptureStatus: ...
+    def set_mode(self, mode: int) -> bool:
+        """MAV_CAMERA_MODE ``mode``; False if the camera has no such mode."""
+        ...
+
+    def start_capture(self, interval_s: float, count: int) -> None:
+        """``count`` photos (0: until stopped) ``interval_s`` apart, the first at the next
+        frame."""
+        ...
+
+    def stop_capture(self) -> None: ...
+    def storage(self) -> StorageStatus: ...
+    def format_storage(self) -> None:
+        """Remove every image; the sequence starts again at 0."""
+        ...
+
+
+class VideoStreamControl(Protocol):
+    """The vehicle's video stream (``autopilot.video``): what it is, start and stop."""
+
+    def information(self) -> VideoStreamInfo: ...
+    def start(self) -> bool:
+        """Start streaming; False if it cannot."""
+        ...
+
+    def stop(self) -> None: ...
+
+
 @dataclass(frozen=True)
 class SoftwareVersion:
     """The vehicle's own software, as the shell's ``ver`` reports it: the package's name
@@ -232,3 +277,7 @@ class VehicleServices:
     logger_status: Callable[[], str] = lambda: LOGGER_NOT_RUNNING
     #: The vehicle's software version (looked up when first asked: it may read git).
     software: Callable[[], SoftwareVersion] = SoftwareVersion
+    #: The camera (with ``--world``; None without): its own MAVLink component.
+    camera: CameraControl | None = None
+    #: The video stream of the camera (None when there is none).
+    video: VideoStreamControl | None = None

@@ -1,10 +1,26 @@
 """The camera and perception task of a vehicle flying in a simulated world (``--world``).
 
-At ``RATE_HZ`` of simulated time, while the vision approach is engaged, it renders the
-stereo pair at the airframe's *true* pose (the camera is a sensor, like the IMU), hands
-the frame to perception together with the *estimated* pose, and gives the measurement to
-``vehicle.approach``. Nothing runs while the approach is not engaged, so a vehicle in a
-world flies as fast as one without until it is asked to approach.
+At ``RATE_HZ`` of simulated time, while someone needs frames, it renders the stereo pair
+at the airframe's *true* pose (the camera is a sensor, like the IMU). While the vision
+approach is engaged it hands the frame to perception together with the *estimated* pose
+and gives the measurement to ``vehicle.approach``. Nothing is rendered while nobody needs
+frames, so a vehicle in a world flies as fast as one without until it is asked to
+approach, to take a photo or to stream video.
+
+Frames for others (the camera's captures, the video stream): one render per camera period
+is shared by perception and every listener.
+
+- ``frame_listeners``: ``Callable[[StereoFrame, OverlayInfo | None], None]``, each called
+  with every rendered frame (``sim.camera.StereoFrame``: left/right RGB, depth in m, the
+  time and the true pose) and what the approach made of it (``OverlayInfo``: state,
+  detector box, tracker box, range; None while no approach runs). A listener must be
+  quick (it runs in the simulation's thread); one that raises is counted in
+  ``listener_errors`` and the frame goes on to the others.
+- Frames render while the approach is engaged, while ``frames_wanted`` (a set of names,
+  e.g. ``"video"``) is not empty, or while one of ``frame_demands`` (``Callable[[float],
+  bool]``, called with the simulated time, s) says a frame is needed now. A video stream
+  adds its name to ``frames_wanted`` while it streams and removes it when it stops.
+- ``last_frame`` is the latest frame rendered (None before the first).
 
 World and vehicle frames: the vehicle's local NED origin is the point on the floor below
 the world's ``drone_start``; world NED = vehicle NED + ``offset`` (the start's north and
@@ -20,12 +36,17 @@ image, depth and boxes every ``SNAPSHOT_EVERY_S``, are written there (``.npz``) 
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from autopilot.guidance.approach import ApproachState
+
+if TYPE_CHECKING:
+    from sim.camera import StereoFrame
 
 #: Frame rate of the camera task (Hz of simulated time; must divide the 500 Hz physics).
 #: Rendering the pair and tracking take about 20 ms each per frame on one core: at 10 Hz
@@ -53,6 +74,23 @@ def approach_rig(rate_hz: float = RATE_HZ, scale: float = IMAGE_SCALE):
 
     k = CameraIntrinsics.from_fov().scaled(scale)
     return StereoRig(intrinsics=k, tilt_rad=CAMERA_TILT_RAD, rate_hz=rate_hz)
+
+
+@dataclass(frozen=True)
+class OverlayInfo:
+    """What the approach made of one frame: its state (``ApproachState`` name), the
+    detector's and the tracker's box in the left image (``[x1, y1, x2, y2]`` px, None
+    when that one found nothing this frame) and the range to the target (m, None when
+    not localised)."""
+
+    state: str
+    detector_box: np.ndarray | None
+    tracker_box: np.ndarray | None
+    range_m: float | None
+
+
+#: A frame listener (see the module docstring).
+FrameListener = Callable[["StereoFrame", OverlayInfo | None], None]
 
 
 class VisionTask:
@@ -92,9 +130,19 @@ class VisionTask:
         self._rows: list[np.ndarray] = []
         self._snapshots: list[dict] = []
         self._next_snapshot_s = 0.0
-        self.frames = 0
+        self.frames = 0  # frames perceived
         self.errors = 0  # frames perception failed on (see tick)
         self.last_error = ""
+        #: Called with every rendered frame (see the module docstring).
+        self.frame_listeners: list[FrameListener] = []
+        #: Names of those who need frames now (e.g. "video"); frames render while any.
+        self.frames_wanted: set[str] = set()
+        #: Asked with the simulated time (s) whether a frame is needed now.
+        self.frame_demands: list[Callable[[float], bool]] = []
+        self.last_frame: StereoFrame | None = None
+        self.rendered = 0  # frames rendered
+        self.listener_errors = 0
+        self.last_listener_error = ""
 
     @property
     def target_ned(self) -> np.ndarray:
@@ -107,11 +155,40 @@ class VisionTask:
         config = PerceptionConfig(detect_every=DETECT_EVERY)
         return TargetPerception.from_rig(self.rig, config, detector=self._detector)
 
+    def frames_needed(self) -> bool:
+        """Whether a frame is to be rendered now (see the module docstring)."""
+        if self.vehicle.approach.approach is not None or self.frames_wanted:
+            return True
+        now = self.vehicle.time_s
+        return any(demand(now) for demand in self.frame_demands)
+
     def tick(self) -> None:
-        v = self.vehicle
-        engaged = v.approach.approach
-        if engaged is None:
+        if not self.frames_needed():
             return
+        frame = self._render()
+        self.rendered += 1
+        self.last_frame = frame
+        engaged = self.vehicle.approach.approach
+        overlay = self._perceive(engaged, frame) if engaged is not None else None
+        for listener in list(self.frame_listeners):
+            try:
+                listener(frame, overlay)
+            except Exception as exc:  # a listener fails, never the flight
+                self.listener_errors += 1
+                self.last_listener_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+
+    def _render(self) -> StereoFrame:
+        """The pair at the airframe's true pose now."""
+        v = self.vehicle
+        state = v.core.state
+        truth = state.position[0] + self.offset
+        return self.camera.render(
+            truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy()
+        )
+
+    def _perceive(self, engaged, frame: StereoFrame) -> OverlayInfo:
+        """Perception of ``frame`` for the engaged approach; what it found."""
+        v = self.vehicle
         if engaged is not self._engaged:
             # A fresh tracker for every approach; the detector's weights are kept.
             self._perception = self._new_perception()
@@ -119,11 +196,6 @@ class VisionTask:
         every = 1 if engaged.state is ApproachState.SEARCHING else DETECT_EVERY
         if self._perception.config.detect_every != every:
             self._perception.config = replace(self._perception.config, detect_every=every)
-        state = v.core.state
-        truth = state.position[0] + self.offset
-        frame = self.camera.render(
-            truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy()
-        )
         est = v.core.estimate
         try:
             m = self._perception.update(
@@ -140,7 +212,8 @@ class VisionTask:
             v.approach.observe(m)
         self.frames += 1
         if self.log_path is not None:
-            self._log(frame, m, truth - self.offset, est.position_ned[0])
+            self._log(frame, m, frame.position_ned - self.offset, est.position_ned[0])
+        return _overlay(engaged.state.name, m)
 
     def _log(self, frame, m, truth_ned: np.ndarray, est_ned: np.ndarray) -> None:
         """One row per frame; ``m`` None for a frame perception failed on."""
@@ -187,6 +260,20 @@ class VisionTask:
             perception_errors=np.array(self.errors),
             last_error=np.array(self.last_error),
         )
+
+
+def _overlay(state: str, m) -> OverlayInfo:
+    """``OverlayInfo`` of measurement ``m`` (None: perception failed on the frame)."""
+    if m is None or m.box is None:
+        return OverlayInfo(state, None, None, None)
+    box = np.asarray(m.box, float)
+    rng = m.range_m if m.range_m is not None and np.isfinite(m.range_m) else None
+    return OverlayInfo(
+        state,
+        box if m.source == "detector" else None,
+        box if m.source in ("tracker", "coasting") else None,
+        float(rng) if rng is not None else None,
+    )
 
 
 #: Columns of the ``rows`` array in the log: time (s), visible (0/1), the fix (NED m, NaN
