@@ -1,0 +1,339 @@
+"""The video stream (autopilot.video): RTP packetisation of H.264, the overlay, and a
+client that receives the stream on a UDP port and decodes it (PyAV) to frames in which
+the target's face is visible, as rendered."""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from autopilot.video.overlay import DETECTOR_RGB, TRACKER_RGB, ApproachView, caption, draw_overlay
+from autopilot.video.rtp_stream import (
+    CLOCK_HZ,
+    FU_A,
+    PAYLOAD_TYPE,
+    RTP_HEADER_BYTES,
+    RtpH264Packetizer,
+    nal_type,
+    rtp_timestamp,
+    split_annexb,
+)
+
+av = pytest.importorskip("av")
+
+
+def _header(packet: bytes) -> dict:
+    b0, b1, seq, ts, ssrc = struct.unpack("!BBHII", packet[:RTP_HEADER_BYTES])
+    return {
+        "version": b0 >> 6,
+        "marker": bool(b1 & 0x80),
+        "pt": b1 & 0x7F,
+        "seq": seq,
+        "ts": ts,
+        "ssrc": ssrc,
+        "payload": packet[RTP_HEADER_BYTES:],
+    }
+
+
+def _depacketize(packets: list[bytes]) -> list[tuple[int, list[bytes]]]:
+    """Frames (timestamp, NAL units) of RTP packets in order (single NAL units and FU-A),
+    a frame ending at its marker."""
+    frames: list[tuple[int, list[bytes]]] = []
+    units: list[bytes] = []
+    fragment = bytearray()
+    for packet in packets:
+        h = _header(packet)
+        p = h["payload"]
+        if nal_type(p) == FU_A:
+            fu = p[1]
+            if fu & 0x80:
+                fragment = bytearray([(p[0] & 0xE0) | (fu & 0x1F)])
+            fragment += p[2:]
+            if fu & 0x40:
+                units.append(bytes(fragment))
+        else:
+            units.append(p)
+        if h["marker"]:
+            frames.append((h["ts"], units))
+            units = []
+    return frames
+
+
+# -- NAL units and RTP ------------------------------------------------------------------
+
+
+def test_annexb_split_finds_units_after_3_and_4_byte_start_codes():
+    a, b, c = b"\x67\x42\x00\x1f", b"\x68\xce", b"\x65" + bytes(range(1, 200))
+    stream = b"\x00\x00\x00\x01" + a + b"\x00\x00\x01" + b + b"\x00\x00\x00\x01" + c
+    assert split_annexb(stream) == [a, b, c]
+    assert [nal_type(u) for u in split_annexb(stream)] == [7, 8, 5]
+    assert split_annexb(b"") == []
+
+
+def test_small_units_go_in_single_nal_packets_with_the_marker_on_the_last():
+    rtp = RtpH264Packetizer(ssrc=0x1234ABCD, first_sequence=65534)
+    units = [b"\x67" + b"s" * 10, b"\x68" + b"p" * 3, b"\x65" + b"x" * 500]
+    packets = rtp.packetize(units, timestamp=rtp_timestamp(2.0))
+    headers = [_header(p) for p in packets]
+    assert [h["payload"] for h in headers] == units
+    assert [h["marker"] for h in headers] == [False, False, True]
+    assert {h["version"] for h in headers} == {2}
+    assert {h["pt"] for h in headers} == {PAYLOAD_TYPE}
+    assert {h["ssrc"] for h in headers} == {0x1234ABCD}
+    assert {h["ts"] for h in headers} == {2 * CLOCK_HZ}
+    assert [h["seq"] for h in headers] == [65534, 65535, 0]  # wraps at 16 bits
+
+
+def test_a_large_unit_is_cut_into_fu_a_fragments_within_the_mtu():
+    mtu = 200
+    rtp = RtpH264Packetizer(mtu=mtu, ssrc=1, first_sequence=10)
+    unit = bytes([0x65]) + bytes(np.random.default_rng(0).integers(0, 256, 1000, np.uint8))
+    packets = rtp.packetize([unit], timestamp=12345)
+    assert len(packets) > 1
+    assert all(len(p) <= mtu for p in packets)
+    headers = [_header(p) for p in packets]
+    for k, h in enumerate(headers):
+        indicator, fu = h["payload"][0], h["payload"][1]
+        assert indicator & 0x1F == FU_A
+        assert indicator & 0xE0 == unit[0] & 0xE0  # F and NRI of the unit
+        assert fu & 0x1F == nal_type(unit)
+        assert bool(fu & 0x80) == (k == 0)  # start
+        assert bool(fu & 0x40) == (k == len(packets) - 1)  # end
+        assert h["marker"] == (k == len(packets) - 1)
+        assert h["ts"] == 12345
+    assert [h["seq"] for h in headers] == list(range(10, 10 + len(packets)))
+    assert _depacketize(packets) == [(12345, [unit])]
+
+
+def test_timestamps_count_90_khz_of_simulated_time_and_wrap_at_32_bits():
+    assert rtp_timestamp(0.0) == 0
+    assert rtp_timestamp(1 / 15) == 6000
+    assert rtp_timestamp(2**32 / CLOCK_HZ + 1.0) == CLOCK_HZ
+    rtp = RtpH264Packetizer(ssrc=5, first_sequence=0)
+    stamps = [_header(rtp.packetize([b"\x41ab"], rtp_timestamp(t))[0])["ts"] for t in (0.2, 0.4)]
+    assert stamps[1] - stamps[0] == 0.2 * CLOCK_HZ
+
+
+# -- the overlay ------------------------------------------------------------------------
+
+
+def test_overlay_draws_both_boxes_and_the_caption_and_leaves_the_frame_alone():
+    frame = np.full((240, 320, 3), 60, np.uint8)
+    view = ApproachView(
+        detector_box=[40, 50, 120, 150], tracker_box=[200, 60, 260, 140], range_m=3.4, state="X"
+    )
+    out = draw_overlay(frame, view)
+    assert (frame == 60).all()  # drawn on a copy
+    assert tuple(out[100, 40]) == DETECTOR_RGB  # left edge of the detector's box
+    assert tuple(out[50, 80]) == DETECTOR_RGB  # its top edge
+    assert tuple(out[100, 260]) == TRACKER_RGB  # right edge of the tracker's box
+    assert tuple(out[100, 80]) == (60, 60, 60)  # inside a box: as rendered
+    assert (out[:25, :160] != 60).any()  # the caption
+    assert caption(view) == "X  range 3.40 m"
+
+
+def test_overlay_skips_what_is_unknown():
+    frame = np.zeros((240, 320, 3), np.uint8)
+    assert draw_overlay(frame, ApproachView()) is frame
+    nan_box = ApproachView(detector_box=[np.nan, 1, 2, 3], tracker_box=[1, 2], range_m=np.nan)
+    assert draw_overlay(frame, nan_box) is frame
+    assert caption(ApproachView(state="SEARCHING")) == "SEARCHING"
+    out = draw_overlay(frame, ApproachView(state="SEARCHING"))
+    assert out[30:].max() == 0 and out[:30].max() > 0  # only the caption
+
+
+# -- a client decoding the stream ---------------------------------------------------------
+
+
+class _CameraTask:
+    """What VideoStream uses of the camera task: the approach's rig, rate, listeners."""
+
+    def __init__(self, rate_hz: float = 15.0):
+        from autopilot.vehicle.vision_task import approach_rig
+
+        self.rig = approach_rig(rate_hz)
+        self.rate_hz = rate_hz
+        self.frame_listeners: list = []
+        self.frames_wanted: set[str] = set()
+
+
+def _approach_frames(rig, n: int):
+    """Frames of the paper room along a line from the start towards the face, looking at
+    it (time 1/rate apart)."""
+    from common.rotation import quat_from_euler
+    from sim.camera import StereoCamera
+    from sim.world import named_world
+
+    world = named_world("paper-room")
+    camera = StereoCamera(world, rig, seed=0)
+    target = world.target_face_center
+    start = np.asarray(world.drone_start, float)
+    for k in range(n):
+        s = k / max(1, n - 1)
+        pos = start * (1 - s) + (target + np.array([-2.5, 0.0, 0.5])) * s
+        d = target - pos
+        yaw = np.arctan2(d[1], d[0])
+        q = np.asarray(quat_from_euler(np.array(0.0), np.array(0.0), np.array(yaw)), float)
+        yield camera.render(pos, q.reshape(4), time_s=k / rig.rate_hz)
+
+
+def _receiver() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    sock.bind(("127.0.0.1", 0))  # a free port: never 5600, tests run side by side
+    sock.settimeout(0.05)
+    return sock
+
+
+def _receive(sock: socket.socket, until) -> list[bytes]:
+    packets = []
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            packets.append(sock.recv(65536))
+        except TimeoutError:
+            if until():
+                break
+    return packets
+
+
+def _decode(frames: list[tuple[int, list[bytes]]]) -> dict[int, np.ndarray]:
+    """Decoded RGB images by RTP timestamp."""
+    codec = av.CodecContext.create("h264", "r")
+    images: dict[int, np.ndarray] = {}
+    packets = []
+    for ts, units in frames:
+        packet = av.Packet(b"".join(b"\x00\x00\x00\x01" + u for u in units))
+        packet.pts = packet.dts = ts  # the decoder may hand a frame back later
+        packets.append(packet)
+    for packet in [*packets, None]:
+        for image in codec.decode(packet):
+            images[image.pts] = image.to_ndarray(format="rgb24")
+    return images
+
+
+def _face_matches(decoded: np.ndarray, rendered) -> bool:
+    """The decoded face region's pixels follow the rendered ones' (correlation) and
+    its mean colour is within 12 grey levels."""
+    x1, y1, x2, y2 = (int(round(v)) for v in rendered.target_box)
+    a = decoded[y1:y2, x1:x2].astype(float)
+    b = rendered.left[y1:y2, x1:x2].astype(float)
+    if a.size < 3 * 16 or a.shape != b.shape:
+        return False
+    corr = np.corrcoef(a.ravel(), b.ravel())[0, 1]
+    return corr > 0.8 and np.abs(a.mean((0, 1)) - b.mean((0, 1))).max() < 12
+
+
+def test_a_client_decodes_the_stream_and_sees_the_face():
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    sock = _receiver()
+    port = sock.getsockname()[1]
+    task = _CameraTask()
+    stream = VideoStream(
+        task, VideoOptions(port=port, overlay=False), max_wall_rate_hz=None, start=True
+    )
+    try:
+        assert "video" in task.frames_wanted
+        info = stream.information()
+        assert info.streaming and info.uri == str(port)
+        assert (info.resolution_h, info.resolution_v) == (320, 240)
+        rendered = {}
+        for frame in _approach_frames(task.rig, 30):
+            rendered[rtp_timestamp(frame.time_s)] = frame
+            for listener in task.frame_listeners:
+                listener(frame, None)
+            assert stream.drain()  # the test keeps every frame; the vehicle would not wait
+        packets = _receive(sock, lambda: True)
+    finally:
+        stream.close()
+        sock.close()
+    assert stream.errors == 0, stream.last_error
+    assert all(len(p) <= 1400 for p in packets)
+    images = _decode(_depacketize(packets))
+    assert len(images) == len(rendered) == stream.encoded
+    with_face = [ts for ts, f in rendered.items() if f.target_box is not None]
+    assert len(with_face) >= 10
+    matching = [ts for ts in with_face if _face_matches(images[ts], rendered[ts])]
+    assert len(matching) >= 0.9 * len(with_face)
+
+
+def test_a_client_joining_late_decodes_from_the_next_keyframe():
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    sock = _receiver()
+    task = _CameraTask()
+    stream = VideoStream(task, VideoOptions(port=sock.getsockname()[1]), max_wall_rate_hz=None)
+    try:
+        frames = list(_approach_frames(task.rig, 40))
+        for frame in frames:
+            stream.on_frame(frame, None)
+            stream.drain()
+        packets = _receive(sock, lambda: True)
+    finally:
+        stream.close()
+        sock.close()
+    received = _depacketize(packets)
+    late = received[7:]  # joined after the first keyframe
+    idr = [k for k, (_, units) in enumerate(late) if any(nal_type(u) == 5 for u in units)]
+    assert idr, "no keyframe after the first"
+    first = late[idr[0]][1]
+    assert [nal_type(u) for u in first][:2] == [7, 8]  # SPS and PPS with it
+    images = _decode(late[idr[0] :])
+    assert len(images) == len(late) - idr[0]
+
+
+def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    sock = _receiver()
+    task = _CameraTask(rate_hz=15.0)
+    stream = VideoStream(
+        task, VideoOptions(port=sock.getsockname()[1], rate_hz=5.0), max_wall_rate_hz=None
+    )
+    try:
+        assert stream.rate_hz == 5.0
+        assert stream.information().framerate == 5.0
+        frames = list(_approach_frames(task.rig, 30))  # 2 s at 15 Hz
+        for frame in frames:
+            stream.on_frame(frame, None)
+            stream.drain()
+        assert stream.taken == 10 and stream.skipped == 20
+        stream.stop()
+        assert "video" not in task.frames_wanted
+        assert not stream.information().streaming
+        for frame in frames:
+            stream.on_frame(frame, None)
+        assert stream.taken == 10
+        stream.start()
+        assert "video" in task.frames_wanted
+    finally:
+        stream.close()
+        sock.close()
+
+
+def test_a_busy_encoder_drops_frames_instead_of_holding_the_caller():
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    task = _CameraTask()
+    stream = VideoStream(task, VideoOptions(port=9), max_wall_rate_hz=None)
+    frame = next(_approach_frames(task.rig, 1))
+    stream._send = lambda *_: time.sleep(0.05)  # an encoder far slower than the camera
+    try:
+        started = time.perf_counter()
+        for k in range(200):
+            frame.time_s = k / task.rate_hz
+            stream.on_frame(frame, None)
+        handed_over_s = time.perf_counter() - started
+        stream.drain()
+    finally:
+        stream.close()
+    assert stream.taken == 200
+    assert stream.dropped > 0
+    assert stream.handled + stream.dropped == 200
+    assert stream.handled < 50
+    assert handed_over_s < 2.0  # 200 frames handed over; encoding them would take 10 s
