@@ -241,7 +241,7 @@ def test_a_client_decodes_the_stream_and_sees_the_face():
         assert "video" in task.frames_wanted
         info = stream.information()
         assert info.streaming and info.uri == str(port)
-        assert (info.resolution_h, info.resolution_v) == (320, 240)
+        assert (info.width_px, info.height_px) == (320, 240)
         rendered = {}
         for frame in _approach_frames(task.rig, 30):
             rendered[rtp_timestamp(frame.time_s)] = frame
@@ -297,7 +297,7 @@ def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
     )
     try:
         assert stream.rate_hz == 5.0
-        assert stream.information().framerate == 5.0
+        assert stream.information().framerate_hz == 5.0
         frames = list(_approach_frames(task.rig, 30))  # 2 s at 15 Hz
         for frame in frames:
             stream.on_frame(frame, None)

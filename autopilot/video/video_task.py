@@ -41,6 +41,7 @@ from autopilot.video.rtp_stream import (
     rtp_timestamp,
     split_annexb,
 )
+from common.records import VideoStreamInfo
 
 #: PX4 Gazebo's UDP video port, where QGroundControl listens by default.
 DEFAULT_PORT = 5600
@@ -50,13 +51,11 @@ DEFAULT_BITRATE_BPS = 800_000
 KEYFRAME_INTERVAL_S = 1.0
 #: Frames are taken at most this many times the stream's rate per wall second.
 WALL_RATE_FACTOR = 2.0
-#: The stream's id and name in VIDEO_STREAM_INFORMATION.
-STREAM_ID = 1
+#: The stream's name in VIDEO_STREAM_INFORMATION.
 STREAM_NAME = "PIDA left camera"
-#: MAVLink's VIDEO_STREAM_TYPE_RTPUDP, VIDEO_STREAM_STATUS_FLAGS_RUNNING and
-#: VIDEO_STREAM_ENCODING_H264 (kept here so that this package needs no pymavlink).
+#: MAVLink's VIDEO_STREAM_TYPE_RTPUDP and VIDEO_STREAM_ENCODING_H264 (kept here so that
+#: this package needs no pymavlink).
 VIDEO_STREAM_TYPE_RTPUDP = 1
-VIDEO_STREAM_STATUS_FLAGS_RUNNING = 1
 VIDEO_STREAM_ENCODING_H264 = 1
 
 
@@ -70,33 +69,6 @@ class VideoOptions:
     rate_hz: float | None = None
     bitrate_bps: int = DEFAULT_BITRATE_BPS
     overlay: bool = True
-
-
-@dataclass(frozen=True)
-class VideoStreamInformation:
-    """The fields of MAVLink's VIDEO_STREAM_INFORMATION / VIDEO_STREAM_STATUS for the
-    stream: rates in Hz and bit/s, resolution in px, field of view in deg; ``uri`` the UDP
-    port the ground station listens on (MAVLink's convention for RTPUDP)."""
-
-    stream_id: int
-    count: int
-    type: int
-    flags: int
-    framerate: float
-    resolution_h: int
-    resolution_v: int
-    bitrate: int
-    rotation: int
-    hfov: int
-    name: str
-    uri: str
-    encoding: int
-    #: Where the packets go (host, port): not in the message, for the status text.
-    destination: tuple[str, int]
-
-    @property
-    def streaming(self) -> bool:
-        return bool(self.flags & VIDEO_STREAM_STATUS_FLAGS_RUNNING)
 
 
 class VideoStream:
@@ -152,23 +124,21 @@ class VideoStream:
 
     # -- the video-control protocol (the camera component's MAVLink side) ------------------
 
-    def information(self) -> VideoStreamInformation:
-        w, h = self.width - self.width % 2, self.height - self.height % 2
-        return VideoStreamInformation(
-            stream_id=STREAM_ID,
-            count=1,
-            type=VIDEO_STREAM_TYPE_RTPUDP,
-            flags=VIDEO_STREAM_STATUS_FLAGS_RUNNING if self.streaming else 0,
-            framerate=float(self.rate_hz),
-            resolution_h=w,
-            resolution_v=h,
-            bitrate=int(self.options.bitrate_bps),
-            rotation=0,
-            hfov=round(self.hfov_deg),
+    def information(self) -> VideoStreamInfo:
+        """The stream as VIDEO_STREAM_INFORMATION names it; its URI is the UDP port the
+        ground station listens on (MAVLink's convention for RTPUDP; every QGroundControl
+        version prefixes it with ``udp://0.0.0.0:``)."""
+        return VideoStreamInfo(
             name=STREAM_NAME,
             uri=str(self.options.port),
+            width_px=self.width - self.width % 2,
+            height_px=self.height - self.height % 2,
+            framerate_hz=float(self.rate_hz),
+            bitrate_bps=int(self.options.bitrate_bps),
             encoding=VIDEO_STREAM_ENCODING_H264,
-            destination=(self.options.host, self.options.port),
+            stream_type=VIDEO_STREAM_TYPE_RTPUDP,
+            hfov_deg=float(self.hfov_deg),
+            streaming=self.streaming,
         )
 
     def start(self) -> bool:
@@ -180,13 +150,12 @@ class VideoStream:
             self.vision.frames_wanted.add(self.NAME)
         return True
 
-    def stop(self) -> bool:
-        """Stop streaming and rendering for it; True (a stopped stream stays stopped)."""
+    def stop(self) -> None:
+        """Stop streaming and rendering for it (a stopped stream stays stopped)."""
         self.streaming = False
         self.vision.frames_wanted.discard(self.NAME)
         with self._cond:
             self._pending = None
-        return True
 
     # -- frames in the simulation's thread ------------------------------------------------
 
