@@ -11,8 +11,10 @@ stack (commands, setpoints, sticks, follow-me fixes, ground-station heartbeats) 
 inbox. ``tick`` sends what simulated time made due: the flight stack's command results,
 status texts and mission progress from its outbox, the streams of its published records
 (each message built once per tick for all links, and only for links someone receives:
-``UdpLink.has_receiver``), parameter list bursts. Messages addressed to another system
-or component are ignored; so are undecodable datagrams. Nothing here reads the vehicle
+``UdpLink.has_receiver``), parameter list bursts. Messages for component 100 go to the
+camera's component (``autopilot.mavlink.camera_component``) when the vehicle has a
+camera; messages addressed to another system or component are ignored; so are
+undecodable datagrams. Nothing here reads the vehicle
 itself: only the ``autopilot.services.vehicle_link.VehicleServices`` it is given.
 """
 
@@ -25,6 +27,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import offboard, telemetry
+from autopilot.mavlink.camera_component import CAMERA_COMPONENT_ID, CameraComponent
 from autopilot.mavlink.commands import LinkRequests, decode, set_mode_command
 from autopilot.mavlink.component_metadata import (
     MAVLINK_MSG_ID_COMPONENT_INFORMATION,
@@ -157,6 +160,13 @@ class MavlinkEndpoint:
             self.sysid, self.timeline.now,
         )  # fmt: skip
         self.unix_start_s = time.time()
+        #: The camera's own component (id 100) when the vehicle has a camera.
+        self.camera: CameraComponent | None = None
+        if services.camera is not None:
+            self.camera = CameraComponent(
+                services.camera, services.video, self.links, self._live_topics,
+                self.timeline.now, lambda: self.unix_start_s,
+            )  # fmt: skip
         #: Called with ``shortest_stream_interval_s`` whenever a stream's interval is set
         #: (the process runs the MAVLink task at least that often).
         self.on_stream_intervals: Callable[[float], None] = lambda _interval_s: None
@@ -308,6 +318,8 @@ class MavlinkEndpoint:
         self.shell.tick()
         self.logs.tick()
         self.ftp.tick()
+        if self.camera is not None:
+            self.camera.tick()
         self._send_mission_progress()
         self.signing.checkpoint()
         self.flush()
@@ -410,12 +422,21 @@ class MavlinkEndpoint:
             link.flush()
         return handled
 
+    def _for_camera(self, msg) -> bool:
+        """Addressed to the camera's component of this system."""
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return tc == CAMERA_COMPONENT_ID and ts in (0, self.sysid)
+
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, mavlink.MAV_COMP_ID_AUTOPILOT1)
 
     def _dispatch(self, msg, addr: Address, link: UdpLink) -> None:
+        if self.camera is not None and self._for_camera(msg):
+            self.camera.handle(msg, addr, link)
+            return
         if not self._for_us(msg):
             return
         kind = msg.get_type()

@@ -16,7 +16,11 @@ the mission's items in AUTO.MISSION, PX4 style for a multicopter:
 - DO_CHANGE_SPEED: horizontal speed ``param2`` m/s (-1: back to MPC_XY_CRUISE);
   DO_JUMP: to item ``param1``, ``param2`` times (negative: for ever), then on;
   DO_SET_HOME: home here (``param1`` = 1) or at the item's position.
-- Camera and gimbal items are announced in a status text (there is no payload). A region
+- Camera and gimbal items are announced in a status text. With a camera (``camera``, set
+  by the vehicle's host with ``--world``) IMAGE_START_CAPTURE takes ``param3`` photos
+  (0: until stopped) ``param2`` s apart, IMAGE_STOP_CAPTURE stops them,
+  DO_SET_CAM_TRIGG_DIST takes a photo every ``param1`` m (0 stops; ``param3`` 1: one at
+  once) and SET_CAMERA_MODE sets mode ``param2``; items with bad values are skipped. A region
   of interest (DO_SET_ROI_LOCATION, or DO_SET_ROI in location mode) turns the vehicle's
   nose to it for the rest of the mission, over any waypoint heading, as PX4 points a
   multicopter without a gimbal; DO_SET_ROI_NONE ends it.
@@ -73,6 +77,22 @@ class MissionActions(Protocol):
         """Home here, or at ``lat``/``lon`` (deg) and ``alt_amsl`` (m)."""
 
 
+class MissionCamera(Protocol):
+    """What camera items ask of the vehicle's camera (``autopilot.vehicle.camera_capture``)."""
+
+    def start_capture(self, interval_s: float, count: int) -> None: ...
+    def stop_capture(self) -> None: ...
+    def set_trigger_distance(self, distance_m: float, trigger_now: bool = False) -> None: ...
+    def set_mode(self, mode: int) -> bool: ...
+
+
+#: Camera items the executor acts on (MAV_CMD numbers).
+IMAGE_START_CAPTURE = 2000
+IMAGE_STOP_CAPTURE = 2001
+DO_SET_CAM_TRIGG_DIST = 206
+SET_CAMERA_MODE = 530
+
+
 class MissionExecutor:
     """Progress through the mission plan (see module docstring)."""
 
@@ -98,6 +118,8 @@ class MissionExecutor:
         self._target = np.zeros(3)
         #: The region of interest the nose points at (local north/east, m), None if none.
         self.roi_ne: np.ndarray | None = None
+        #: The camera that camera items drive (None: they are only announced).
+        self.camera: MissionCamera | None = None
 
     # -- plan bookkeeping -----------------------------------------------------------------
 
@@ -313,6 +335,28 @@ class MissionExecutor:
             params = [p for p in (item.param1, item.param2, item.param3) if math.isfinite(p)]
             shown = ", ".join(f"{p:g}" for p in params)
             self.say(6, f"Mission item {item.seq}: {mc.PAYLOAD_COMMANDS[cmd]} ({shown})")
+            if self.camera is not None:
+                self._camera_item(item)
+
+    def _camera_item(self, item: MissionItem) -> None:
+        """A camera item for ``camera`` (see the module docstring)."""
+        cmd, camera = item.command, self.camera
+        if cmd == IMAGE_START_CAPTURE:
+            interval, count = item.param2, item.param3
+            if not (math.isfinite(interval) and math.isfinite(count)):
+                return
+            if count < 0 or count != int(count) or interval < 0:
+                return
+            if int(count) != 1 and interval <= 0:
+                return
+            camera.start_capture(interval, int(count))
+        elif cmd == IMAGE_STOP_CAPTURE:
+            camera.stop_capture()
+        elif cmd == DO_SET_CAM_TRIGG_DIST:
+            if math.isfinite(item.param1) and item.param1 >= 0:
+                camera.set_trigger_distance(item.param1, item.param3 == 1)
+        elif cmd == SET_CAMERA_MODE and math.isfinite(item.param2):
+            camera.set_mode(int(item.param2))  # an unknown mode is refused there
 
     @staticmethod
     def _item_geodetic(item: MissionItem, home: GeoPoint) -> tuple[float, float, float]:

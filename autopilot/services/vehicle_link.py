@@ -227,6 +227,10 @@ class CameraControl(Protocol):
         """Remove every image; the sequence starts again at 0."""
         ...
 
+    def record(self, index: int) -> CameraImageCaptured | None:
+        """The record of photo ``index`` (None if not kept)."""
+        ...
+
 
 class VideoStreamControl(Protocol):
     """The vehicle's video stream (``autopilot.video``): what it is, start and stop."""

@@ -97,6 +97,14 @@ class VehicleHost:
             if log_dir is not None:
                 vision_log = Path(log_dir) / f"{stamp}-instance{instance}-vision.npz"
             self.vision = VisionTask(self.vehicle, world, seed=seed, log_path=vision_log)
+        #: The camera's photos (``autopilot.vehicle.camera_capture``), with a world; its
+        #: MAVLink component is the endpoint's ``camera``; mission camera items use it.
+        self.camera = None
+        if self.vision is not None:
+            from autopilot.vehicle.camera_capture import CameraCapture
+
+            self.camera = CameraCapture(self.vision, PublishedTopics(self.vehicle), self.root.path)
+            self.vehicle.mission.camera = self.camera
         if log_dir is not None:
             self.tlog = TlogWriter(
                 Path(log_dir) / f"{stamp}-instance{instance}.tlog",
@@ -130,6 +138,7 @@ class VehicleHost:
             files_root=self.root.path,
             logger_status=self.logger.status,
             software=lambda: software,
+            camera=self.camera,
         )
         if replay is not None:
             timeline = ReplayTimeline(replay)
