@@ -146,6 +146,18 @@ def test_overlay_skips_what_is_unknown():
     assert out[30:].max() == 0 and out[:30].max() > 0  # only the caption
 
 
+def test_overlay_draws_any_view_with_the_fields_as_the_camera_task_gives_it():
+    from types import SimpleNamespace
+
+    frame = np.full((240, 320, 3), 60, np.uint8)
+    info = SimpleNamespace(  # the camera task's OverlayInfo: these four fields
+        state="CLOSING", detector_box=None, tracker_box=np.array([20.0, 30, 60, 90]), range_m=None
+    )
+    out = draw_overlay(frame, info)
+    assert tuple(out[60, 20]) == TRACKER_RGB
+    assert (out[:25, :160] != 60).any()
+
+
 # -- a client decoding the stream ---------------------------------------------------------
 
 
@@ -153,9 +165,9 @@ class _CameraTask:
     """What VideoStream uses of the camera task: the approach's rig, rate, listeners."""
 
     def __init__(self, rate_hz: float = 15.0):
-        from autopilot.vehicle.vision_task import approach_rig
+        from sim.camera import StereoRig
 
-        self.rig = approach_rig(rate_hz)
+        self.rig = StereoRig(tilt_rad=-0.2, rate_hz=rate_hz)  # the approach's, at rate_hz
         self.rate_hz = rate_hz
         self.frame_listeners: list = []
         self.frames_wanted: set[str] = set()
@@ -234,9 +246,7 @@ def test_a_client_decodes_the_stream_and_sees_the_face():
     sock = _receiver()
     port = sock.getsockname()[1]
     task = _CameraTask()
-    stream = VideoStream(
-        task, VideoOptions(port=port, overlay=False), max_wall_rate_hz=None, start=True
-    )
+    stream = VideoStream(task, VideoOptions(port=port, overlay=False), start=True)
     try:
         assert "video" in task.frames_wanted
         info = stream.information()
@@ -267,7 +277,7 @@ def test_a_client_joining_late_decodes_from_the_next_keyframe():
 
     sock = _receiver()
     task = _CameraTask()
-    stream = VideoStream(task, VideoOptions(port=sock.getsockname()[1]), max_wall_rate_hz=None)
+    stream = VideoStream(task, VideoOptions(port=sock.getsockname()[1]))
     try:
         frames = list(_approach_frames(task.rig, 40))
         for frame in frames:
@@ -292,17 +302,17 @@ def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
 
     sock = _receiver()
     task = _CameraTask(rate_hz=15.0)
-    stream = VideoStream(
-        task, VideoOptions(port=sock.getsockname()[1], rate_hz=5.0), max_wall_rate_hz=None
-    )
+    stream = VideoStream(task, VideoOptions(port=sock.getsockname()[1], rate_hz=5.0))
+    view = ApproachView(detector_box=[10, 10, 50, 50], range_m=4.0, state="CLOSING")
     try:
         assert stream.rate_hz == 5.0
         assert stream.information().framerate_hz == 5.0
         frames = list(_approach_frames(task.rig, 30))  # 2 s at 15 Hz
         for frame in frames:
-            stream.on_frame(frame, None)
+            stream.on_frame(frame, view)
             stream.drain()
         assert stream.taken == 10 and stream.skipped == 20
+        assert stream.encoded == 10 and stream.errors == 0, stream.last_error
         stream.stop()
         assert "video" not in task.frames_wanted
         assert not stream.information().streaming
@@ -320,7 +330,7 @@ def test_a_busy_encoder_drops_frames_instead_of_holding_the_caller():
     from autopilot.video.video_task import VideoOptions, VideoStream
 
     task = _CameraTask()
-    stream = VideoStream(task, VideoOptions(port=9), max_wall_rate_hz=None)
+    stream = VideoStream(task, VideoOptions(port=9))
     frame = next(_approach_frames(task.rig, 1))
     stream._send = lambda *_: time.sleep(0.05)  # an encoder far slower than the camera
     try:
@@ -337,3 +347,106 @@ def test_a_busy_encoder_drops_frames_instead_of_holding_the_caller():
     assert stream.handled + stream.dropped == 200
     assert stream.handled < 50
     assert handed_over_s < 2.0  # 200 frames handed over; encoding them would take 10 s
+
+
+# -- a vehicle's stream -----------------------------------------------------------------
+
+
+class _Collector:
+    """Receives datagrams on a free UDP port in a thread until closed."""
+
+    def __init__(self):
+        import threading
+
+        self.sock = _receiver()
+        self.port = self.sock.getsockname()[1]
+        self.packets: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                self.packets.append(self.sock.recv(65536))
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+
+    def close(self) -> list[bytes]:
+        self._stop.set()
+        self._thread.join(5.0)
+        self.sock.close()
+        return self.packets
+
+
+#: RGB to brightness (BT.601 luma weights).
+LUMA = np.array([0.299, 0.587, 0.114])
+
+
+def _interior(box, margin: int = 2):
+    x1, y1, x2, y2 = (int(round(v)) for v in box)
+    return x1 + margin, y1 + margin, x2 - margin, y2 - margin
+
+
+@pytest.mark.slow
+def test_a_vehicle_streams_its_approach_with_the_overlay(tmp_path):
+    """The paper's approach flown over MAVLink while a client receives the vehicle's
+    stream: decoded frames show the face where the vehicle's vision log saw it (the
+    overlay's box lines left out), and the overlay's caption where the log has none."""
+    from mavlink_helpers import gcs_client
+
+    from groundstation.paper_approach import fly
+    from groundstation.sitl import start_vehicle
+
+    log_dir = tmp_path / "log"
+    collector = _Collector()
+    try:
+        vehicle = start_vehicle(
+            1000.0,
+            [
+                "--world", "paper-room", "--log-dir", str(log_dir),
+                "--video", f"127.0.0.1:{collector.port}",
+            ],
+        )  # fmt: skip
+        try:
+            client = gcs_client(vehicle)
+            try:
+                state = fly(client, say=lambda _line: None)
+            finally:
+                client.close()
+        finally:
+            vehicle.stop()
+    finally:
+        packets = collector.close()
+    assert state == "holding"
+    images = _decode(_depacketize(packets))
+    assert len(images) > 20, len(packets)
+    assert {im.shape for im in images.values()} == {(240, 320, 3)}
+    vision = dict(np.load(next(log_dir.glob("*-vision.npz"))))
+    matched = 0
+    faces = 0
+    for t, left, box in zip(
+        vision["snapshot_time_s"], vision["snapshot_left"], vision["snapshot_true_box"], strict=True
+    ):
+        image = images.get(rtp_timestamp(float(t)))
+        if image is None:
+            continue
+        matched += 1
+        # The caption (state and range) is drawn at the top left: the log's frame has none.
+        caption_diff = np.abs(image[:20, :120].astype(float) - left[:20, :120]).max()
+        assert caption_diff > 100
+        if not np.isfinite(box).all():
+            continue
+        x1, y1, x2, y2 = _interior(box, margin=3)
+        if x2 - x1 < 6 or y2 - y1 < 6:
+            continue
+        # Brightness: the colour of the boxes' lines bleeds a few px at 4:2:0.
+        a = image[y1:y2, x1:x2].astype(float) @ LUMA
+        b = left[y1:y2, x1:x2].astype(float) @ LUMA
+        assert abs(a.mean() - b.mean()) < 12
+        assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.7
+        faces += 1
+    assert matched >= 5
+    assert faces >= 3

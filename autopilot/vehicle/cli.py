@@ -29,7 +29,10 @@ traffic interleaves a little differently from run to run); the ready line says s
 ``--world NAME`` (``paper-room``, ``office``, ``empty-room``) puts the vehicle in that
 simulated room with a stereo camera and target perception (loaded at start, a few seconds),
 so that it can fly the vision approach (mode APPROACH; see the README's *Approach*). The
-vehicle starts on the floor below the world's start point.
+vehicle starts on the floor below the world's start point. Its left camera streams as RTP
+H.264 over UDP to ``--remote-host`` port 5600 (QGroundControl's default video), as PX4's
+Gazebo SITL camera: ``--video HOST:PORT`` elsewhere, ``--video off`` not at all;
+``--video-rate HZ``, ``--video-bitrate KBIT/S``, ``--no-video-overlay``.
 """
 
 from __future__ import annotations
@@ -118,6 +121,39 @@ def _delay(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"must be finite and not negative: {text!r}")
     delay_ms, jitter_ms = parts if len(parts) == 2 else (parts[0], 0.0)
     return delay_ms / 1000.0, jitter_ms / 1000.0
+
+
+def _video_destination(text: str) -> tuple[str, int] | str:
+    """``HOST:PORT`` (or ``PORT`` on 127.0.0.1) of the video's ground station, or
+    ``"off"``."""
+    if text.strip().lower() == "off":
+        return "off"
+    host, _, port_text = text.rpartition(":")
+    port = number(port_text, int, "a port")
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 1..65535: {text!r}")
+    host = host or "127.0.0.1"
+    try:
+        import socket
+
+        address = socket.gethostbyname(host)
+    except OSError:
+        raise argparse.ArgumentTypeError(f"unknown host: {host!r}") from None
+    return address, port
+
+
+def _video_rate(text: str) -> float:
+    value = number(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive frame rate in Hz: {text!r}")
+    return value
+
+
+def _video_bitrate(text: str) -> int:
+    value = number(text)
+    if not (math.isfinite(value) and 10 <= value <= 100_000):
+        raise argparse.ArgumentTypeError(f"must be 10..100000 kbit/s: {text!r}")
+    return round(value * 1000)
 
 
 def _impairment(args: argparse.Namespace) -> Impairment | None:
@@ -221,7 +257,53 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("paper-room", "office", "empty-room"),
         help="fly in this simulated room with a stereo camera and perception (loads torch)",
     )
+    video = p.add_argument_group("video (with --world; see the README's Video)")
+    video.add_argument(
+        "--video",
+        type=_video_destination,
+        default=None,
+        metavar="HOST:PORT|off",
+        help="send the left camera as RTP H.264 over UDP here (default: --remote-host, "
+        "port 5600, where QGroundControl listens, as PX4's Gazebo SITL); off: no video",
+    )
+    video.add_argument(
+        "--video-rate",
+        type=_video_rate,
+        default=None,
+        metavar="HZ",
+        help="frames per simulated second (default and at most: the camera's rate)",
+    )
+    video.add_argument(
+        "--video-bitrate",
+        type=_video_bitrate,
+        default=800_000,
+        metavar="KBIT/S",
+        help="target bit rate of the H.264 stream in kbit/s (default 800, as PX4 Gazebo)",
+    )
+    video.add_argument(
+        "--video-overlay",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="draw the detector's and the tracker's box, the range and the approach's "
+        "state on the video (default on)",
+    )
     return p
+
+
+def _video_options(args: argparse.Namespace):
+    """The video's ``VideoOptions`` for a vehicle with a world, or None."""
+    if args.world is None or args.video == "off":
+        return None
+    from autopilot.video.video_task import DEFAULT_PORT, VideoOptions
+
+    host, port = args.video or (args.remote_host, DEFAULT_PORT)
+    return VideoOptions(
+        host=host,
+        port=port,
+        rate_hz=args.video_rate,
+        bitrate_bps=args.video_bitrate,
+        overlay=args.video_overlay,
+    )
 
 
 def _replay(log: str, out_dir: str | None) -> int:
@@ -284,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
             world=args.world,
             load_params=args.load_params,
             root_dir=None if args.root is None else Path(args.root),
+            video=_video_options(args),
         )
     except (ParamError, SigningKeyError) as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")

@@ -5,7 +5,8 @@
 taken), the parameter file it persists to and the plans file beside it
 (``autopilot.services.dataman``), its folder (``autopilot.vehicle.rootfs``: flight logs,
 the FTP root), its ``.tlog`` and, with a ``world``, its camera
-and perception (``autopilot.vehicle.vision_task``). A ``pida-sitl`` process hosts one
+and perception (``autopilot.vehicle.vision_task``) and with ``video`` too the camera's
+RTP video stream (``autopilot.video``). A ``pida-sitl`` process hosts one
 (``autopilot.vehicle.process.SitlProcess``); a ``pida-swarm`` process hosts many on one
 scheduler (``autopilot.vehicle.swarm_process``). The scheduler calls its ticks in
 simulated time; ``poll`` answers what waits on its sockets.
@@ -17,6 +18,7 @@ import dataclasses
 import hashlib
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autopilot.logging.logger import FlightLogger
 from autopilot.mavlink.endpoint import MavlinkEndpoint
@@ -32,12 +34,16 @@ from autopilot.params.persistence import ParamFile
 from autopilot.services.dataman import PlanFile, decode_plans, encode_plans, plans_file_for
 from autopilot.services.vehicle_link import SoftwareVersion, VehicleServices
 from autopilot.vehicle.core import HOVER_THRUST
+from autopilot.vehicle.gimbal_control import GimbalControl
 from autopilot.vehicle.rootfs import InstanceRoot
 from autopilot.vehicle.topics import PublishedTopics
 from autopilot.vehicle.vehicle import Vehicle, vehicle_registry
 from autopilot.vehicle.version import software_version
 from common.geodesy import PX4_SITL_HOME, GeoPoint
 from common.records import Severity
+
+if TYPE_CHECKING:
+    from autopilot.video.video_task import VideoOptions
 
 
 def _software_hash(software: SoftwareVersion) -> str:
@@ -60,6 +66,7 @@ class VehicleHost:
         load_params: str | Path | None = None,
         replay: FlightLog | None = None,
         root_dir: Path | None = None,
+        video: VideoOptions | None = None,
     ) -> None:
         self.instance = instance
         if root_dir is None and params_file is not None:
@@ -91,12 +98,22 @@ class VehicleHost:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.unix_start_s))
         self.vision = None
         if world is not None:
-            from autopilot.vehicle.vision_task import VisionTask
+            from autopilot.vehicle.vision_task import CAMERA_TILT_RAD, VisionTask
+
+            # The camera rides a gimbal (PX4 SITL has one where its model carries a camera);
+            # its neutral pitch is the approach's fixed tilt.
+            self.vehicle.gimbal = GimbalControl(self.sysid, neutral_pitch_rad=CAMERA_TILT_RAD)
 
             vision_log = None
             if log_dir is not None:
                 vision_log = Path(log_dir) / f"{stamp}-instance{instance}-vision.npz"
             self.vision = VisionTask(self.vehicle, world, seed=seed, log_path=vision_log)
+        #: The left camera's RTP video stream (``autopilot.video``), with a world and video.
+        self.video = None
+        if self.vision is not None and video is not None:
+            from autopilot.video.video_task import open_video_stream
+
+            self.video = open_video_stream(self.vision, video)
         #: The camera's photos (``autopilot.vehicle.camera_capture``), with a world; its
         #: MAVLink component is the endpoint's ``camera``; mission camera items use it.
         self.camera = None
@@ -138,6 +155,7 @@ class VehicleHost:
             files_root=self.root.path,
             logger_status=self.logger.status,
             software=lambda: software,
+            video=self.video,
             camera=self.camera,
         )
         if replay is not None:
@@ -158,6 +176,8 @@ class VehicleHost:
                 timeline=timeline,
             )
         except OSError:
+            if self.video is not None:
+                self.video.close()
             self._close_logs()
             self.root.close()
             raise
@@ -234,6 +254,9 @@ class VehicleHost:
 
     def close(self) -> None:
         self.endpoint.close()
+        if self.video is not None:
+            self.video.close()
+            self.video = None
         if self.vision is not None:
             self.vision.close()
             self.vision = None

@@ -19,6 +19,7 @@ import select
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.timeline import POLL, FlightLog
@@ -26,6 +27,9 @@ from autopilot.vehicle.core import PHYSICS_HZ, POSITION_HZ
 from autopilot.vehicle.host import VehicleHost
 from autopilot.vehicle.scheduler import LockstepScheduler
 from common.geodesy import PX4_SITL_HOME, GeoPoint
+
+if TYPE_CHECKING:
+    from autopilot.video.video_task import VideoOptions
 
 #: Rate of the MAVLink task (streams are due in multiples of its period), Hz.
 MAVLINK_HZ = 50.0
@@ -64,13 +68,14 @@ class SitlProcess:
         load_params: str | Path | None = None,
         replay: FlightLog | None = None,
         root_dir: Path | None = None,
+        video: VideoOptions | None = None,
     ) -> None:
         self.instance = instance
         #: The flight this process re-flies (``replay``), else None.
         self.replay = replay
         self.host = host = VehicleHost(
             instance, home, seed, log_dir, link_options, params_file, world, load_params, replay,
-            root_dir,
+            root_dir, video,
         )  # fmt: skip
         self.vehicle = host.vehicle
         self.endpoint = host.endpoint

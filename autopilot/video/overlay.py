@@ -27,21 +27,22 @@ BOX_THICKNESS = 1
 @dataclass(frozen=True)
 class ApproachView:
     """What the approach knows at one frame: boxes in px of the frame (or None), the range
-    to the target in m (or None), and the state's name (or None outside an approach)."""
+    to the target in m (or None), and the state's name (or None outside an approach).
+    The camera task's ``OverlayInfo`` has the same fields and is drawn alike."""
 
     detector_box: Sequence[float] | None = None
     tracker_box: Sequence[float] | None = None
     range_m: float | None = None
     state: str | None = None
 
-    @property
-    def empty(self) -> bool:
-        return (
-            _box(self.detector_box) is None
-            and _box(self.tracker_box) is None
-            and _finite(self.range_m) is None
-            and not self.state
-        )
+
+def _nothing_to_draw(view: ApproachView) -> bool:
+    return (
+        _box(view.detector_box) is None
+        and _box(view.tracker_box) is None
+        and _finite(view.range_m) is None
+        and not view.state
+    )
 
 
 def _finite(value: float | None) -> float | None:
@@ -82,7 +83,7 @@ def caption(view: ApproachView) -> str:
 def draw_overlay(rgb: np.ndarray, view: ApproachView) -> np.ndarray:
     """A copy of the ``(H, W, 3)`` uint8 frame with ``view`` drawn on it (the frame itself
     when there is nothing to draw)."""
-    if view.empty:
+    if _nothing_to_draw(view):
         return rgb
     out = np.ascontiguousarray(rgb).copy()
     for box, colour in ((view.detector_box, DETECTOR_RGB), (view.tracker_box, TRACKER_RGB)):

@@ -12,12 +12,11 @@ on UDP 5600 and asks for nothing); a stop command stops the frames and their ren
 start command resumes with a keyframe.
 
 Bounded cost: a frame is taken at most every ``1 / rate_hz`` of simulated time (at most
-the camera's rate) and at most ``WALL_RATE_FACTOR * rate_hz`` times a wall second (a
-vehicle flying faster than real time streams a real-time-rate video of its frames). The
-simulation's thread only hands the frame over; a worker thread draws, encodes and sends
-it. The hand-over holds one frame: a frame arriving while the previous one still waits is
-dropped in its place (``dropped``), so encoding that falls behind costs frames, never the
-flight.
+the camera's rate, whose render costs ten times its encoding). The simulation's thread
+only hands the frame over; a worker thread draws, encodes and sends it (PyAV leaves
+Python's lock while libx264 encodes). The hand-over holds one frame: a frame arriving
+while the previous one still waits is dropped in its place (``dropped``), so encoding
+that falls behind costs frames, never the flight.
 
 PyAV is imported by the worker when streaming starts (``rtp_stream.H264Encoder``).
 """
@@ -25,6 +24,7 @@ PyAV is imported by the worker when streaming starts (``rtp_stream.H264Encoder``
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -49,8 +49,6 @@ DEFAULT_PORT = 5600
 DEFAULT_BITRATE_BPS = 800_000
 #: Seconds of the stream between keyframes (each with SPS and PPS).
 KEYFRAME_INTERVAL_S = 1.0
-#: Frames are taken at most this many times the stream's rate per wall second.
-WALL_RATE_FACTOR = 2.0
 #: The stream's name in VIDEO_STREAM_INFORMATION.
 STREAM_NAME = "PIDA left camera"
 #: MAVLink's VIDEO_STREAM_TYPE_RTPUDP and VIDEO_STREAM_ENCODING_H264 (kept here so that
@@ -75,8 +73,7 @@ class VideoStream:
     """The video stream of one vehicle's camera task (see the module docstring).
 
     ``vision`` is the ``VisionTask`` (its ``rig``, ``rate_hz``, ``frame_listeners`` and
-    ``frames_wanted``); ``max_wall_rate_hz`` None lifts the wall-clock bound (tests feeding
-    frames as fast as they can)."""
+    ``frames_wanted``); ``start`` False: stopped until ``start()``."""
 
     NAME = "video"
 
@@ -84,7 +81,6 @@ class VideoStream:
         self,
         vision,
         options: VideoOptions,
-        max_wall_rate_hz: float | None = -1.0,
         start: bool = True,
     ) -> None:
         self.vision = vision
@@ -95,14 +91,11 @@ class VideoStream:
         camera_hz = float(vision.rate_hz)
         self.rate_hz = min(camera_hz, options.rate_hz) if options.rate_hz else camera_hz
         self.period_s = 1.0 / self.rate_hz
-        if max_wall_rate_hz is not None and max_wall_rate_hz < 0:
-            max_wall_rate_hz = WALL_RATE_FACTOR * self.rate_hz
-        self._min_wall_gap_s = 0.0 if not max_wall_rate_hz else 1.0 / max_wall_rate_hz
         self.sender = UdpRtpSender(options.host, options.port)
         self.packetizer = RtpH264Packetizer(PAYLOAD_TYPE, MTU)
         self.streaming = False
         self.taken = 0  # frames handed to the worker
-        self.skipped = 0  # frames not taken: too soon after the last (rate bounds)
+        self.skipped = 0  # frames not taken: too soon after the last (the stream's rate)
         self.dropped = 0  # frames taken but replaced before the worker got to them
         self.encoded = 0
         self.handled = 0  # frames the worker is done with (encoded, failed or empty)
@@ -110,7 +103,6 @@ class VideoStream:
         self.errors = 0
         self.last_error = ""
         self._next_time_s = -math.inf
-        self._last_wall_s = -math.inf
         self._encoder: H264Encoder | None = None
         self._restart = True  # a fresh encoder (keyframe first) for the next frame
         self._pending: tuple | None = None
@@ -168,12 +160,7 @@ class VideoStream:
         if t < self._next_time_s - 1e-3:
             self.skipped += 1
             return
-        now = time.perf_counter()
-        if now - self._last_wall_s < self._min_wall_gap_s:
-            self.skipped += 1
-            return
         self._next_time_s = t + self.period_s
-        self._last_wall_s = now
         overlay = info if self.options.overlay else None
         with self._cond:
             if self._pending is not None:
@@ -247,3 +234,16 @@ class VideoStream:
             self._encoder.close()
             self._encoder = None
         self.sender.close()
+
+
+def open_video_stream(vision, options: VideoOptions) -> VideoStream | None:
+    """The camera task's video stream, streaming (PyAV loaded now, with the camera's
+    other libraries at start); None, with a line on stderr, when PyAV is not installed."""
+    try:
+        import av  # noqa: F401 - loaded at start rather than in the first frame
+    except ImportError:
+        sys.stderr.write(
+            "pida-sitl: no video: PyAV is not installed (pip install 'pida-sitl[video]')\n"
+        )
+        return None
+    return VideoStream(vision, options)
