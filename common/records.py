@@ -551,6 +551,48 @@ class FollowTarget:
 
 
 @dataclass(frozen=True)
+class GimbalSetpoint:
+    """``gimbal_manager_set_attitude``: GIMBAL_MANAGER_SET_ATTITUDE or _SET_PITCHYAW from
+    ``sender`` (system id, component id) at ``time_s`` (s). Angles (rad; pitch positive up,
+    yaw positive right) and rates (rad/s); NaN leaves an axis's angle, or gives no rate.
+    ``yaw_lock``: yaw is in the earth frame (from north) rather than the vehicle's."""
+
+    time_s: float
+    sender: tuple[int, int]
+    pitch_rad: float
+    yaw_rad: float
+    pitch_rate_rad_s: float = float("nan")
+    yaw_rate_rad_s: float = float("nan")
+    yaw_lock: bool = False
+
+
+@dataclass(frozen=True)
+class GimbalStatus:
+    """``gimbal_device_attitude_status`` and ``gimbal_manager_status`` of the camera's
+    gimbal at ``time_s`` (s): its angles relative to the body (rad; pitch positive up, yaw
+    positive right of the heading), its yaw from north (rad), its rates (rad/s), whether
+    yaw is earth-locked, its ranges (rad) and largest rate (rad/s), who controls it
+    (system id, component id; (0, 0): no one) and the region of interest it points at
+    (local NED m, or None)."""
+
+    time_s: float
+    pitch_rad: float
+    yaw_rad: float
+    yaw_earth_rad: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    yaw_lock: bool
+    pitch_range_rad: tuple[float, float]
+    yaw_range_rad: tuple[float, float]
+    max_rate_rad_s: float
+    primary_control: tuple[int, int] = (0, 0)
+    secondary_control: tuple[int, int] = (0, 0)
+    roi_ned: tuple[float, float, float] | None = None
+    #: The device's id at its manager (1: a non-MAVLink gimbal of the autopilot).
+    device_id: int = 1
+
+
+@dataclass(frozen=True)
 class VehicleCommand:
     """``vehicle_command``: a COMMAND_LONG or COMMAND_INT (or SET_MODE) for the flight stack.
 
@@ -568,6 +610,8 @@ class VehicleCommand:
     frame: int | None = None
     reply_to: object = None
     ack_as: int | None = None
+    #: The sender's (system id, component id), where the wire knows it.
+    sender: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from common.rotation import quat_to_rotation
+from sim.gimbal import gimbal_rotation
 from sim.render import finish_image, render_views
 from sim.world import World
 
@@ -81,11 +82,12 @@ class StereoRig:
     noise_sigma: float = 2.0  # grey levels, white and near-Gaussian, per pixel and channel
     exposure_s: float = 0.008  # motion blur from the body rates over this time
 
-    def cam_to_body(self) -> np.ndarray:
-        """Rotation taking left/right camera-frame vectors to the body frame."""
-        c, s = np.cos(self.tilt_rad), np.sin(self.tilt_rad)
-        pitch_up = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        return pitch_up @ CAM_TO_BODY
+    def cam_to_body(self, gimbal_rad: tuple[float, float] | None = None) -> np.ndarray:
+        """Rotation taking left/right camera-frame vectors to the body frame; with
+        ``gimbal_rad`` (pitch positive up, yaw positive right, rad: the gimbal's angles
+        relative to the body, ``sim.gimbal``) those replace the fixed ``tilt_rad``."""
+        pitch, yaw = (self.tilt_rad, 0.0) if gimbal_rad is None else gimbal_rad
+        return gimbal_rotation(pitch, yaw) @ CAM_TO_BODY
 
     def left_in_body(self) -> np.ndarray:
         """Centre of the left camera in the body frame, metres."""
@@ -107,6 +109,9 @@ class StereoFrame:
     position_ned: np.ndarray  # body position, NED metres
     quaternion: np.ndarray  # body attitude [w x y z], body to NED
     rig: StereoRig
+    #: The rotation the pair was rendered with, camera frame to body (the rig's fixed
+    #: tilt, or the gimbal's angles of this frame).
+    cam_to_body: np.ndarray | None = None
 
 
 class StereoCamera:
@@ -126,13 +131,15 @@ class StereoCamera:
         return True
 
     def camera_poses(
-        self, position_ned: np.ndarray, quaternion: np.ndarray
+        self, position_ned: np.ndarray, quaternion: np.ndarray, gimbal_rad=None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Left and right camera centres ``(2, 3)`` NED and their camera-to-NED rotation."""
+        """Left and right camera centres ``(2, 3)`` NED and their camera-to-NED rotation
+        (``gimbal_rad`` as for ``StereoRig.cam_to_body``). The pair turns about its mount
+        point: the baseline stays along body y (a small gimbal's lever arms are ignored)."""
         r_nb = quat_to_rotation(np.asarray(quaternion, float))
         left = np.asarray(position_ned, float) + r_nb @ self.rig.left_in_body()
         right = left + r_nb @ np.array([0.0, self.rig.baseline_m, 0.0])
-        return np.stack([left, right]), r_nb @ self.rig.cam_to_body()
+        return np.stack([left, right]), r_nb @ self.rig.cam_to_body(gimbal_rad)
 
     def render(
         self,
@@ -141,10 +148,14 @@ class StereoCamera:
         time_s: float = 0.0,
         body_rates: np.ndarray | None = None,
         noise: bool = True,
+        gimbal_rad: tuple[float, float] | None = None,
     ) -> StereoFrame:
-        """Render the pair at a body pose; ``body_rates`` (rad/s, FRD) blur the images."""
+        """Render the pair at a body pose; ``body_rates`` (rad/s, FRD) blur the images;
+        ``gimbal_rad`` (pitch, yaw relative to the body, rad) points the camera in place
+        of the rig's fixed tilt."""
         k = self.rig.intrinsics
-        origins, r_nc = self.camera_poses(position_ned, quaternion)
+        origins, r_nc = self.camera_poses(position_ned, quaternion, gimbal_rad)
+        cam_to_body = self.rig.cam_to_body(gimbal_rad)
         rgb, depth, ids = render_views(
             origins,
             np.stack([r_nc, r_nc]),
@@ -154,7 +165,7 @@ class StereoCamera:
             self.world.atlas,
             self.world.light_vector(),
         )
-        images = [self._imperfect(rgb[i], body_rates, noise) for i in range(2)]
+        images = [self._imperfect(rgb[i], body_rates, noise, cam_to_body) for i in range(2)]
         left_depth = depth[0]
         with np.errstate(divide="ignore"):
             disparity = np.where(
@@ -174,20 +185,21 @@ class StereoCamera:
             np.asarray(position_ned, float),
             np.asarray(quaternion, float),
             self.rig,
+            cam_to_body,
         )
 
-    def project(self, point_ned: np.ndarray, position_ned, quaternion) -> np.ndarray:
+    def project(self, point_ned: np.ndarray, position_ned, quaternion, gimbal_rad=None):
         """Pixel ``(u, v)`` and depth ``z`` of NED points ``(..., 3)`` in the left image."""
         k = self.rig.intrinsics
-        origins, r_nc = self.camera_poses(position_ned, quaternion)
+        origins, r_nc = self.camera_poses(position_ned, quaternion, gimbal_rad)
         p = (np.asarray(point_ned, float) - origins[0]) @ r_nc
         z = p[..., 2]
         return np.stack([k.cu + k.fu * p[..., 0] / z, k.cv + k.fv * p[..., 1] / z, z], axis=-1)
 
-    def _imperfect(self, rgb: np.ndarray, body_rates, noise: bool) -> np.ndarray:
+    def _imperfect(self, rgb: np.ndarray, body_rates, noise: bool, cam_to_body) -> np.ndarray:
         k = self.rig.intrinsics
         if body_rates is not None:
-            w_cam = self.rig.cam_to_body().T @ np.asarray(body_rates, float)
+            w_cam = cam_to_body.T @ np.asarray(body_rates, float)
             # Image-plane speed of the centre pixel under rotation, px over the exposure.
             du = k.fu * w_cam[1] * self.rig.exposure_s
             dv = -k.fv * w_cam[0] * self.rig.exposure_s

@@ -30,15 +30,16 @@ def decode(msg, reply_to: object) -> VehicleCommand:
     params 5-7 are lat, lon and alt as given."""
     p = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
     command = int(msg.command)
+    sender = (msg.get_srcSystem(), msg.get_srcComponent())
     if msg.get_type() == "COMMAND_INT":
         frame = int(msg.frame)
         x, y = int(msg.x), int(msg.y)
         lat = x * 1e-7 if frame != mavlink.MAV_FRAME_MISSION else float(x)
         lon = y * 1e-7 if frame != mavlink.MAV_FRAME_MISSION else float(y)
-        return VehicleCommand(command, p, lat, lon, float(msg.z), frame, reply_to, command)
+        return VehicleCommand(command, p, lat, lon, float(msg.z), frame, reply_to, command, sender)
     return VehicleCommand(
         command, p, float(msg.param5), float(msg.param6), float(msg.param7), None, reply_to,
-        command,
+        command, sender,
     )  # fmt: skip
 
 

@@ -36,6 +36,8 @@ from autopilot.mavlink.component_metadata import (
 )
 from autopilot.mavlink.console import Console
 from autopilot.mavlink.ftp import FtpService
+from autopilot.mavlink.gimbal_manager import BUILDERS as GIMBAL_BUILDERS
+from autopilot.mavlink.gimbal_manager import GimbalStreams, setpoint_from
 from autopilot.mavlink.link import Address, ReplayLink, UdpLink
 from autopilot.mavlink.link_options import LinkOptions
 from autopilot.mavlink.log_transfer import LogTransferService
@@ -144,6 +146,8 @@ class MavlinkEndpoint:
         #: MAVLink FTP over the instance's folder, and the metadata files it serves.
         self.ftp = FtpService(self.links, services.files_root, clock=self.timeline.now)
         self.component_metadata = component_metadata_for(services.files_root, services.params)
+        #: The gimbal's streams (``autopilot.mavlink.gimbal_manager``), when there is one.
+        self.gimbal_streams = GimbalStreams(self.timeline.now)
         self.params = ParamService(
             services.params,
             on_change=services.on_param_change,
@@ -242,6 +246,7 @@ class MavlinkEndpoint:
                 msg_id in (MAVLINK_MSG_ID_COMPONENT_METADATA, MAVLINK_MSG_ID_COMPONENT_INFORMATION)
                 and self.component_metadata is not None
             )
+            or (msg_id in GIMBAL_BUILDERS and self.topics.gimbal_status is not None)
         )
 
     def build(self, msg_id: int, link: UdpLink):
@@ -253,6 +258,8 @@ class MavlinkEndpoint:
             return self.component_metadata.component_metadata(int(self.topics.time_s * 1000))
         if msg_id == MAVLINK_MSG_ID_COMPONENT_INFORMATION:
             return self.component_metadata.component_information(int(self.topics.time_s * 1000))
+        if msg_id in GIMBAL_BUILDERS:
+            return GIMBAL_BUILDERS[msg_id](link.mav, self.topics.gimbal_status)
         return telemetry.STREAMABLE[msg_id][1](link.mav, self.topics)
 
     def send_message_id(
@@ -320,6 +327,7 @@ class MavlinkEndpoint:
         self.ftp.tick()
         if self.camera is not None:
             self.camera.tick()
+        self.gimbal_streams.tick(self.topics.gimbal_status, self.links.values())
         self._send_mission_progress()
         self.signing.checkpoint()
         self.flush()
@@ -483,6 +491,10 @@ class MavlinkEndpoint:
             inbox.follow_targets.append(
                 FollowTarget(now, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt, vel)
             )
+        elif kind in ("GIMBAL_MANAGER_SET_ATTITUDE", "GIMBAL_MANAGER_SET_PITCHYAW"):
+            setpoint = setpoint_from(msg, now)
+            if setpoint is not None:
+                inbox.gimbal_setpoints.append(setpoint)
         elif kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
             inbox.gcs_heartbeats += 1
         elif kind == "SETUP_SIGNING" and msg.target_system == self.sysid:

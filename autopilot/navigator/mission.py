@@ -120,6 +120,8 @@ class MissionExecutor:
         self.roi_ne: np.ndarray | None = None
         #: The camera that camera items drive (None: they are only announced).
         self.camera: MissionCamera | None = None
+        #: Its depth below the local origin (m; a gimbal points at it, ``roi_ned``).
+        self.roi_down = 0.0
 
     # -- plan bookkeeping -----------------------------------------------------------------
 
@@ -330,6 +332,7 @@ class MissionExecutor:
             if cmd == mc.DO_SET_ROI_LOCATION or (cmd == mc.DO_SET_ROI and item.param1 == 3):
                 if item.has_position:
                     self.roi_ne = item.local_ne(origin)
+                    self.roi_down = origin.alt_amsl_m - self._item_geodetic(item, home)[2]
             elif cmd == mc.DO_SET_ROI_NONE or (cmd == mc.DO_SET_ROI and item.param1 == 0):
                 self.roi_ne = None
             params = [p for p in (item.param1, item.param2, item.param3) if math.isfinite(p)]
@@ -337,6 +340,13 @@ class MissionExecutor:
             self.say(6, f"Mission item {item.seq}: {mc.PAYLOAD_COMMANDS[cmd]} ({shown})")
             if self.camera is not None:
                 self._camera_item(item)
+
+    @property
+    def roi_ned(self) -> np.ndarray | None:
+        """The region of interest in local NED (m), None if none."""
+        if self.roi_ne is None:
+            return None
+        return np.array([self.roi_ne[0], self.roi_ne[1], self.roi_down])
 
     def _camera_item(self, item: MissionItem) -> None:
         """A camera item for ``camera`` (see the module docstring)."""

@@ -29,6 +29,8 @@ from common.records import (
     CameraSpec,
     DistanceSensor,
     FollowTarget,
+    GimbalSetpoint,
+    GimbalStatus,
     GpsFix,
     HomePosition,
     LandingTarget,
@@ -138,6 +140,10 @@ class VehicleTopics(Protocol):
     def approach_state(self) -> str | None: ...
     @property
     def ground_truth(self) -> VehicleGroundTruth: ...
+    @property
+    def gimbal_status(self) -> GimbalStatus | None:
+        """The camera's gimbal (None: the vehicle has none)."""
+        ...
 
 
 class TopicSnapshot:
@@ -168,6 +174,8 @@ class VehicleInbox:
     manual: ManualControlSetpoint | None = None
     follow_targets: deque[FollowTarget] = field(default_factory=deque)
     gcs_heartbeats: int = 0
+    #: Gimbal angles and rates from the wire (GIMBAL_MANAGER_SET_ATTITUDE, ...), in order.
+    gimbal_setpoints: deque[GimbalSetpoint] = field(default_factory=lambda: deque(maxlen=16))
 
     def submit(self, command: VehicleCommand) -> None:
         self.commands.append(command)

@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.commander.commander import ACCEPTED, Outcome
 from autopilot.commander.safety import TERMINATION_ACTIVE
 from common.flight_mode import FlightMode
+from common.geodesy import geodetic_to_ned
 from common.records import Result, Severity, VehicleCommand, VehicleCommandAck
 
 if TYPE_CHECKING:
@@ -128,6 +129,37 @@ def _reposition(v: Vehicle, cmd: VehicleCommand) -> Outcome:
     return v.reposition(lat, lon, _altitude_amsl(v, cmd), yaw)
 
 
+# -- gimbal ---------------------------------------------------------------------------------
+
+
+def _gimbal(handle: Callable[[Vehicle, VehicleCommand], Result]) -> Handler:
+    """A gimbal command: UNSUPPORTED on a vehicle without a gimbal, as PX4 without one."""
+
+    def handler(v: Vehicle, cmd: VehicleCommand) -> Outcome:
+        if v.gimbal is None:
+            return Outcome(Result.UNSUPPORTED)
+        return Outcome(handle(v, cmd))
+
+    return handler
+
+
+def _roi_location(v: Vehicle, cmd: VehicleCommand) -> Result:
+    """MAV_CMD_DO_SET_ROI_LOCATION: param1 the gimbal device (0: all), the location in
+    lat/lon/alt (deg, m in the command's frame); the gimbal points at it."""
+    if not (math.isfinite(cmd.lat) and math.isfinite(cmd.lon)):
+        return Result.DENIED
+    alt = _altitude_amsl(v, cmd)
+    if not math.isfinite(alt):
+        alt = (v.home if v.home is not None else v.origin).alt_amsl_m
+    v.gimbal.set_roi(geodetic_to_ned(cmd.lat, cmd.lon, alt, v.origin))
+    return Result.ACCEPTED
+
+
+def _roi_none(v: Vehicle, _cmd: VehicleCommand) -> Result:
+    v.gimbal.set_roi(None)
+    return Result.ACCEPTED
+
+
 def _orbit(v: Vehicle, cmd: VehicleCommand) -> Outcome:
     """MAV_CMD_DO_ORBIT: param1 radius (m, sign = direction), param2 speed (m/s), param3
     yaw behaviour, centre lat/lon (0/0 or NaN: see ``Vehicle.orbit``), altitude read as
@@ -210,4 +242,10 @@ _HANDLERS: dict[int, Handler] = {
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     PIDA_CMD_APPROACH: _approach,
     mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE: _autotune,
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: _gimbal(lambda v, cmd: v.gimbal.configure(cmd)),
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: _gimbal(
+        lambda v, cmd: v.gimbal.pitch_yaw_command(cmd)
+    ),
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION: _gimbal(_roi_location),
+    mavlink.MAV_CMD_DO_SET_ROI_NONE: _gimbal(_roi_none),
 }

@@ -21,6 +21,7 @@ from common.records import (
     ActuatorMotors,
     BatteryStatus,
     DistanceSensor,
+    GimbalStatus,
     GpsFix,
     HomePosition,
     LandingTarget,
@@ -232,3 +233,8 @@ class PublishedTopics:
             s.quaternion[0].copy(), s.rates[0].copy(), pos, s.velocity[0].copy(),
             float(lat), float(lon), float(alt),
         )  # fmt: skip
+
+    @property
+    def gimbal_status(self) -> GimbalStatus | None:
+        gimbal = self._v.gimbal
+        return None if gimbal is None else gimbal.status

@@ -53,6 +53,7 @@ from autopilot.vehicle.autotune import AUTOTUNE_COMMAND, Autotune
 from autopilot.vehicle.battery import Battery
 from autopilot.vehicle.command_handler import handle_command
 from autopilot.vehicle.core import HOVER_THRUST, FlightCore, Motors
+from autopilot.vehicle.gimbal_control import GimbalControl
 from common.flight_mode import FlightMode
 from common.geodesy import PX4_SITL_HOME, GeoPoint, geodetic_to_ned, ned_point_to_geodetic
 from common.records import (
@@ -107,6 +108,9 @@ class Vehicle(VehicleActions):
         self.approach = ApproachMode(self.params)
         #: PX4's follow-me, the same mode on a vehicle without a camera.
         self.follow_me = FollowMe(self.params)
+        #: The camera's gimbal manager (``autopilot.vehicle.gimbal_control``); None for a
+        #: vehicle without a camera (the host gives one to a vehicle in a world).
+        self.gimbal: GimbalControl | None = None
         self._fence_items: object = None
         self._fence = Geofence()
         self._rally_items: object = None
@@ -329,6 +333,23 @@ class Vehicle(VehicleActions):
             core.position_dt, landed, taking_off=self.navigator.phase is Phase.TAKEOFF
         )
         self._fly(out)
+        if self.gimbal is not None:
+            self._step_gimbal()
+
+    def _step_gimbal(self) -> None:
+        """The gimbal over this navigation step, on the airframe's true attitude; a
+        mission's region of interest points it while the mission flies."""
+        gimbal, state = self.gimbal, self.core.state
+        if self.approach.approach is None and gimbal.approach_pitch_rad is not None:
+            gimbal.follow_line_of_sight(None)  # the approach ended
+        if self.commander.mode is FlightMode.MISSION and self.mission.roi_ned is not None:
+            gimbal.set_roi(self.mission.roi_ned)
+        elif gimbal.roi_from_mission:
+            gimbal.set_roi(None)
+        gimbal.roi_from_mission = (
+            self.commander.mode is FlightMode.MISSION and self.mission.roi_ned is not None
+        )
+        gimbal.step(self.core.position_dt, self.time_s, state.position[0], state.quaternion[0])
 
     def take_inbox(self) -> None:
         """What the MAVLink side received since the last tick: commands (each answered in
@@ -347,6 +368,10 @@ class Vehicle(VehicleActions):
             fix = inbox.follow_targets.popleft()
             self.follow_target_fix(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, fix.velocity_ned,
                                    fix.time_s)  # fmt: skip
+        while inbox.gimbal_setpoints:
+            setpoint = inbox.gimbal_setpoints.popleft()
+            if self.gimbal is not None:
+                self.gimbal.take_setpoint(setpoint)
 
     def _update_state(self) -> bool:
         """Battery, land detector, home, the rally plan and the flight's times; whether the

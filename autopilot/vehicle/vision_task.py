@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot.guidance.approach import ApproachState
+from autopilot.vehicle.gimbal_control import line_of_sight_pitch
 
 if TYPE_CHECKING:
     from sim.camera import StereoFrame
@@ -178,13 +179,16 @@ class VisionTask:
                 self.last_listener_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
 
     def _render(self) -> StereoFrame:
-        """The pair at the airframe's true pose now."""
+        """The pair at the airframe's true pose now, pointed where the gimbal is (the
+        rig's fixed tilt on a vehicle without one)."""
         v = self.vehicle
         state = v.core.state
         truth = state.position[0] + self.offset
+        gimbal = None if v.gimbal is None else v.gimbal.camera_angles()
         return self.camera.render(
-            truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy()
-        )
+            truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy(),
+            gimbal_rad=gimbal,
+        )  # fmt: skip
 
     def _perceive(self, engaged, frame: StereoFrame) -> OverlayInfo:
         """Perception of ``frame`` for the engaged approach; what it found."""
@@ -193,6 +197,8 @@ class VisionTask:
             # A fresh tracker for every approach; the detector's weights are kept.
             self._perception = self._new_perception()
             self._engaged = engaged
+            if v.gimbal is not None:  # every approach starts at the neutral angle
+                v.gimbal.follow_line_of_sight(v.gimbal.neutral_pitch_rad)
         every = 1 if engaged.state is ApproachState.SEARCHING else DETECT_EVERY
         if self._perception.config.detect_every != every:
             self._perception.config = replace(self._perception.config, detect_every=every)
@@ -210,6 +216,11 @@ class VisionTask:
             m = None
         if m is not None:
             v.approach.observe(m)
+        if v.gimbal is not None:
+            k = self.rig.intrinsics
+            pitch = line_of_sight_pitch(m, v.gimbal.gimbal.pitch_rad, k.fv, k.cv)
+            if pitch is not None:  # no box: the gimbal holds where it looks
+                v.gimbal.follow_line_of_sight(pitch)
         self.frames += 1
         if self.log_path is not None:
             self._log(frame, m, frame.position_ned - self.offset, est.position_ned[0])

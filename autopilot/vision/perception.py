@@ -19,14 +19,15 @@ Use (issue 6 flies on this)::
     if m.visible:
         m.position_ned, m.sigma_ned    # target (face centre), NED m, and 1-sigma per axis
 
-``frame`` needs ``left``, ``right`` (RGB uint8) and ``time_s``; the pose is the
+``frame`` needs ``left``, ``right`` (RGB uint8) and ``time_s``, and may carry the camera's
+``cam_to_body`` of that frame (a gimbal's), which then replaces the rig's; the pose is the
 autopilot's own estimate (the frame's true pose is never read). Without a pose the NED
 fields are None. Networks load from the shipped weights unless passed in.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -216,6 +217,14 @@ class TargetPerception:
             frame.time_s, False, box, source, score, float("nan"), None, None, None, None, None
         )
 
+    def geometry_of(self, frame) -> StereoGeometry:
+        """The rig's geometry as it was for ``frame``: a frame that carries its
+        ``cam_to_body`` (a camera on a gimbal) is localised with that orientation."""
+        cam_to_body = getattr(frame, "cam_to_body", None)
+        if cam_to_body is None:
+            return self.geometry
+        return replace(self.geometry, cam_to_body=np.asarray(cam_to_body, float))
+
     def _measure(self, frame, box, source: str, score: float, pose) -> TargetMeasurement | None:
         """The localised target for ``box``; None when it has no depth or the wrong size.
         A detector box without depth still counts (empty measurement) so the tracker is
@@ -226,7 +235,7 @@ class TargetPerception:
         if box[2] <= 0 or box[3] <= 0 or box[0] >= w or box[1] >= h:
             return None  # the coasting box has left the image
         disp, (x0, y0) = self.disparity_window(frame.left, frame.right, box)
-        g = self.geometry
+        g = self.geometry_of(frame)
         # Eq 45-46 in window pixels: the principal point moves with the window.
         window = StereoGeometry(
             g.fu, g.fv, g.cu - x0, g.cv - y0, g.baseline_m, g.cam_to_body, g.left_in_body
@@ -240,13 +249,12 @@ class TargetPerception:
             )
         if not self.plausible_size(box, float(point.position[2]), frame.left.shape):
             return None
-        p_body, _ = to_body(point, self.geometry)
+        p_body, _ = to_body(point, g)
         p_ned = cov_ned = None
         position_ned, quaternion = pose
         if position_ned is not None and quaternion is not None:
-            p_ned, cov_ned = to_ned(
-                point, self.geometry, np.asarray(position_ned, float), _rotation(quaternion)
-            )
+            position = np.asarray(position_ned, float)
+            p_ned, cov_ned = to_ned(point, g, position, _rotation(quaternion))
         return TargetMeasurement(
             frame.time_s,
             True,

@@ -1,0 +1,380 @@
+"""The camera's gimbal: its dynamics (sim.gimbal), its manager in the flight stack
+(autopilot.vehicle.gimbal_control), gimbal protocol v2 on the wire
+(autopilot.mavlink.gimbal_manager), the camera pointed by it, and MAVSDK's gimbal plugin
+against a vehicle in a world."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mavlink import gimbal_manager
+from autopilot.vehicle.gimbal_control import GimbalControl, line_of_sight_pitch
+from common.records import GimbalSetpoint, Result, VehicleCommand
+from common.rotation import euler_from_quat, quat_from_euler
+from sim.gimbal import Gimbal, GimbalLimits
+
+LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+GCS = (255, 190)
+
+
+def _run(gimbal: Gimbal, seconds: float, dt: float = 0.01) -> None:
+    for _ in range(round(seconds / dt)):
+        gimbal.step(dt)
+
+
+# -- dynamics ---------------------------------------------------------------------------------
+
+
+def test_a_small_step_settles_as_a_first_order_lag():
+    limits = GimbalLimits(tau_s=0.15, max_rate_rad_s=math.radians(180))
+    g = Gimbal(limits)
+    step = math.radians(5.0)
+    g.set_target(pitch_rad=-step)
+    _run(g, limits.tau_s)
+    # After one time constant 1/e of the error is left (unsaturated: 33 deg/s at most).
+    assert g.pitch_rad == pytest.approx(-step * (1 - math.exp(-1)), rel=1e-6)
+    _run(g, 5 * limits.tau_s)
+    assert g.pitch_rad == pytest.approx(-step, abs=math.radians(0.05))
+
+
+def test_a_large_step_is_rate_limited():
+    limits = GimbalLimits(max_rate_rad_s=math.radians(30), tau_s=0.1)
+    g = Gimbal(limits)
+    g.set_target(pitch_rad=math.radians(-80))
+    _run(g, 0.5)
+    assert g.pitch_rad == pytest.approx(math.radians(-15), abs=1e-9)
+    assert g.rates_rad_s[0] == pytest.approx(-math.radians(30))
+
+
+def test_angles_are_held_within_their_ranges():
+    g = Gimbal(GimbalLimits())
+    g.set_target(pitch_rad=math.radians(-120), yaw_rad=math.radians(30))
+    _run(g, 3.0)
+    assert math.degrees(g.target_pitch_rad) == pytest.approx(-90.0)
+    assert math.degrees(g.pitch_rad) == pytest.approx(-90.0, abs=1e-3)
+    g.set_target(pitch_rad=math.radians(60))
+    _run(g, 3.0)
+    assert math.degrees(g.target_pitch_rad) == pytest.approx(30.0)
+    assert math.degrees(g.pitch_rad) == pytest.approx(30.0, abs=1e-3)
+    g.set_target(yaw_rad=float("nan"))  # NaN leaves the axis's target
+    assert math.degrees(g.target_yaw_rad) == pytest.approx(30.0)
+
+
+def test_a_full_turn_of_yaw_takes_the_short_way_round():
+    g = Gimbal(GimbalLimits())
+    g.set_target(yaw_rad=math.radians(170))
+    _run(g, 3.0)
+    g.set_target(yaw_rad=math.radians(-170))
+    g.step(0.05)
+    # Through 180, not back through 0.
+    assert abs(math.degrees(g.yaw_rad)) > 170
+
+
+# -- the manager ------------------------------------------------------------------------------
+
+
+def _command(command: int, params, sender=GCS, lat=math.nan, alt=math.nan) -> VehicleCommand:
+    return VehicleCommand(command, tuple(params), lat, math.nan, alt, sender=sender)
+
+
+def _settle(control: GimbalControl, seconds=2.0, quaternion=LEVEL, position=(0.0, 0.0, 0.0)):
+    for i in range(round(seconds / 0.02)):
+        status = control.step(0.02, i * 0.02, np.array(position), quaternion)
+    return status
+
+
+def test_the_gimbal_rests_at_its_neutral_pitch():
+    control = GimbalControl(1, neutral_pitch_rad=-0.2)
+    status = _settle(control)
+    assert status.pitch_rad == pytest.approx(-0.2)
+    assert status.yaw_rad == pytest.approx(0.0)
+    assert status.primary_control == (0, 0)
+
+
+def test_configure_takes_and_releases_control_and_only_the_controller_steers():
+    control = GimbalControl(1)
+    configure = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
+    pitchyaw = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+    assert control.configure(_command(configure, (255, 190, 255, 190))) is Result.ACCEPTED
+    assert control.primary == GCS
+    other = (1, 240)
+    assert control.pitch_yaw_command(_command(pitchyaw, (-30, 0, math.nan, math.nan), other)) is (
+        Result.DENIED
+    )
+    assert control.pitch_yaw_command(_command(pitchyaw, (-30, 10, math.nan, math.nan))) is (
+        Result.ACCEPTED
+    )
+    status = _settle(control)
+    assert math.degrees(status.pitch_rad) == pytest.approx(-30, abs=0.01)
+    assert math.degrees(status.yaw_rad) == pytest.approx(10, abs=0.01)
+    # -3 releases control held by the sender; -2 hands it to the autopilot itself.
+    control.configure(_command(configure, (-3, -3, -3, -3)))
+    assert control.primary == (0, 0)
+    control.configure(_command(configure, (-2, -2, -1, -1)))
+    assert control.primary == (1, 1)
+    # Another device's command is not this gimbal's.
+    assert control.configure(_command(configure, (0, 0, 0, 0), alt=7)) is Result.DENIED
+
+
+def test_rates_move_the_target_and_earth_locked_yaw_holds_north():
+    control = GimbalControl(1)
+    control.take_setpoint(GimbalSetpoint(0.0, GCS, math.nan, math.nan, math.radians(5), 0.0))
+    status = _settle(control, 2.0)
+    assert math.degrees(status.pitch_rad) == pytest.approx(10, abs=1.0)
+    heading_east = quat_from_euler(0.0, 0.0, math.pi / 2)
+    control.take_setpoint(GimbalSetpoint(0.0, GCS, 0.0, 0.0, yaw_lock=True))
+    status = _settle(control, 3.0, quaternion=heading_east)
+    assert math.degrees(status.yaw_rad) == pytest.approx(-90, abs=0.1)
+    assert status.yaw_earth_rad == pytest.approx(0.0, abs=1e-3)
+    assert status.yaw_lock
+
+
+def test_a_region_of_interest_points_pitch_and_yaw_at_it():
+    control = GimbalControl(1)
+    control.set_roi(np.array([10.0, 10.0, 0.0]))
+    status = _settle(control, 3.0, position=(0.0, 0.0, -10.0))
+    assert math.degrees(status.pitch_rad) == pytest.approx(-math.degrees(math.atan(1 / 2**0.5)))
+    assert math.degrees(status.yaw_rad) == pytest.approx(45.0)
+    assert status.roi_ned == (10.0, 10.0, 0.0)
+    control.set_roi(None)
+    status = _settle(control, 3.0)
+    assert status.pitch_rad == pytest.approx(0.0, abs=1e-4)
+
+
+def test_the_approach_points_the_pitch_at_the_box():
+    k = SimpleNamespace(fv=277.13, cv=119.5)
+    below = SimpleNamespace(visible=True, box=np.array([150.0, 180.0, 170.0, 200.0]))
+    pitch = line_of_sight_pitch(below, -0.2, k.fv, k.cv)
+    assert pitch < -0.2  # a face below the centre row tilts the camera down
+    assert line_of_sight_pitch(None, -0.2, k.fv, k.cv) is None
+    control = GimbalControl(1, neutral_pitch_rad=-0.2)
+    control.take_setpoint(GimbalSetpoint(0.0, GCS, 0.3, 0.0))
+    control.follow_line_of_sight(pitch)
+    status = _settle(control)
+    assert status.pitch_rad == pytest.approx(pitch)
+    assert status.primary_control == (1, 1)  # the autopilot points it meanwhile
+    control.follow_line_of_sight(None)
+    assert _settle(control).pitch_rad == pytest.approx(0.3, abs=1e-4)
+
+
+# -- the wire ---------------------------------------------------------------------------------
+
+
+def _mav():
+    return mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def _roundtrip(msg):
+    mav = _mav()
+    return mav.parse_char(msg.pack(mav))
+
+
+def test_manager_information_names_device_1_and_the_ranges():
+    status = _settle(GimbalControl(1))
+    info = _roundtrip(gimbal_manager.manager_information(_mav(), status))
+    assert info.gimbal_device_id == 1
+    assert math.degrees(info.pitch_min) == pytest.approx(-90)
+    assert math.degrees(info.pitch_max) == pytest.approx(30)
+    assert info.cap_flags & mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS
+    device = _roundtrip(gimbal_manager.device_information(_mav(), status))
+    assert device.gimbal_device_id == 1
+
+
+def test_device_attitude_status_carries_the_angles_as_a_quaternion():
+    control = GimbalControl(1)
+    control.configure(_command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (255, 190, -1, -1)))
+    control.take_setpoint(GimbalSetpoint(0.0, GCS, math.radians(-30), math.radians(20)))
+    status = _settle(control, 3.0)
+    att = _roundtrip(gimbal_manager.device_attitude_status(_mav(), status))
+    _roll, pitch, yaw = euler_from_quat(np.array(att.q, float))
+    assert math.degrees(pitch) == pytest.approx(-30, abs=0.01)
+    assert math.degrees(yaw) == pytest.approx(20, abs=0.01)
+    assert att.flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+    manager = _roundtrip(gimbal_manager.manager_status(_mav(), status))
+    assert (manager.primary_control_sysid, manager.primary_control_compid) == GCS
+
+
+def test_set_attitude_and_set_pitchyaw_become_setpoints():
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    q = quat_from_euler(0.0, math.radians(-30), math.radians(15))
+    flags = mavlink.GIMBAL_MANAGER_FLAGS_ROLL_LOCK | mavlink.GIMBAL_MANAGER_FLAGS_PITCH_LOCK
+    msg = mav.parse_char(
+        mav.gimbal_manager_set_attitude_encode(
+            1, 1, flags, 1, [float(x) for x in q], math.nan, math.nan, math.nan
+        ).pack(mav)
+    )
+    sp = gimbal_manager.setpoint_from(msg, 3.0)
+    assert sp.sender == GCS
+    assert math.degrees(sp.pitch_rad) == pytest.approx(-30, abs=1e-3)
+    assert math.degrees(sp.yaw_rad) == pytest.approx(15, abs=1e-3)
+    assert not sp.yaw_lock
+    rates = mav.parse_char(
+        mav.gimbal_manager_set_attitude_encode(
+            1, 1, flags, 0, [math.nan] * 4, 0.0, math.radians(5), 0.0
+        ).pack(mav)
+    )
+    sp = gimbal_manager.setpoint_from(rates, 3.0)
+    assert math.isnan(sp.pitch_rad) and sp.pitch_rate_rad_s == pytest.approx(math.radians(5))
+    locked = flags | mavlink.GIMBAL_MANAGER_FLAGS_YAW_LOCK
+    pitchyaw = mav.parse_char(
+        mav.gimbal_manager_set_pitchyaw_encode(1, 1, locked, 1, -0.5, 0.25, math.nan, math.nan)
+        .pack(mav)
+    )  # fmt: skip
+    sp = gimbal_manager.setpoint_from(pitchyaw, 3.0)
+    assert (sp.pitch_rad, sp.yaw_rad, sp.yaw_lock) == (-0.5, 0.25, True)
+    other = mav.parse_char(
+        mav.gimbal_manager_set_pitchyaw_encode(1, 1, 0, 9, -0.5, 0.0, 0.0, 0.0).pack(mav)
+    )
+    assert gimbal_manager.setpoint_from(other, 3.0) is None
+
+
+# -- the camera on the gimbal -----------------------------------------------------------------
+
+
+def test_the_camera_points_where_the_gimbal_points():
+    from sim.camera import StereoCamera, StereoRig
+    from sim.world import named_world
+
+    world = named_world("paper-room")
+    camera = StereoCamera(world, StereoRig(tilt_rad=-0.2))
+    position = np.array([*world.drone_start[:2], -1.0])
+    ahead = position + np.array([10.0, 0.0, 0.0])
+    level = camera.project(ahead, position, LEVEL, gimbal_rad=(0.0, 0.0))
+    down = camera.project(ahead, position, LEVEL, gimbal_rad=(math.radians(-30), 0.0))
+    k = camera.rig.intrinsics
+    assert level[1] == pytest.approx(k.cv)
+    # Pitching down 30 deg lifts a point ahead by fv tan(30 deg) rows.
+    assert level[1] - down[1] == pytest.approx(k.fv * math.tan(math.radians(30)), rel=1e-6)
+    # The fixed tilt is the default; a frame carries the rotation it was rendered with.
+    assert np.allclose(camera.rig.cam_to_body(), camera.rig.cam_to_body((-0.2, 0.0)))
+    frame = camera.render(position, LEVEL, gimbal_rad=(math.radians(-30), 0.0), noise=False)
+    assert np.allclose(frame.cam_to_body, camera.rig.cam_to_body((math.radians(-30), 0.0)))
+
+
+def test_perception_localises_with_the_frames_camera_orientation():
+    from autopilot.vision.localisation import StereoGeometry
+    from autopilot.vision.perception import TargetPerception
+    from sim.camera import StereoRig
+
+    rig = StereoRig(tilt_rad=-0.2)
+    perception = TargetPerception(
+        StereoGeometry.from_rig(rig), detector=object(), stereo=object(), tracker=object()
+    )
+    turned = rig.cam_to_body((math.radians(-30), math.radians(10)))
+    assert np.allclose(perception.geometry_of(SimpleNamespace()).cam_to_body, rig.cam_to_body())
+    assert np.allclose(perception.geometry_of(SimpleNamespace(cam_to_body=turned)).cam_to_body,
+                       turned)  # fmt: skip
+
+
+# -- MAVSDK against a vehicle in a world ------------------------------------------------------
+
+#: MAV_CMD_REQUEST_MESSAGE for GIMBAL_MANAGER_INFORMATION, as MAVSDK asks for it.
+_INFO_ID = mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
+
+
+def _information_requests(tlog: Path) -> tuple[dict[int, int], float, float]:
+    """The GIMBAL_MANAGER_INFORMATION requests the vehicle received, from its tlog: how
+    many to each component, the time of the last one and the tlog's end (s)."""
+    log = mavutil.mavlink_connection(str(tlog))
+    counts: dict[int, int] = {}
+    last = end = 0.0
+    while (msg := log.recv_match()) is not None:
+        end = msg._timestamp
+        if msg.get_type() not in ("COMMAND_LONG", "COMMAND_INT"):
+            continue
+        if msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == _INFO_ID:
+            counts[msg.target_component] = counts.get(msg.target_component, 0) + 1
+            last = msg._timestamp
+    return counts, last, end
+
+
+@pytest.mark.slow
+def test_mavsdk_classic_takes_control_points_the_camera_and_stops_asking(sitl_factory, tmp_path):
+    from mavsdk_helpers import SimClock, classic_system, first
+
+    pytest.importorskip("mavsdk_grpc")
+    from mavsdk_grpc.gimbal import ControlMode, GimbalMode, SendMode
+
+    vehicle = sitl_factory(extra=["--world", "paper-room", "--log-dir", str(tmp_path)])
+
+    async def fly():
+        async with classic_system(vehicle.url) as drone:
+            clock = SimClock(drone)
+            gimbals = await first(drone.gimbal.gimbal_list(), lambda g: g.gimbals, 30)
+            gimbal_id = gimbals.gimbals[0].gimbal_id
+            await drone.gimbal.take_control(gimbal_id, ControlMode.PRIMARY)
+            status = await first(
+                drone.gimbal.control_status(),
+                lambda s: s.control_mode == ControlMode.PRIMARY, 10,
+            )  # fmt: skip
+            await drone.gimbal.set_angles(gimbal_id, 0, -30, 0, GimbalMode.YAW_FOLLOW,
+                                          SendMode.ONCE)  # fmt: skip
+            await clock.sleep(2.0)
+            attitude = await first(drone.gimbal.attitude(), lambda a: True, 10)
+            # Ten more seconds of the vehicle's time after discovery: no more requests.
+            await clock.sleep(10.0)
+            clock.cancel()
+            return status, attitude
+
+    status, attitude = asyncio.run(asyncio.wait_for(fly(), 180))
+    assert status.control_mode.name == "PRIMARY"
+    assert attitude.euler_angle_forward.pitch_deg == pytest.approx(-30, abs=1.0)
+    assert attitude.euler_angle_forward.yaw_deg == pytest.approx(0, abs=1.0)
+    vehicle.stop()
+    tlogs = sorted(tmp_path.glob("*.tlog"))
+    assert tlogs
+    counts, last_s, end_s = _information_requests(tlogs[-1])
+    # MAVSDK asks the autopilot until it answers (once here), and another component that
+    # heartbeats (the camera's) a few times; then it stops asking.
+    assert 1 <= counts.get(1, 0) <= 5
+    assert end_s - last_s > 5.0
+
+
+@pytest.mark.slow
+def test_mavsdk_native_finds_the_gimbal_and_reads_its_attitude(sitl_factory):
+    from mavsdk_helpers import native_system, wait_for
+
+    pytest.importorskip("mavsdk")
+    from mavsdk.plugins.gimbal import ControlMode, Gimbal, GimbalMode, SendMode
+
+    vehicle = sitl_factory(extra=["--world", "paper-room"])
+    with native_system(vehicle.url) as system:
+        gimbal = Gimbal(system)
+        try:
+            listing = wait_for(lambda: gimbal.gimbal_list().gimbals, 30, "a gimbal")
+            gimbal_id = listing[0].gimbal_id
+            gimbal.take_control(gimbal_id, ControlMode.PRIMARY)
+            gimbal.set_angles(gimbal_id, 0.0, -30.0, 0.0, GimbalMode.YAW_FOLLOW, SendMode.ONCE)
+
+            def settled():
+                pitch = gimbal.get_attitude(gimbal_id).euler_angle_forward.pitch_deg
+                return abs(pitch + 30.0) < 1.0
+
+            wait_for(settled, 60, "the gimbal at -30 deg")
+            status = gimbal.get_control_status(gimbal_id)
+            assert status.control_mode == ControlMode.PRIMARY
+        finally:
+            gimbal.destroy()
+
+
+@pytest.mark.slow
+def test_without_a_world_there_is_no_gimbal(sitl_factory):
+    from groundstation.mavlink_client import MavlinkClient
+
+    vehicle = sitl_factory()
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid, connect_timeout=30)
+    try:
+        ack = client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, _INFO_ID, timeout=6.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_UNSUPPORTED
+        pitchyaw = client.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -30, 0, timeout=6.0)
+        assert pitchyaw is not None and pitchyaw.result == mavlink.MAV_RESULT_UNSUPPORTED
+    finally:
+        client.close()
