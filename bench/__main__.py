@@ -14,6 +14,7 @@ from bench import (
     speed_and_scale,
     ulog_cost,
     vehicle_speed,
+    video_cost,
     vision,
 )
 
@@ -38,6 +39,8 @@ def main() -> int:
     flood.main([])
     print()
     ulog_cost.main([])
+    print()
+    video_cost.main([])
     return 0
 
 

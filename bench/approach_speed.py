@@ -27,8 +27,9 @@ from groundstation.sitl import start_vehicle
 FAST = 1000.0
 
 
-def flight() -> dict:
-    vehicle = start_vehicle(FAST, ["--world", "paper-room"])
+def flight(extra: list[str] | None = None) -> dict:
+    """The flight's speed factors; ``extra``: more ``pida-sitl`` options."""
+    vehicle = start_vehicle(FAST, ["--world", "paper-room", *(extra or [])])
     marks: dict[str, tuple[float, float]] = {}
     try:
         client = MavlinkClient(

@@ -170,7 +170,7 @@ class _CameraTask:
         self.rig = StereoRig(tilt_rad=-0.2, rate_hz=rate_hz)  # the approach's, at rate_hz
         self.rate_hz = rate_hz
         self.frame_listeners: list = []
-        self.frames_wanted: set[str] = set()
+        self.frame_demands: list = []
 
 
 def _approach_frames(rig, n: int):
@@ -248,7 +248,7 @@ def test_a_client_decodes_the_stream_and_sees_the_face():
     task = _CameraTask()
     stream = VideoStream(task, VideoOptions(port=port, overlay=False), start=True)
     try:
-        assert "video" in task.frames_wanted
+        assert [due(0.0) for due in task.frame_demands] == [True]
         info = stream.information()
         assert info.streaming and info.uri == str(port)
         assert (info.width_px, info.height_px) == (320, 240)
@@ -313,14 +313,18 @@ def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
             stream.drain()
         assert stream.taken == 10 and stream.skipped == 20
         assert stream.encoded == 10 and stream.errors == 0, stream.last_error
+        # The camera renders for the stream only when it takes a frame: every third here.
+        (due,) = task.frame_demands
+        assert [due(f.time_s) for f in frames[:7]] == [False] * 7  # the last taken: 1.8 s
+        assert due(2.0) and not due(1.9)
         stream.stop()
-        assert "video" not in task.frames_wanted
+        assert task.frame_demands == []
         assert not stream.information().streaming
         for frame in frames:
             stream.on_frame(frame, None)
         assert stream.taken == 10
         stream.start()
-        assert "video" in task.frames_wanted
+        assert [due(0.0) for due in task.frame_demands] == [True]  # a frame at once
     finally:
         stream.close()
         sock.close()
@@ -450,3 +454,65 @@ def test_a_vehicle_streams_its_approach_with_the_overlay(tmp_path):
         faces += 1
     assert matched >= 5
     assert faces >= 3
+
+
+# -- options ----------------------------------------------------------------------------
+
+
+def test_video_options_default_to_the_ground_stations_host_and_port_5600_with_a_world():
+    from autopilot.vehicle.cli import _video_options, build_parser
+
+    def options(*argv: str):
+        return _video_options(build_parser().parse_args(list(argv)))
+
+    assert options() is None  # no world, no video
+    default = options("--world", "paper-room")
+    assert (default.host, default.port, default.rate_hz, default.overlay) == (
+        "127.0.0.1", 5600, None, True,
+    )  # fmt: skip
+    assert options("--world", "paper-room", "--remote-host", "10.1.2.3").host == "10.1.2.3"
+    assert options("--world", "paper-room", "--video", "off") is None
+    custom = options(
+        "--world", "office", "--video", "127.0.0.1:5611", "--video-rate", "2",
+        "--video-bitrate", "300", "--no-video-overlay",
+    )  # fmt: skip
+    assert (custom.port, custom.rate_hz, custom.bitrate_bps, custom.overlay) == (
+        5611, 2.0, 300_000, False,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--video", "127.0.0.1:70000"],
+        ["--video", "127.0.0.1:port"],
+        ["--video", "no-such-host.invalid:5600"],
+        ["--video-rate", "0"],
+        ["--video-rate", "inf"],
+        ["--video-bitrate", "-5"],
+    ],
+)
+def test_bad_video_options_end_with_a_one_line_error(argv, capsys):
+    from autopilot.vehicle.cli import build_parser
+
+    with pytest.raises(SystemExit) as stop:
+        build_parser().parse_args(["--world", "paper-room", *argv])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error: argument --video" in err
+
+
+def test_nothing_of_the_video_is_loaded_without_a_world():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import autopilot.vehicle.cli as cli, autopilot.vehicle.process\n"
+        "assert cli._video_options(cli.build_parser().parse_args([])) is None\n"
+        "print(sorted(m for m in sys.modules if m == 'av' or m.startswith(('av.', "
+        "'autopilot.video'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

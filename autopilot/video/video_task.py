@@ -4,8 +4,9 @@ approach knows drawn on them, H.264 over RTP to the ground station (``rtp_stream
 ``VideoStream`` is a frame listener of ``autopilot.vehicle.vision_task.VisionTask`` and
 the video-control side the MAVLink camera component answers from (``information``,
 ``start``, ``stop``: VIDEO_STREAM_INFORMATION / _STATUS, MAV_CMD_VIDEO_START_STREAMING /
-_STOP_STREAMING). While it streams it asks the camera task for frames
-(``frames_wanted``), so the world renders at the camera's rate even without an approach.
+_STOP_STREAMING). While it streams it asks the camera task for a frame whenever one is
+due at the stream's rate (``frame_demands``), so the world renders at that rate (at most
+the camera's) even without an approach.
 
 It streams from the start, as PX4's Gazebo SITL camera does (QGroundControl only listens
 on UDP 5600 and asks for nothing); a stop command stops the frames and their rendering, a
@@ -49,6 +50,8 @@ DEFAULT_PORT = 5600
 DEFAULT_BITRATE_BPS = 800_000
 #: Seconds of the stream between keyframes (each with SPS and PPS).
 KEYFRAME_INTERVAL_S = 1.0
+#: A frame this early is on time (s): half a physics step, as frames come on its grid.
+FRAME_SLACK_S = 1e-3
 #: The stream's name in VIDEO_STREAM_INFORMATION.
 STREAM_NAME = "PIDA left camera"
 #: MAVLink's VIDEO_STREAM_TYPE_RTPUDP and VIDEO_STREAM_ENCODING_H264 (kept here so that
@@ -73,9 +76,7 @@ class VideoStream:
     """The video stream of one vehicle's camera task (see the module docstring).
 
     ``vision`` is the ``VisionTask`` (its ``rig``, ``rate_hz``, ``frame_listeners`` and
-    ``frames_wanted``); ``start`` False: stopped until ``start()``."""
-
-    NAME = "video"
+    ``frame_demands``); ``start`` False: stopped until ``start()``."""
 
     def __init__(
         self,
@@ -139,25 +140,29 @@ class VideoStream:
             self.streaming = True
             self._restart = True
             self._next_time_s = -math.inf
-            self.vision.frames_wanted.add(self.NAME)
+            self.vision.frame_demands.append(self._frame_due)
         return True
 
     def stop(self) -> None:
         """Stop streaming and rendering for it (a stopped stream stays stopped)."""
         self.streaming = False
-        self.vision.frames_wanted.discard(self.NAME)
+        if self._frame_due in self.vision.frame_demands:
+            self.vision.frame_demands.remove(self._frame_due)
         with self._cond:
             self._pending = None
 
     # -- frames in the simulation's thread ------------------------------------------------
+
+    def _frame_due(self, time_s: float) -> bool:
+        """Whether the stream takes a frame rendered at ``time_s`` (s of simulated time)."""
+        return self.streaming and time_s >= self._next_time_s - FRAME_SLACK_S
 
     def on_frame(self, frame, info) -> None:
         """Frame listener: take the frame if due, hand it to the worker; never blocks."""
         if not self.streaming or self._closed:
             return
         t = float(frame.time_s)
-        # Half a physics step of slack: frames come on a 500 Hz grid.
-        if t < self._next_time_s - 1e-3:
+        if t < self._next_time_s - FRAME_SLACK_S:
             self.skipped += 1
             return
         self._next_time_s = t + self.period_s
