@@ -443,3 +443,206 @@ def test_no_camera_without_a_world():
         "sys.modules and 'cv2' not in sys.modules, sorted(sys.modules)"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+# -- a vehicle in a world (slow) -------------------------------------------------------------
+
+#: Fast enough for short tests, slow enough that the camera task keeps up on a busy machine.
+WORLD_SPEED_FACTOR = 5.0
+WORLD = ["--world", "paper-room"]
+#: The geotag agrees with the estimate's position within this (m): the photo and the
+#: telemetry sample compared are up to one camera period apart.
+GEOTAG_TOLERANCE_M = 0.5
+#: The mission test's leg north (m).
+LEG_M = 10.0
+M_PER_DEG_LAT = 111_195.0
+
+
+def _file_of(vehicle, url: str) -> Path:
+    assert url.startswith("mftp:///"), url
+    return vehicle.root_dir / url.removeprefix("mftp:///")
+
+
+def _horizontal_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    north = (lat1 - lat2) * M_PER_DEG_LAT
+    east = (lon1 - lon2) * M_PER_DEG_LAT * math.cos(math.radians(lat1))
+    return math.hypot(north, east)
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_mavsdk_classic_lists_the_camera_and_takes_a_photo(sitl_factory):
+    import asyncio
+
+    from mavsdk_helpers import classic_system, classic_take_off, first
+
+    vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=WORLD)
+
+    async def fly():
+        async with classic_system(vehicle.url) as drone:
+            cams = await first(drone.camera.camera_list(), lambda c: c.cameras, 30)
+            (cam,) = cams.cameras
+            assert cam.component_id == CAMERA_COMPONENT_ID
+            assert cam.model_name and cam.horizontal_resolution_px > 0
+            await classic_take_off(drone, 5.0)
+            shots = drone.camera.capture_info()
+            waiting = asyncio.ensure_future(first(shots, lambda _i: True, 30))
+            await asyncio.sleep(0.2)
+            await drone.camera.take_photo(CAMERA_COMPONENT_ID)
+            shot = await waiting
+            here = await first(drone.telemetry.position(), lambda _p: True, 5)
+            return shot, here
+
+    shot, here = asyncio.run(fly())
+    assert shot.is_success
+    assert _file_of(vehicle, shot.file_url).is_file()
+    p = shot.position
+    assert _horizontal_m(p.latitude_deg, p.longitude_deg, here.latitude_deg, here.longitude_deg) < (
+        GEOTAG_TOLERANCE_M
+    )
+    assert p.relative_altitude_m == pytest.approx(here.relative_altitude_m, abs=GEOTAG_TOLERANCE_M)
+    assert p.relative_altitude_m > 4.0
+
+
+@pytest.mark.slow
+def test_mavsdk_native_interval_capture_of_five(sitl_factory):
+    import threading
+
+    from mavsdk_helpers import native_system, wait_for
+
+    pytest.importorskip("mavsdk")
+    from mavsdk.plugins.camera import Camera
+
+    vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=WORLD)
+    with native_system(vehicle.url) as system:
+        camera = Camera(system)
+        try:
+            cams = wait_for(lambda: camera.camera_list().cameras, 30, "the camera listed")
+            assert cams[0].component_id == CAMERA_COMPONENT_ID
+            shots: list = []
+            lock = threading.Lock()
+
+            def on_shot(info, _user_data) -> None:
+                with lock:
+                    shots.append(info)
+
+            camera.subscribe_capture_info(on_shot)
+            # MAVSDK's interval capture runs until stopped: stop it after the fifth.
+            camera.start_photo_interval(CAMERA_COMPONENT_ID, 0.4)
+            wait_for(lambda: len(shots) >= 5, 30, "five photos")
+            camera.stop_photo_interval(CAMERA_COMPONENT_ID)
+            with lock:
+                first_five = shots[:5]
+        finally:
+            camera.destroy()
+    assert [s.index for s in first_five] == [0, 1, 2, 3, 4]
+    for s in first_five:
+        assert s.is_success and _file_of(vehicle, s.file_url).is_file()
+    times = np.array([s.time_utc_us for s in first_five]) * 1e-6
+    assert np.allclose(np.diff(times), 0.4, atol=0.21)  # one camera period at 5 Hz
+
+
+@pytest.mark.slow
+def test_pymavlink_counted_capture_gives_five_images_captured(sitl_factory):
+    from groundstation.mavlink_client import MavlinkClient
+
+    vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=WORLD)
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
+    try:
+        from_camera = lambda m: m.get_srcComponent() == CAMERA_COMPONENT_ID  # noqa: E731
+        assert client.recv("HEARTBEAT", 10, from_camera) is not None
+        client.drain()
+        mav = client.conn.mav
+        mav.command_long_send(
+            client.target, CAMERA_COMPONENT_ID, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0,
+            0, 0.5, 5, 0, 0, 0, 0,
+        )  # fmt: skip
+        ack = client.recv("COMMAND_ACK", 5, from_camera)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        shots, triggers = [], []
+        while len(shots) < 5:
+            msg = client.recv(["CAMERA_IMAGE_CAPTURED", "CAMERA_TRIGGER"], 10)
+            assert msg is not None, f"{len(shots)} photos of 5"
+            (shots if msg.get_type() == "CAMERA_IMAGE_CAPTURED" else triggers).append(msg)
+        client.recv("CAMERA_TRIGGER", 2, lambda m: m.seq == 4)
+        assert client.recv("CAMERA_IMAGE_CAPTURED", 3) is None  # five, not more
+    finally:
+        client.close()
+    assert [s.image_index for s in shots] == [0, 1, 2, 3, 4]
+    assert all(_file_of(vehicle, s.file_url).is_file() for s in shots)
+
+
+@pytest.mark.slow
+def test_mission_camera_items_take_photos(sitl_factory):
+    """Distance triggering every 2 m over a 10 m leg, then a single photo; each geotag is
+    where GLOBAL_POSITION_INT put the vehicle at that moment."""
+    from groundstation.mavlink_client import MavlinkClient
+
+    vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=WORLD)
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
+    WATCHED = ["CAMERA_IMAGE_CAPTURED", "GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED"]
+    try:
+        assert client.wait_armable() is not None
+        client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        home = client.recv("HOME_POSITION", 3.0)
+        assert home is not None
+        t, nan = client.target, math.nan
+        end = (home.latitude + round(LEG_M / M_PER_DEG_LAT * 1e7), home.longitude)
+
+        def item(seq, command, frame=2, xy=(0, 0), z=nan, params=(0, 0, 0, nan)):
+            return mavlink.MAVLink_mission_item_int_message(
+                t, 1, seq, frame, command, int(seq == 0), 1, *params, xy[0], xy[1], z, 0
+            )
+
+        items = [
+            item(0, mavlink.MAV_CMD_NAV_TAKEOFF, 3, (0, 0), 5.0, (nan, nan, nan, nan)),
+            item(1, mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST, params=(2.0, 0, 1, 0)),
+            item(2, mavlink.MAV_CMD_NAV_WAYPOINT, 3, end, 5.0),
+            item(3, mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST, params=(0, 0, 0, 0)),
+            item(4, mavlink.MAV_CMD_IMAGE_START_CAPTURE, params=(0, 0, 1, 0)),
+            item(5, mavlink.MAV_CMD_NAV_LOITER_TIME, 3, end, 5.0, (2, 0, 0, nan)),
+        ]
+        client.conn.mav.mission_count_send(t, 1, len(items), 0)
+        while True:
+            msg = client.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], 2.0)
+            assert msg is not None
+            if msg.get_type() == "MISSION_ACK":
+                assert msg.type == mavlink.MAV_MISSION_ACCEPTED
+                break
+            client.conn.mav.send(items[msg.seq])
+        assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert client.set_mode(4, 4).result == 0
+        shots, fixes = [], []
+        reached = set()
+        while 5 not in reached:
+            msg = client.recv(WATCHED, 30)
+            assert msg is not None, f"mission stalled after {sorted(reached)}"
+            kind = msg.get_type()
+            if kind == "CAMERA_IMAGE_CAPTURED":
+                shots.append(msg)
+            elif kind == "GLOBAL_POSITION_INT":
+                fixes.append(msg)
+            else:
+                reached.add(msg.seq)
+        shots += [m for m in [client.recv("CAMERA_IMAGE_CAPTURED", 2)] if m is not None]
+    finally:
+        client.close()
+    # Distance photos: the first at once, then one every 2 m of the leg until the waypoint
+    # counts reached (within its acceptance radius); then the single photo.
+    norths = [(s.lat - home.latitude) * 1e-7 * M_PER_DEG_LAT for s in shots]
+    assert [s.image_index for s in shots] == list(range(len(shots)))
+    distance_shots = norths[:-1]
+    assert len(distance_shots) >= LEG_M / 2 - 1, norths
+    assert abs(distance_shots[0]) < 0.5
+    gaps = np.diff(distance_shots)
+    # At least 2 m; beyond by up to what the vehicle flies in a camera period (5 Hz at up
+    # to 6 m/s), as the distance is checked on the camera's frames.
+    assert np.all(gaps > 1.9) and np.all(gaps < 2.0 + 6.0 / 5.0 + 0.1), norths
+    assert norths[-1] > LEG_M - 3.0
+    for s in shots:
+        fix = min(fixes, key=lambda f: abs(f.time_boot_ms - s.time_boot_ms))
+        assert abs(fix.time_boot_ms - s.time_boot_ms) <= 100
+        d = _horizontal_m(s.lat * 1e-7, s.lon * 1e-7, fix.lat * 1e-7, fix.lon * 1e-7)
+        assert d < GEOTAG_TOLERANCE_M
+        assert abs(s.relative_alt - fix.relative_alt) < GEOTAG_TOLERANCE_M * 1000
+        assert _file_of(vehicle, s.file_url).is_file()
