@@ -516,3 +516,80 @@ def test_nothing_of_the_video_is_loaded_without_a_world():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def _camera_command(client, command: int, *params: float):
+    """COMMAND_LONG to the camera's component (100); its COMMAND_ACK or None."""
+    p = [*params] + [0.0] * (7 - len(params))
+    for _ in range(3):
+        client.drain()
+        client.conn.mav.command_long_send(client.target, 100, command, 0, *p)
+        ack = client.recv("COMMAND_ACK", 3.0, lambda m: m.command == command)
+        if ack is not None:
+            return ack
+    return None
+
+
+def _camera_message(client, msg_id: int, kind: str):
+    """A message of the camera's component asked for with MAV_CMD_REQUEST_MESSAGE."""
+    from groundstation.mavlink_client import mavlink
+
+    client.drain()
+    client.conn.mav.command_long_send(
+        client.target, 100, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0
+    )
+    return client.recv(kind, 5.0, lambda m: m.get_srcComponent() == 100)
+
+
+@pytest.mark.slow
+def test_video_stream_messages_name_the_stream_and_commands_stop_and_start_it(sitl_factory):
+    from mavlink_helpers import gcs_client
+
+    from groundstation.mavlink_client import mavlink
+
+    collector = _Collector()
+    running = mavlink.VIDEO_STREAM_STATUS_FLAGS_RUNNING
+    try:
+        vehicle = sitl_factory(
+            speed_factor=2.0,
+            extra=["--world", "paper-room", "--video", f"127.0.0.1:{collector.port}"],
+        )
+        client = gcs_client(vehicle)
+        try:
+            assert client.wait_armable(60.0) is not None
+            info = _camera_message(
+                client, mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION, "VIDEO_STREAM_INFORMATION"
+            )
+            assert info is not None
+            assert info.uri == str(collector.port)
+            assert info.type == mavlink.VIDEO_STREAM_TYPE_RTPUDP
+            assert info.encoding == mavlink.VIDEO_STREAM_ENCODING_H264
+            assert (info.resolution_h, info.resolution_v) == (320, 240)
+            assert info.flags & running
+            client.wait_sim(2.0, timeout=60.0)
+            streaming = len(collector.packets)
+            assert streaming > 0  # streaming from the start, as PX4's Gazebo camera
+
+            ack = _camera_command(client, mavlink.MAV_CMD_VIDEO_STOP_STREAMING, 1)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            status = _camera_message(
+                client, mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS, "VIDEO_STREAM_STATUS"
+            )
+            assert status is not None and not status.flags & running
+            client.wait_sim(0.5, timeout=60.0)  # what was on its way arrives
+            stopped = len(collector.packets)
+            client.wait_sim(2.0, timeout=60.0)
+            assert len(collector.packets) == stopped
+
+            ack = _camera_command(client, mavlink.MAV_CMD_VIDEO_START_STREAMING, 1)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            client.wait_sim(2.0, timeout=60.0)
+        finally:
+            client.close()
+    finally:
+        packets = collector.close()
+    assert len(packets) > stopped
+    # The stream restarts with a keyframe (SPS, PPS, IDR) that decodes on its own.
+    resumed = _depacketize(packets[stopped:])
+    assert [nal_type(u) for u in resumed[0][1]][:2] == [7, 8]
+    assert len(_decode(resumed)) == len(resumed)
