@@ -430,6 +430,13 @@ def test_mission_camera_items_drive_the_camera(capture):
     assert cam.image_count == 5
     run(530, 0, 1)
     assert cam.mode == 1
+    # Leaving the mission stops what it started, as PX4.
+    run(2000, 0, 0.2, 0)
+    run(206, 1.0, 0, 1)
+    executor.pause()
+    count = cam.image_count
+    _run(vision, topics, 2.0, speed_mps=2.0)
+    assert cam.image_count == count
 
 
 def test_no_camera_without_a_world():

@@ -20,7 +20,8 @@ the mission's items in AUTO.MISSION, PX4 style for a multicopter:
   by the vehicle's host with ``--world``) IMAGE_START_CAPTURE takes ``param3`` photos
   (0: until stopped) ``param2`` s apart, IMAGE_STOP_CAPTURE stops them,
   DO_SET_CAM_TRIGG_DIST takes a photo every ``param1`` m (0 stops; ``param3`` 1: one at
-  once) and SET_CAMERA_MODE sets mode ``param2``; items with bad values are skipped. A region
+  once) and SET_CAMERA_MODE sets mode ``param2``; items with bad values are skipped;
+  leaving the mission stops the triggering and the interval it started (PX4). A region
   of interest (DO_SET_ROI_LOCATION, or DO_SET_ROI in location mode) turns the vehicle's
   nose to it for the rest of the mission, over any waypoint heading, as PX4 points a
   multicopter without a gimbal; DO_SET_ROI_NONE ends it.
@@ -120,6 +121,7 @@ class MissionExecutor:
         self.roi_ne: np.ndarray | None = None
         #: The camera that camera items drive (None: they are only announced).
         self.camera: MissionCamera | None = None
+        self._camera_running = False  # a capture or distance triggering the mission started
         #: Its depth below the local origin (m; a gimbal points at it, ``roi_ned``).
         self.roi_down = 0.0
 
@@ -164,9 +166,14 @@ class MissionExecutor:
         self._jumps.clear()
 
     def pause(self) -> None:
-        """Leave AUTO.MISSION; the current item is flown again on resuming."""
+        """Leave AUTO.MISSION; the current item is flown again on resuming. As PX4, the
+        distance triggering and the photo interval the mission started stop."""
         self._sync()
         self.engaged = False
+        if self.camera is not None and self._camera_running:
+            self.camera.set_trigger_distance(0.0)
+            self.camera.stop_capture()
+            self._camera_running = False
         if self.state is MissionState.ACTIVE:
             self.state = MissionState.PAUSED
             self._item_started = False
@@ -360,11 +367,13 @@ class MissionExecutor:
             if int(count) != 1 and interval <= 0:
                 return
             camera.start_capture(interval, int(count))
+            self._camera_running |= int(count) != 1
         elif cmd == IMAGE_STOP_CAPTURE:
             camera.stop_capture()
         elif cmd == DO_SET_CAM_TRIGG_DIST:
             if math.isfinite(item.param1) and item.param1 >= 0:
                 camera.set_trigger_distance(item.param1, item.param3 == 1)
+                self._camera_running |= item.param1 > 0
         elif cmd == SET_CAMERA_MODE and math.isfinite(item.param2):
             camera.set_mode(int(item.param2))  # an unknown mode is refused there
 
