@@ -199,6 +199,23 @@ def test_information_gives_the_rigs_intrinsics(capture):
     assert link.of("CAMERA_INFORMATION")
 
 
+def test_legacy_requests_as_qgroundcontrol_sends_them(capture):
+    component, link = _component(capture, FakeVideo())
+    for command, params, kind in [
+        (mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS, (1,), "CAMERA_SETTINGS"),
+        (mavlink.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS, (1,), "CAMERA_CAPTURE_STATUS"),
+        (mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION, (0, 1), "STORAGE_INFORMATION"),
+        (mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_INFORMATION, (0,), "VIDEO_STREAM_INFORMATION"),
+        (mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS, (1,), "VIDEO_STREAM_STATUS"),
+    ]:
+        assert _command(component, link, command, *params) == 0
+        assert len(link.of(kind)) == 1, kind
+    assert _command(component, link, mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION, 3, 1) == 2
+    assert _command(component, link, mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS, 2) == 2
+    assert _command(component, link, mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS, 0) == 0
+    assert not link.of("CAMERA_SETTINGS")
+
+
 def test_modes(capture):
     component, link = _component(capture)
     settings_id = mavlink.MAVLINK_MSG_ID_CAMERA_SETTINGS

@@ -60,6 +60,11 @@ _LEGACY_REQUESTS = {
     mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS: mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_STATUS,
 }
 
+_VIDEO_REQUESTS = (
+    mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_INFORMATION,
+    mavlink.MAV_CMD_REQUEST_VIDEO_STREAM_STATUS,
+)
+
 
 class FromComponent:
     """A message to be packed as sent by component ``compid`` of the link's system."""
@@ -337,8 +342,23 @@ class CameraComponent:
         return self._reply(int(cmd.params[0]), link, cmd.params[1])
 
     def _legacy_request(self, cmd: VehicleCommand, link) -> Result:
-        """MAV_CMD_REQUEST_<message>: param1 1 asks for it (0 acknowledged, nothing sent)."""
-        if cmd.params[0] != 1.0:
+        """MAV_CMD_REQUEST_<message>: param1 1 asks for it (0 acknowledged, nothing sent);
+        for the storage, param1 the storage (0: all) and param2 1; for a video stream,
+        param1 the stream (0: all)."""
+        p1, p2 = cmd.params[0], cmd.params[1]
+        if cmd.command == mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION:
+            if p1 not in (0.0, STORAGE_ID):
+                return Result.DENIED
+            asked = p2 == 1.0
+        elif cmd.command in _VIDEO_REQUESTS:
+            if self.video is None:
+                return Result.UNSUPPORTED
+            if p1 not in (0.0, VIDEO_STREAM_ID):
+                return Result.DENIED
+            asked = True
+        else:
+            asked = p1 == 1.0
+        if not asked:
             return Result.ACCEPTED
         return self._reply(_LEGACY_REQUESTS[cmd.command], link)
 
