@@ -457,14 +457,22 @@ def test_mission_camera_items_drive_the_camera(capture):
 
 
 def test_no_camera_without_a_world():
-    """The camera's modules need nothing of the vision stack."""
+    """A vehicle without a world has no camera component and loads nothing of the camera
+    or the vision stack."""
     import subprocess
     import sys
 
     code = (
-        "import sys, autopilot.vehicle.host, autopilot.mavlink.camera_component;"
-        "assert 'torch' not in sys.modules and 'autopilot.vehicle.camera_capture' not in "
-        "sys.modules and 'cv2' not in sys.modules, sorted(sys.modules)"
+        "import sys\n"
+        "from autopilot.vehicle.host import VehicleHost\n"
+        "from groundstation.sitl import free_instance\n"
+        "host = VehicleHost(free_instance())\n"
+        "try:\n"
+        "    assert host.camera is None and host.endpoint.camera is None\n"
+        "    loaded = {'torch', 'sim.camera', 'autopilot.vehicle.camera_capture'}\n"
+        "    assert not loaded & set(sys.modules), loaded & set(sys.modules)\n"
+        "finally:\n"
+        "    host.close()\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 

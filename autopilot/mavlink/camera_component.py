@@ -199,9 +199,14 @@ class CameraComponent:
             self.flags(),
             0,
             b"",
-            0,
+            self._gimbal_device_id(),
             0,
         )
+
+    def _gimbal_device_id(self) -> int:
+        """The gimbal carrying the camera (1-6: one of the autopilot's), 0 without one."""
+        gimbal = getattr(self.topics, "gimbal_status", None)
+        return int(gimbal.device_id) if gimbal is not None else 0
 
     def _settings(self, mav):
         return mav.camera_settings_encode(self._boot_ms(), self.camera.status().mode, 1.0, 0.0, 0)

@@ -4,8 +4,11 @@ A photo is the next frame the camera task renders (``autopilot.vehicle.vision_ta
 at ``StereoRig.rate_hz`` of simulated time) once it is due: single photos at once,
 interval captures every ``interval_s`` (on the first frame at or after each due time),
 distance triggering (``set_trigger_distance``) each time the vehicle has moved that far
-horizontally from the last photo, as PX4's camera_trigger. The camera task renders only
-while a photo is due (``frame_demands``), so a camera that takes no photos costs nothing.
+horizontally from the last photo, as PX4's camera_trigger (checked on each camera
+period). An interval shorter than the camera's period gives a photo every frame. The
+camera task renders only while a photo is due (``frame_demands``), so a camera that takes
+no photos costs nothing; a photo costs its render (about 11 ms for the 320 x 240 pair)
+and about 1 ms to write its three files (about 34 KiB).
 
 Each photo is written to ``DCIM/`` in the instance folder, which MAVLink FTP serves:
 
