@@ -503,7 +503,9 @@ def _horizontal_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
-def test_mavsdk_classic_lists_the_camera_and_takes_a_photo(sitl_factory):
+def test_mavsdk_classic_lists_the_camera_and_takes_a_photo(sitl_factory, tmp_path):
+    """MAVSDK (classic) lists the camera and takes a photo geotagged where the estimate put
+    the vehicle; the photo downloads over MAVLink FTP."""
     import asyncio
 
     from mavsdk_helpers import classic_system, classic_take_off, first
@@ -523,11 +525,15 @@ def test_mavsdk_classic_lists_the_camera_and_takes_a_photo(sitl_factory):
             await drone.camera.take_photo(CAMERA_COMPONENT_ID)
             shot = await waiting
             here = await first(drone.telemetry.position(), lambda _p: True, 5)
+            remote = shot.file_url.removeprefix("mftp://")
+            async for _progress in drone.ftp.download(remote, str(tmp_path), False):
+                pass
             return shot, here
 
     shot, here = asyncio.run(fly())
     assert shot.is_success
-    assert _file_of(vehicle, shot.file_url).is_file()
+    photo = _file_of(vehicle, shot.file_url)
+    assert (tmp_path / photo.name).read_bytes() == photo.read_bytes()
     p = shot.position
     assert _horizontal_m(p.latitude_deg, p.longitude_deg, here.latitude_deg, here.longitude_deg) < (
         GEOTAG_TOLERANCE_M
