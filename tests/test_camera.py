@@ -147,10 +147,19 @@ class FakeVideo:
         self.streaming = False
 
 
-def _component(capture, video=None):
+class WallClock:
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def _component(capture, video=None, clock=None):
     cam, _vision, topics = capture
     link = RecordingLink()
-    component = CameraComponent(cam, video, {"api": link}, topics, lambda: 0.0, lambda: 1e9)
+    clock = clock or WallClock()
+    component = CameraComponent(cam, video, {"api": link}, topics, clock, lambda: 1e9)
     return component, link
 
 
@@ -253,6 +262,18 @@ def test_single_photo_announced_with_its_geotag_and_file(capture):
     assert path.with_name(path.stem + "_right.jpg").is_file()
     assert path.with_name(path.stem + "_depth.png").is_file()
     assert vision.rendered == 1  # rendered for the photo only
+
+
+def test_same_sequence_number_later_is_a_new_photo(capture):
+    clock = WallClock()
+    component, link = _component(capture, clock=clock)
+    cam, vision, topics = capture
+    _command(component, link, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, 1)
+    _run(vision, topics, 0.4)
+    clock.now_s += 10.0  # a new client session numbering from 1 again
+    _command(component, link, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, 1)
+    _run(vision, topics, 0.4)
+    assert cam.image_count == 2
 
 
 def test_interval_and_count(capture):

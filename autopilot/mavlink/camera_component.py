@@ -45,9 +45,10 @@ STORAGE_ID = 1
 #: STORAGE_INFORMATION.type: a disk (the instance folder's).
 STORAGE_TYPE_HD = 7
 HEARTBEAT_INTERVAL_S = 1.0
-#: A single photo asked for twice with the same sequence number is taken once, as the
-#: command protocol's retransmissions would otherwise double it.
-_SINGLE = 1
+#: A single photo asked for again by the same sender with the same sequence number within
+#: this long (wall s) is a retransmission (MAVSDK resends after 0.5 s, three times) and
+#: taken once; another client, or the same one later, may start again at 1.
+RETRANSMISSION_S = 3.0
 
 _LEGACY_REQUESTS = {
     mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION: mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
@@ -114,7 +115,8 @@ class CameraComponent:
         self.unix_start_s = unix_start_s
         self._next_heartbeat_s = 0.0
         self._heartbeat_wall_s = -math.inf
-        self._last_single_seq: float | None = None
+        #: The last single photo asked for: (sender, sequence number, wall time s).
+        self._last_single: tuple | None = None
         self.commands_received = 0
         self._builders: dict[int, Callable] = {
             mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION: self._information,
@@ -378,10 +380,18 @@ class CameraComponent:
         if not _finite(interval_s, count) or count < 0 or count != int(count) or interval_s < 0:
             return Result.DENIED
         count = int(count)
-        if count == _SINGLE:
-            if _finite(seq) and seq > 0 and seq == self._last_single_seq:
+        if count == 1:
+            now, sender = self.clock(), cmd.reply_to[2]
+            last = self._last_single
+            if (
+                _finite(seq)
+                and seq > 0
+                and last is not None
+                and last[:2] == (sender, seq)
+                and now - last[2] < RETRANSMISSION_S
+            ):
                 return Result.ACCEPTED  # a retransmission: the photo is being taken
-            self._last_single_seq = seq if _finite(seq) else None
+            self._last_single = (sender, seq, now)
         elif interval_s <= 0:
             return Result.DENIED  # several photos need an interval
         self.camera.start_capture(interval_s, count)
