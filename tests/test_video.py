@@ -272,6 +272,79 @@ def test_a_client_decodes_the_stream_and_sees_the_face():
     assert len(matching) >= 0.9 * len(with_face)
 
 
+def _free_port_pair() -> int:
+    """An even UDP port free with the next one (FFmpeg's RTP takes RTP and RTCP ports)."""
+    for _ in range(100):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1] & ~1
+        if port != 5600 and all(_udp_free(p) for p in (port, port + 1)):
+            return port
+    raise RuntimeError("no free UDP port pair")
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@pytest.mark.slow
+def test_ffmpeg_decodes_the_stream_from_an_sdp_file_as_a_ground_station_would(tmp_path):
+    """An independent depacketiser: FFmpeg's RTP demuxer (PyAV) opening an SDP file."""
+    import threading
+
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    port = _free_port_pair()
+    sdp = tmp_path / "stream.sdp"
+    sdp.write_text(
+        "v=0\no=- 0 0 IN IP4 127.0.0.1\ns=PIDA\nc=IN IP4 127.0.0.1\nt=0 0\n"
+        f"m=video {port} RTP/AVP 96\na=rtpmap:96 H264/90000\n"
+    )
+    decoded: list[np.ndarray] = []
+    failure: list[BaseException] = []
+
+    def read() -> None:
+        options = {"protocol_whitelist": "file,udp,rtp", "analyzeduration": "500000"}
+        try:
+            # PyAV's read timeout (wall s without a datagram) ends the stream.
+            with av.open(str(sdp), format="sdp", options=options, timeout=(10.0, 1.0)) as c:
+                try:
+                    for image in c.decode(video=0):
+                        decoded.append(image.to_ndarray(format="rgb24"))
+                except av.error.ExitError:
+                    pass
+        except BaseException as exc:  # reported below
+            failure.append(exc)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 10.0
+    while _udp_free(port) and time.monotonic() < deadline:  # until FFmpeg listens
+        time.sleep(0.02)
+    task = _CameraTask()
+    stream = VideoStream(task, VideoOptions(port=port, overlay=False))
+    rendered = []
+    try:
+        for frame in _approach_frames(task.rig, 30):
+            rendered.append(frame)
+            stream.on_frame(frame, None)
+            assert stream.drain()
+            time.sleep(0.01)  # a camera's pace rather than a burst
+    finally:
+        stream.close()
+    reader.join(20.0)
+    assert not failure, failure
+    assert len(decoded) >= 25  # FFmpeg listened from the start; none lost on the way
+    # In order, one for one: FFmpeg's timestamps start at its second frame.
+    pairs = [(im, f) for im, f in zip(decoded, rendered, strict=False) if f.target_box is not None]
+    assert sum(_face_matches(im, f) for im, f in pairs) >= 0.9 * len(pairs)
+
+
 def test_a_client_joining_late_decodes_from_the_next_keyframe():
     from autopilot.video.video_task import VideoOptions, VideoStream
 
