@@ -705,3 +705,34 @@ def test_mission_camera_items_take_photos(sitl_factory):
         assert d < GEOTAG_TOLERANCE_M
         assert abs(s.relative_alt - fix.relative_alt) < GEOTAG_TOLERANCE_M * 1000
         assert _file_of(vehicle, s.file_url).is_file()
+
+
+@pytest.mark.slow
+def test_a_flight_with_photos_replays_bit_for_bit(sitl_factory, tmp_path):
+    import subprocess
+    import sys
+
+    from groundstation.mavlink_client import MavlinkClient
+
+    logs = tmp_path / "logs"
+    vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=[*WORLD, "--log-dir", str(logs)])
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid)
+    try:
+        client.conn.mav.command_long_send(
+            client.target, CAMERA_COMPONENT_ID, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0,
+            0, 0.4, 4, 0, 0, 0, 0,
+        )  # fmt: skip
+        for k in range(4):
+            assert client.recv("CAMERA_IMAGE_CAPTURED", 10) is not None, f"photo {k}"
+        client.wait_sim(1.0)
+    finally:
+        client.close()
+    assert vehicle.stop() == 0
+    (log,) = logs.glob("*.replay")
+    command = [sys.executable, "-m", "autopilot.vehicle.cli", "--replay", str(log)]
+    done = subprocess.run(
+        [*command, "--log-dir", str(tmp_path / "again")], capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "tlog identical" in done.stdout
