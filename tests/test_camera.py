@@ -357,6 +357,8 @@ def test_missed_photo_asked_again(capture):
     assert _command(component, link, mavlink.MAV_CMD_REQUEST_MESSAGE, captured_id, 1) == 0
     assert link.of("CAMERA_IMAGE_CAPTURED")[0].image_index == 1
     assert _command(component, link, mavlink.MAV_CMD_REQUEST_MESSAGE, captured_id, 9) == 2
+    assert _command(component, link, mavlink.MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE, 2) == 0
+    assert link.of("CAMERA_IMAGE_CAPTURED")[0].image_index == 2
     assert _command(component, link, mavlink.MAV_CMD_REQUEST_MESSAGE, captured_id, math.nan) == 2
 
 

@@ -9,7 +9,8 @@ wall second, and the answers to what is addressed to component 100:
   _CAMERA_SETTINGS, _CAMERA_CAPTURE_STATUS, _STORAGE_INFORMATION) for CAMERA_INFORMATION
   (the lens and sensor in mm, the resolution, what it can do), CAMERA_SETTINGS (the
   mode), CAMERA_CAPTURE_STATUS, STORAGE_INFORMATION (the disk of the instance folder,
-  MiB), CAMERA_IMAGE_CAPTURED (param2: the photo's index, for a client that missed it),
+  MiB), CAMERA_IMAGE_CAPTURED (param2: the photo's index, for a client that missed it;
+  also MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE with the index in param1),
   VIDEO_STREAM_INFORMATION and VIDEO_STREAM_STATUS (with a video stream);
 - MAV_CMD_SET_CAMERA_MODE (image or video), MAV_CMD_IMAGE_START_CAPTURE (param2 interval
   s, param3 count: 1 a single photo, 0 until stopped; param4 the sequence number of a
@@ -133,6 +134,7 @@ class CameraComponent:
             mavlink.MAV_CMD_IMAGE_START_CAPTURE: self._start_capture,
             mavlink.MAV_CMD_IMAGE_STOP_CAPTURE: self._stop_capture,
             mavlink.MAV_CMD_STORAGE_FORMAT: self._format,
+            mavlink.MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE: self._request_image_captured,
             mavlink.MAV_CMD_VIDEO_START_STREAMING: self._start_streaming,
             mavlink.MAV_CMD_VIDEO_STOP_STREAMING: self._stop_streaming,
             **dict.fromkeys(_LEGACY_REQUESTS, self._legacy_request),
@@ -347,6 +349,10 @@ class CameraComponent:
         if not _finite(cmd.params[0]):
             return Result.DENIED
         return self._reply(int(cmd.params[0]), link, cmd.params[1])
+
+    def _request_image_captured(self, cmd: VehicleCommand, link) -> Result:
+        """The legacy MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE: param1 the photo's index."""
+        return self._reply(mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED, link, cmd.params[0])
 
     def _legacy_request(self, cmd: VehicleCommand, link) -> Result:
         """MAV_CMD_REQUEST_<message>: param1 1 asks for it (0 acknowledged, nothing sent);
