@@ -15,5 +15,6 @@
 - ``core.py``: ``FlightCore``: the world and the flight stack's inner loops of one vehicle,
   flown by the compiled closed-loop step (``autopilot.closed_loop``);
 - ``battery.py``: the pack that drains with thrust; ``vision_task.py``: the camera and
-  perception of ``--world``; ``swarm.py``: ``pida-swarm``.
+  perception of ``--world``; ``camera_capture.py``: its photos (files, geotags);
+  ``swarm.py``: ``pida-swarm``.
 """
