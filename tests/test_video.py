@@ -403,6 +403,27 @@ def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
         sock.close()
 
 
+def test_a_rate_the_cameras_does_not_divide_holds_on_average():
+    from autopilot.video.video_task import VideoOptions, VideoStream
+
+    task = _CameraTask(rate_hz=5.0)
+    stream = VideoStream(task, VideoOptions(port=9, rate_hz=2.0), start=True)
+    stream._send = lambda *_: None  # no encoding: only which frames are taken
+    frame = next(_approach_frames(task.rig, 1))
+    taken = []
+    try:
+        for k in range(50):  # 10 s at 5 Hz
+            frame.time_s = k / 5.0
+            before = stream.taken
+            stream.on_frame(frame, None)
+            if stream.taken > before:
+                taken.append(round(frame.time_s, 3))
+    finally:
+        stream.close()
+    assert len(taken) == 20  # 2 Hz
+    assert taken[:5] == [0.0, 0.6, 1.0, 1.6, 2.0]
+
+
 def test_a_busy_encoder_drops_frames_instead_of_holding_the_caller():
     from autopilot.video.video_task import VideoOptions, VideoStream
 

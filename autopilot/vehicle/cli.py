@@ -386,6 +386,12 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     proc.warm_up()
+    if proc.host.video is not None:
+        host, port = proc.host.video.options.host, proc.host.video.options.port
+        sys.stderr.write(
+            f"{PROG}: video: RTP H.264 to {host}:{port} "
+            f"(QGroundControl: Video Source UDP h.264 Video Stream, UDP Port {port})\n"
+        )
     (api_local, api_remote), (gcs_local, gcs_remote) = link_ports(args.instance).values()
     print(
         f"{PROG}: ready: instance {args.instance}, sysid {args.instance + 1}, "

@@ -165,7 +165,10 @@ class VideoStream:
         if t < self._next_time_s - FRAME_SLACK_S:
             self.skipped += 1
             return
-        self._next_time_s = t + self.period_s
+        # On the stream's own grid, so that a rate the camera's does not divide holds on
+        # average; a frame more than a period late starts the grid afresh.
+        due = self._next_time_s + self.period_s
+        self._next_time_s = due if due > t else t + self.period_s
         overlay = info if self.options.overlay else None
         with self._cond:
             if self._pending is not None:
