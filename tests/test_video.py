@@ -596,7 +596,7 @@ def test_bad_video_options_end_with_a_one_line_error(argv, capsys):
     assert err.count("\n") == 1 and "error: argument --video" in err
 
 
-def test_nothing_of_the_video_is_loaded_without_a_world():
+def test_nothing_of_the_video_is_loaded_without_a_world_or_with_video_off():
     import subprocess
     import sys
 
@@ -604,6 +604,8 @@ def test_nothing_of_the_video_is_loaded_without_a_world():
         "import sys\n"
         "import autopilot.vehicle.cli as cli, autopilot.vehicle.process\n"
         "assert cli._video_options(cli.build_parser().parse_args([])) is None\n"
+        "off = ['--world', 'paper-room', '--video', 'off']\n"
+        "assert cli._video_options(cli.build_parser().parse_args(off)) is None\n"
         "print(sorted(m for m in sys.modules if m == 'av' or m.startswith(('av.', "
         "'autopilot.video'))))\n"
     )
