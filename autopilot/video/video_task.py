@@ -8,18 +8,19 @@ _STOP_STREAMING). While it streams it asks the camera task for a frame whenever 
 due at the stream's rate (``frame_demands``), so the world renders at that rate (at most
 the camera's) even without an approach.
 
-It streams from the start, as PX4's Gazebo SITL camera does (QGroundControl only listens
-on UDP 5600 and asks for nothing); a stop command stops the frames and their rendering, a
-start command resumes with a keyframe.
+It streams from the start, as PX4's Gazebo SITL camera does (QGroundControl set to UDP
+video only listens on port 5600, asking for nothing); a stop command stops the frames and
+their rendering, a start command resumes with a keyframe.
 
 Bounded cost: a frame is taken at most every ``1 / rate_hz`` of simulated time (at most
-the camera's rate, whose render costs ten times its encoding). The simulation's thread
+the camera's rate, whose render costs five times its encoding). The simulation's thread
 only hands the frame over; a worker thread draws, encodes and sends it (PyAV leaves
 Python's lock while libx264 encodes). The hand-over holds one frame: a frame arriving
 while the previous one still waits is dropped in its place (``dropped``), so encoding
 that falls behind costs frames, never the flight.
 
-PyAV is imported by the worker when streaming starts (``rtp_stream.H264Encoder``).
+PyAV is loaded at start by ``open_video_stream`` (how the vehicle's host makes the stream,
+with a world and video only), not while the first frame waits.
 """
 
 from __future__ import annotations
@@ -149,7 +150,9 @@ class VideoStream:
         if self._frame_due in self.vision.frame_demands:
             self.vision.frame_demands.remove(self._frame_due)
         with self._cond:
-            self._pending = None
+            if self._pending is not None:
+                self.dropped += 1
+                self._pending = None
 
     # -- frames in the simulation's thread ------------------------------------------------
 
