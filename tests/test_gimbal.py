@@ -17,6 +17,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import gimbal_manager
 from autopilot.vehicle.gimbal_control import GimbalControl, line_of_sight_pitch
+from autopilot.vehicle.vision_task import CAMERA_TILT_RAD
+from common.geodesy import geodetic_to_ned
 from common.records import GimbalSetpoint, Result, VehicleCommand
 from common.rotation import euler_from_quat, quat_from_euler
 from sim.gimbal import Gimbal, GimbalLimits
@@ -296,18 +298,62 @@ def _information_requests(tlog: Path) -> tuple[dict[int, int], float, float]:
     return counts, last, end
 
 
+#: The camera component's id (``autopilot.mavlink`` camera, issue 16).
+CAMERA_COMPONENT_ID = 100
+
+
+def _pitch_of_photo(depth_png: Path, position_ned, quaternion) -> float:
+    """The camera pitch (deg) at which a render at the photo's pose (the vehicle's local
+    NED, m, and attitude) gives the photo's depth: the best of a half-degree grid, by
+    the median depth difference where both see something."""
+    import cv2
+
+    from autopilot.vehicle.vision_task import approach_rig
+    from sim.camera import StereoCamera
+    from sim.world import named_world
+
+    world = named_world("paper-room")
+    camera = StereoCamera(world, approach_rig())
+    photo = cv2.imread(str(depth_png), cv2.IMREAD_UNCHANGED).astype(float) / 1000.0
+    start = np.array([world.drone_start[0], world.drone_start[1], 0.0])
+    errors = {}
+    for pitch in np.arange(-45.0, 10.01, 0.5):
+        frame = camera.render(
+            start + position_ned, quaternion, gimbal_rad=(math.radians(pitch), 0.0), noise=False
+        )
+        seen = (photo > 0) & np.isfinite(frame.depth)
+        if seen.mean() > 0.2:
+            errors[float(pitch)] = float(np.median(np.abs(photo[seen] - frame.depth[seen])))
+    return min(errors, key=errors.get)
+
+
 @pytest.mark.slow
 def test_mavsdk_classic_takes_control_points_the_camera_and_stops_asking(sitl_factory, tmp_path):
-    from mavsdk_helpers import SimClock, classic_system, first
+    from mavsdk_helpers import SimClock, classic_system, classic_take_off, first
 
     pytest.importorskip("mavsdk_grpc")
     from mavsdk_grpc.gimbal import ControlMode, GimbalMode, SendMode
 
     vehicle = sitl_factory(extra=["--world", "paper-room", "--log-dir", str(tmp_path)])
 
+    async def photo(drone) -> Path:
+        shots = drone.camera.capture_info()
+        waiting = asyncio.ensure_future(first(shots, lambda _i: True, 30))
+        await asyncio.sleep(0.2)
+        await drone.camera.take_photo(CAMERA_COMPONENT_ID)
+        shot = await waiting
+        name = shot.file_url.removeprefix("mftp://").lstrip("/").removesuffix(".jpg")
+        p, q = shot.position, shot.attitude_quaternion
+        ned = geodetic_to_ned(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+        # The geotag and attitude are the estimate's; the render is at the true pose,
+        # centimetres and a fraction of a degree from it.
+        return vehicle.root_dir / f"{name}_depth.png", ned, np.array([q.w, q.x, q.y, q.z])
+
     async def fly():
         async with classic_system(vehicle.url) as drone:
             clock = SimClock(drone)
+            await classic_take_off(drone, 3.0)
+            before = await photo(drone)
             gimbals = await first(drone.gimbal.gimbal_list(), lambda g: g.gimbals, 30)
             gimbal_id = gimbals.gimbals[0].gimbal_id
             await drone.gimbal.take_control(gimbal_id, ControlMode.PRIMARY)
@@ -319,15 +365,19 @@ def test_mavsdk_classic_takes_control_points_the_camera_and_stops_asking(sitl_fa
                                           SendMode.ONCE)  # fmt: skip
             await clock.sleep(2.0)
             attitude = await first(drone.gimbal.attitude(), lambda a: True, 10)
+            after = await photo(drone)
             # Ten more seconds of the vehicle's time after discovery: no more requests.
             await clock.sleep(10.0)
             clock.cancel()
-            return status, attitude
+            return status, attitude, _pitch_of_photo(*before), _pitch_of_photo(*after)
 
-    status, attitude = asyncio.run(asyncio.wait_for(fly(), 180))
+    status, attitude, pitch_before, pitch_after = asyncio.run(asyncio.wait_for(fly(), 180))
     assert status.control_mode.name == "PRIMARY"
     assert attitude.euler_angle_forward.pitch_deg == pytest.approx(-30, abs=1.0)
     assert attitude.euler_angle_forward.yaw_deg == pytest.approx(0, abs=1.0)
+    # The photos show it: before, the neutral tilt (the approach's); after, 30 deg down.
+    assert pitch_before == pytest.approx(math.degrees(CAMERA_TILT_RAD), abs=1.0)
+    assert pitch_after == pytest.approx(-30.0, abs=1.0)
     vehicle.stop()
     tlogs = sorted(tmp_path.glob("*.tlog"))
     assert tlogs

@@ -145,10 +145,12 @@ def _gimbal(handle: Callable[[Vehicle, VehicleCommand], Result]) -> Handler:
 
 def _roi_location(v: Vehicle, cmd: VehicleCommand) -> Result:
     """MAV_CMD_DO_SET_ROI_LOCATION: param1 the gimbal device (0: all), the location in
-    lat/lon/alt (deg, m in the command's frame); the gimbal points at it."""
+    lat/lon (deg) and altitude read as AMSL (m) whatever the frame, as PX4's gimbal reads
+    it (MAVSDK's ``set_roi_location`` sends AMSL in its default relative frame); the gimbal
+    points at it."""
     if not (math.isfinite(cmd.lat) and math.isfinite(cmd.lon)):
         return Result.DENIED
-    alt = _altitude_amsl(v, cmd)
+    alt = cmd.alt
     if not math.isfinite(alt):
         alt = (v.home if v.home is not None else v.origin).alt_amsl_m
     v.gimbal.set_roi(geodetic_to_ned(cmd.lat, cmd.lon, alt, v.origin))
