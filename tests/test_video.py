@@ -689,3 +689,51 @@ def test_video_stream_messages_name_the_stream_and_commands_stop_and_start_it(si
     resumed = _depacketize(packets[stopped:])
     assert [nal_type(u) for u in resumed[0][1]][:2] == [7, 8]
     assert len(_decode(resumed)) == len(resumed)
+
+
+@pytest.mark.slow
+def test_a_flight_with_video_replays_bit_for_bit(sitl_factory, tmp_path):
+    """The stream decides when the camera renders and the camera component answers for
+    it: the replay makes the same stream from the log's header, and the flight with its
+    video messages and commands comes out the same."""
+    import subprocess
+    import sys
+
+    from mavlink_helpers import gcs_client
+
+    from groundstation.mavlink_client import mavlink
+
+    logs = tmp_path / "logs"
+    collector = _Collector()
+    try:
+        vehicle = sitl_factory(
+            speed_factor=5.0,
+            extra=[
+                "--world", "paper-room", "--log-dir", str(logs),
+                "--video", f"127.0.0.1:{collector.port}", "--video-rate", "2",
+            ],
+        )  # fmt: skip
+        client = gcs_client(vehicle)
+        try:
+            info_id = mavlink.MAVLINK_MSG_ID_VIDEO_STREAM_INFORMATION
+            assert _camera_message(client, info_id, "VIDEO_STREAM_INFORMATION") is not None
+            client.wait_sim(1.0, timeout=60.0)
+            stop = _camera_command(client, mavlink.MAV_CMD_VIDEO_STOP_STREAMING, 1)
+            assert stop is not None and stop.result == mavlink.MAV_RESULT_ACCEPTED
+            client.wait_sim(1.0, timeout=60.0)
+            start = _camera_command(client, mavlink.MAV_CMD_VIDEO_START_STREAMING, 1)
+            assert start is not None and start.result == mavlink.MAV_RESULT_ACCEPTED
+            client.wait_sim(1.0, timeout=60.0)
+        finally:
+            client.close()
+        assert vehicle.stop() == 0
+    finally:
+        collector.close()
+    (log,) = logs.glob("*.replay")
+    done = subprocess.run(
+        [sys.executable, "-m", "autopilot.vehicle.cli", "--replay", str(log),
+         "--log-dir", str(tmp_path / "again")],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "tlog identical" in done.stdout

@@ -110,6 +110,12 @@ class VehicleHost:
             self.vision = VisionTask(self.vehicle, world, seed=seed, log_path=vision_log)
         #: The left camera's RTP video stream (``autopilot.video``), with a world and video.
         self.video = None
+        if replay is not None and replay.header.get("video") is not None:
+            # As in the flight: the stream decides when the camera renders, and the camera
+            # component answers for it.
+            from autopilot.video.video_task import VideoOptions
+
+            video = VideoOptions(**replay.header["video"])
         if self.vision is not None and video is not None:
             from autopilot.video.video_task import open_video_stream
 
@@ -192,6 +198,7 @@ class VehicleHost:
             "seed": seed,
             "home": [home.lat_deg, home.lon_deg, home.alt_amsl_m],
             "world": world,
+            "video": None if self.video is None else dataclasses.asdict(self.video.options),
             "unix_start_s": self.unix_start_s,
             "tlog": f"{stamp}-instance{self.instance}.tlog",
             "params": self.vehicle.params.values(),
