@@ -428,3 +428,109 @@ def test_without_a_world_there_is_no_gimbal(sitl_factory):
         assert pitchyaw is not None and pitchyaw.result == mavlink.MAV_RESULT_UNSUPPORTED
     finally:
         client.close()
+
+
+# -- the flight stack's commands --------------------------------------------------------------
+
+
+def _vehicle_with_gimbal():
+    from autopilot.vehicle.vehicle import Vehicle
+
+    vehicle = Vehicle()
+    vehicle.gimbal = GimbalControl(1, neutral_pitch_rad=CAMERA_TILT_RAD)
+    return vehicle
+
+
+def _fly(vehicle, seconds: float) -> None:
+    for _ in range(round(seconds * 50)):
+        vehicle.navigation_tick()
+        vehicle.physics_ticks(10)
+
+
+def test_roi_location_points_the_gimbal_and_roi_none_returns_it_to_neutral():
+    from autopilot.vehicle.command_handler import handle_command
+    from common.geodesy import ned_point_to_geodetic
+
+    vehicle = _vehicle_with_gimbal()
+    # 20 m north of the vehicle and 20 m below it, and 20 m east of that on a second try.
+    lat, lon, alt = ned_point_to_geodetic(20.0, 0.0, 20.0, vehicle.origin)
+    roi = VehicleCommand(
+        mavlink.MAV_CMD_DO_SET_ROI_LOCATION, (0.0, math.nan, math.nan, math.nan),
+        float(lat), float(lon), float(alt), mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        sender=GCS,
+    )  # fmt: skip
+    assert handle_command(vehicle, roi).result is Result.ACCEPTED
+    _fly(vehicle, 2.0)
+    status = vehicle.gimbal.status
+    assert math.degrees(status.pitch_rad) == pytest.approx(-45.0, abs=0.5)
+    assert math.degrees(status.yaw_rad) == pytest.approx(0.0, abs=0.5)
+    lat, lon, alt = ned_point_to_geodetic(20.0, 20.0, 0.0, vehicle.origin)
+    handle_command(vehicle, VehicleCommand(roi.command, roi.params, float(lat), float(lon),
+                                           float(alt), roi.frame, sender=GCS))  # fmt: skip
+    _fly(vehicle, 2.0)
+    assert math.degrees(vehicle.gimbal.status.yaw_rad) == pytest.approx(45.0, abs=0.5)
+    none = VehicleCommand(mavlink.MAV_CMD_DO_SET_ROI_NONE, (0.0, math.nan, math.nan, math.nan))
+    assert handle_command(vehicle, none).result is Result.ACCEPTED
+    _fly(vehicle, 2.0)
+    assert vehicle.gimbal.status.pitch_rad == pytest.approx(CAMERA_TILT_RAD, abs=1e-3)
+    assert vehicle.gimbal.status.roi_ned is None
+
+
+def test_gimbal_commands_are_unsupported_without_a_gimbal_and_bad_values_change_nothing():
+    from autopilot.vehicle.command_handler import handle_command
+    from autopilot.vehicle.vehicle import Vehicle
+
+    bare = Vehicle()
+    pitchyaw = VehicleCommand(
+        mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, (-30.0, 0.0, math.nan, math.nan), sender=GCS
+    )
+    assert handle_command(bare, pitchyaw).result is Result.UNSUPPORTED
+    vehicle = _vehicle_with_gimbal()
+    for params in ((math.inf, math.nan, math.nan, math.nan), (math.nan,) * 4):
+        cmd = VehicleCommand(pitchyaw.command, params, sender=GCS)
+        assert handle_command(vehicle, cmd).result is Result.ACCEPTED
+    configure = VehicleCommand(
+        mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (1e30, -1e30, math.inf, 7.0), sender=GCS
+    )
+    handle_command(vehicle, configure)
+    # A setpoint of garbage from the wire: ignored; the gimbal stays where it was.
+    vehicle.inbox.gimbal_setpoints.append(GimbalSetpoint(0.0, GCS, math.inf, math.nan, math.nan))
+    _fly(vehicle, 1.0)
+    status = vehicle.gimbal.status
+    assert status.pitch_rad == pytest.approx(CAMERA_TILT_RAD, abs=1e-3)
+    assert status.primary_control == (0, 0)
+    roi = VehicleCommand(mavlink.MAV_CMD_DO_SET_ROI_LOCATION, (0.0,) * 4, sender=GCS)
+    assert handle_command(vehicle, roi).result is Result.DENIED  # no location (NaN)
+
+
+def test_a_missions_region_of_interest_points_the_gimbal_until_roi_none():
+    from autopilot.services import mission_check as mc
+    from autopilot.services.mission_store import MissionItem
+    from common.flight_mode import FlightMode
+    from common.geodesy import ned_to_geodetic
+
+    vehicle = _vehicle_with_gimbal()
+
+    def e7(north: float, east: float) -> tuple[int, int]:
+        lat, lon, _ = ned_to_geodetic(np.array([north, east, 0.0]), vehicle.origin)
+        return round(float(lat) * 1e7), round(float(lon) * 1e7)
+
+    relative = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    vehicle.missions.replace(0, [
+        MissionItem(0, relative, mc.NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan, *e7(0, 0), 10.0),
+        # On the ground 10 m north: 45 deg down from 10 m up.
+        MissionItem(1, relative, mc.DO_SET_ROI_LOCATION, 0, 1, 0, 0, 0, 0, *e7(10, 0), 0.0),
+        MissionItem(2, relative, mc.NAV_WAYPOINT, 0, 1, 4.0, 1, 0, math.nan, *e7(0, 0), 10.0),
+        MissionItem(3, 2, mc.DO_SET_ROI_NONE, 0, 1, 0, 0, 0, 0, 0, 0, math.nan),
+        MissionItem(4, relative, mc.NAV_WAYPOINT, 0, 1, 3.0, 1, 0, math.nan, *e7(0, 5), 10.0),
+    ])  # fmt: skip
+    _fly(vehicle, 5.0)
+    assert vehicle.arm().result is Result.ACCEPTED
+    assert vehicle.set_mode(FlightMode.MISSION).result is Result.ACCEPTED
+    pitches: dict[int, list[float]] = {2: [], 4: []}
+    for _ in range(25 * 5):
+        _fly(vehicle, 0.2)
+        if vehicle.mission.current in pitches:
+            pitches[vehicle.mission.current].append(math.degrees(vehicle.gimbal.status.pitch_rad))
+    assert pitches[2] and np.median(pitches[2]) == pytest.approx(-45.0, abs=1.0)
+    assert pitches[4] and pitches[4][-1] == pytest.approx(math.degrees(CAMERA_TILT_RAD), abs=0.1)
