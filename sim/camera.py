@@ -6,7 +6,10 @@ Frames:
 - body (FRD) and local NED as in :mod:`common.rotation`.
 
 The two cameras sit ``baseline_m`` apart along body y (0.15 m, the paper's), centred on
-``mount_body_m``, both looking along body x tilted by ``tilt_rad`` (positive up).
+``mount_body_m``, both looking along body x tilted by ``tilt_rad`` (positive up), or,
+on a gimbal, turned by its pitch and yaw relative to the body (``render(...,
+gimbal_rad=(pitch, yaw))``, ``sim.gimbal``); each frame carries the ``cam_to_body`` it was
+rendered with.
 Disparity of a point is ``f_u b / z`` (Eq 43), the left image's column minus the right's.
 
 Use::
