@@ -534,3 +534,39 @@ def test_a_missions_region_of_interest_points_the_gimbal_until_roi_none():
             pitches[vehicle.mission.current].append(math.degrees(vehicle.gimbal.status.pitch_rad))
     assert pitches[2] and np.median(pitches[2]) == pytest.approx(-45.0, abs=1.0)
     assert pitches[4] and pitches[4][-1] == pytest.approx(math.degrees(CAMERA_TILT_RAD), abs=0.1)
+
+
+@pytest.mark.slow
+def test_malformed_gimbal_messages_leave_the_gimbal_where_it_was(sitl_factory):
+    from vehicle_time import within
+
+    from groundstation.mavlink_client import MavlinkClient
+
+    vehicle = sitl_factory(extra=["--world", "paper-room"])
+    client = MavlinkClient(vehicle.pymavlink_url, vehicle.sysid, connect_timeout=30)
+    mav, target = client.conn.mav, (vehicle.sysid, 1)
+
+    def pitch_deg(msg) -> float:
+        return math.degrees(euler_from_quat(np.array(msg.q, float))[1])
+
+    try:
+        nan, inf = math.nan, math.inf
+        mav.gimbal_manager_set_attitude_send(*target, 0, 1, [inf, nan, 1e38, -1e38], inf, nan, 0)
+        mav.gimbal_manager_set_attitude_send(*target, 0, 1, [0.0] * 4, nan, nan, nan)
+        mav.gimbal_manager_set_pitchyaw_send(*target, 0xFFFFFFFF, 1, inf, -inf, nan, nan)
+        configure = mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
+        ack = client.command(configure, 1e30, -1e30, inf, nan, 0, 0, 1, timeout=6.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        ack = client.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, inf, nan, timeout=6.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        client.wait_sim(1.0)
+        status = within(client, "GIMBAL_DEVICE_ATTITUDE_STATUS", 5.0)
+        assert status is not None
+        assert pitch_deg(status) == pytest.approx(math.degrees(CAMERA_TILT_RAD), abs=0.1)
+        # ... and it still answers a good one.
+        mav.gimbal_manager_set_pitchyaw_send(*target, 0, 1, math.radians(-30), 0.0, nan, nan)
+        client.wait_sim(1.0)
+        status = within(client, "GIMBAL_DEVICE_ATTITUDE_STATUS", 5.0)
+        assert pitch_deg(status) == pytest.approx(-30.0, abs=0.5)
+    finally:
+        client.close()
