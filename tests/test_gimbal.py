@@ -238,6 +238,41 @@ def test_set_attitude_and_set_pitchyaw_become_setpoints():
     assert gimbal_manager.setpoint_from(other, 3.0) is None
 
 
+class _Link:
+    def __init__(self) -> None:
+        self.mav = _mav()
+        self.sent: list = []
+
+    def has_receiver(self) -> bool:
+        return True
+
+    def send(self, msg) -> None:
+        self.sent.append(msg.get_type())
+
+
+def test_streams_run_at_their_rates_of_the_vehicles_time_and_a_client_may_set_them():
+    wall = [0.0]
+    streams = gimbal_manager.GimbalStreams(lambda: wall[0])
+    link = _Link()
+    control = GimbalControl(1)
+    for i in range(100):  # 2 s of vehicle time, 0.2 s of wall time
+        wall[0] = i * 0.002
+        streams.tick(control.step(0.02, i * 0.02, np.zeros(3), LEVEL), [link])
+    # 10 Hz and 5 Hz of the vehicle's time, capped at 20 a wall second: 4 and 4 here.
+    assert link.sent.count("GIMBAL_DEVICE_ATTITUDE_STATUS") == 4
+    assert link.sent.count("GIMBAL_MANAGER_STATUS") == 4
+    streams.tick(None, [link])  # no gimbal: nothing
+    status_id = mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS
+    assert streams.set_interval(status_id, -1)
+    assert not streams.set_interval(status_id, math.nan)
+    link.sent.clear()
+    for i in range(100):
+        wall[0] = 1.0 + i * 0.1
+        streams.tick(control.step(0.02, 2.0 + i * 0.15, np.zeros(3), LEVEL), [link])
+    assert "GIMBAL_MANAGER_STATUS" not in link.sent
+    assert link.sent.count("GIMBAL_DEVICE_ATTITUDE_STATUS") == 100
+
+
 # -- the camera on the gimbal -----------------------------------------------------------------
 
 
@@ -558,6 +593,13 @@ def test_malformed_gimbal_messages_leave_the_gimbal_where_it_was(sitl_factory):
         ack = client.command(configure, 1e30, -1e30, inf, nan, 0, 0, 1, timeout=6.0)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
         ack = client.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, inf, nan, timeout=6.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        status_id = mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS
+        ack = client.command(interval, status_id, nan, timeout=6.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED
+        # As QGroundControl asks when it misses the status: 0.2 Hz.
+        ack = client.command(interval, status_id, 5e6, timeout=6.0)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
         client.wait_sim(1.0)
         status = within(client, "GIMBAL_DEVICE_ATTITUDE_STATUS", 5.0)

@@ -82,6 +82,12 @@ class LinkRequests:
         msg_id, interval = cmd.params[0], cmd.params[1]
         if not math.isfinite(msg_id):
             return Result.DENIED, None
+        gimbal = self.endpoint.gimbal_streams
+        if gimbal.streams(int(msg_id)):
+            if self.endpoint.topics.gimbal_status is None:
+                return Result.UNSUPPORTED, None  # no gimbal
+            ok = gimbal.set_interval(int(msg_id), interval)
+            return (Result.ACCEPTED if ok else Result.DENIED), None
         ok = self.endpoint.streams[link.name].set_interval(int(msg_id), interval)
         if ok:
             self.endpoint.stream_intervals_changed()

@@ -169,7 +169,26 @@ class GimbalStreams:
             mavlink.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS: 1.0 / STATUS_RATE_HZ,
             mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 1.0 / ATTITUDE_RATE_HZ,
         }
+        self._defaults = dict(self._intervals)
         self._last_wall_s = dict.fromkeys(self._next_sim_s, -math.inf)
+
+    def streams(self, msg_id: int) -> bool:
+        return msg_id in self._intervals
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL for one of these streams (both links): 0 its default
+        rate, -1 off, else that interval (us, at most ``WALL_RATE_CAP_HZ``'s rate); False
+        for a value that means nothing."""
+        if not math.isfinite(interval_us) or interval_us < -1:
+            return False
+        if interval_us == 0:
+            self._intervals[msg_id] = self._defaults[msg_id]
+        elif interval_us == -1:
+            self._intervals[msg_id] = math.inf
+        else:
+            self._intervals[msg_id] = max(interval_us * 1e-6, 1 / WALL_RATE_CAP_HZ)
+        self._next_sim_s[msg_id] = 0.0
+        return True
 
     def tick(self, status: GimbalStatus | None, links) -> None:
         """Send what is due on each link that has a receiver."""
@@ -178,6 +197,8 @@ class GimbalStreams:
         wall = self._clock()
         for msg_id, next_s in self._next_sim_s.items():
             if status.time_s < next_s or wall - self._last_wall_s[msg_id] < 1 / WALL_RATE_CAP_HZ:
+                continue
+            if math.isinf(self._intervals[msg_id]):
                 continue
             self._next_sim_s[msg_id] = status.time_s + self._intervals[msg_id]
             self._last_wall_s[msg_id] = wall
