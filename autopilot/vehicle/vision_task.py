@@ -56,6 +56,8 @@ RATE_HZ = 5.0
 #: The camera looks this far below the nose (rad): the paper's start, 5 m up and 7 m
 #: from the target, sees the face 24 deg below the horizon, beyond a level camera's
 #: 23 deg half field of view; at the stop point the face is then 11 deg above centre.
+#: It is the gimbal's neutral pitch (``autopilot.vehicle.gimbal_control``): during an
+#: approach the gimbal then follows the face's box towards the image's centre row.
 CAMERA_TILT_RAD = -0.2
 SNAPSHOT_EVERY_S = 0.5
 #: The detector runs on every DETECT_EVERY-th frame, the tracker in between and on misses;
