@@ -389,6 +389,8 @@ def test_video_stream_messages_and_commands(capture):
     assert link.of("VIDEO_STREAM_STATUS")[0].flags & mavlink.VIDEO_STREAM_STATUS_FLAGS_RUNNING
     assert _command(component, link, mavlink.MAV_CMD_VIDEO_STOP_STREAMING, 1) == 0
     assert not video.streaming
+    (stopped,) = link.of("VIDEO_STREAM_STATUS")  # the new state follows the ACK at once
+    assert not stopped.flags & mavlink.VIDEO_STREAM_STATUS_FLAGS_RUNNING
     assert _command(component, link, mavlink.MAV_CMD_VIDEO_START_STREAMING, 4) == 2
 
 

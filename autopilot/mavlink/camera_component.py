@@ -420,17 +420,22 @@ class CameraComponent:
         sid = cmd.params[0]
         return _finite(sid) and sid in (0, VIDEO_STREAM_ID)
 
-    def _start_streaming(self, cmd: VehicleCommand, _link) -> Result:
+    def _start_streaming(self, cmd: VehicleCommand, link) -> Result:
         if self.video is None:
             return Result.UNSUPPORTED
         if not self._stream_id_ok(cmd):
             return Result.DENIED
-        return Result.ACCEPTED if self.video.start() else Result.FAILED
+        if not self.video.start():
+            return Result.FAILED
+        # The new state at once: MAVSDK asks for the status only every 5 s.
+        self._follow_up.append(self._video_status(link.mav))
+        return Result.ACCEPTED
 
-    def _stop_streaming(self, cmd: VehicleCommand, _link) -> Result:
+    def _stop_streaming(self, cmd: VehicleCommand, link) -> Result:
         if self.video is None:
             return Result.UNSUPPORTED
         if not self._stream_id_ok(cmd):
             return Result.DENIED
         self.video.stop()
+        self._follow_up.append(self._video_status(link.mav))
         return Result.ACCEPTED
