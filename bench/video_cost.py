@@ -66,7 +66,7 @@ class _CameraTask:
         self.rig = rig
         self.rate_hz = rate_hz
         self.frame_listeners: list = []
-        self.frame_demands: list = []
+        self.left_frame_demands: list = []
 
 
 def _frames(n: int):

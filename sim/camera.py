@@ -103,7 +103,7 @@ class StereoFrame:
 
     time_s: float
     left: np.ndarray  # (H, W, 3) uint8 RGB
-    right: np.ndarray  # (H, W, 3) uint8 RGB
+    right: np.ndarray | None  # (H, W, 3) uint8 RGB; None when rendered ``left_only``
     depth: np.ndarray  # (H, W) float32 metres along the optical axis, inf where nothing
     disparity: np.ndarray  # (H, W) float32 px, f_u b / depth (0 where nothing)
     target_box: np.ndarray | None  # [x1, y1, x2, y2] px of the visible face, or None
@@ -152,23 +152,27 @@ class StereoCamera:
         body_rates: np.ndarray | None = None,
         noise: bool = True,
         gimbal_rad: tuple[float, float] | None = None,
+        left_only: bool = False,
     ) -> StereoFrame:
         """Render the pair at a body pose; ``body_rates`` (rad/s, FRD) blur the images;
         ``gimbal_rad`` (pitch, yaw relative to the body, rad) points the camera in place
-        of the rig's fixed tilt."""
+        of the rig's fixed tilt; ``left_only`` renders the left camera alone (the frame's
+        ``right`` is None), at half the cost, for a viewer of the left image."""
         k = self.rig.intrinsics
         origins, r_nc = self.camera_poses(position_ned, quaternion, gimbal_rad)
+        if left_only:
+            origins = origins[:1]
         cam_to_body = self.rig.cam_to_body(gimbal_rad)
         rgb, depth, ids = render_views(
             origins,
-            np.stack([r_nc, r_nc]),
+            np.stack([r_nc] * len(origins)),
             (k.fu, k.fv, k.cu, k.cv),
             (k.width, k.height),
             self.world.arrays,
             self.world.atlas,
             self.world.light_vector(),
         )
-        images = [self._imperfect(rgb[i], body_rates, noise, cam_to_body) for i in range(2)]
+        images = [self._imperfect(rgb[i], body_rates, noise, cam_to_body) for i in range(len(rgb))]
         left_depth = depth[0]
         with np.errstate(divide="ignore"):
             disparity = np.where(
@@ -179,7 +183,7 @@ class StereoCamera:
         return StereoFrame(
             time_s,
             images[0],
-            images[1],
+            images[1] if len(images) > 1 else None,
             left_depth,
             disparity,
             box,

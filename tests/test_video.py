@@ -170,7 +170,7 @@ class _CameraTask:
         self.rig = StereoRig(tilt_rad=-0.2, rate_hz=rate_hz)  # the approach's, at rate_hz
         self.rate_hz = rate_hz
         self.frame_listeners: list = []
-        self.frame_demands: list = []
+        self.left_frame_demands: list = []
 
 
 def _approach_frames(rig, n: int):
@@ -248,7 +248,7 @@ def test_a_client_decodes_the_stream_and_sees_the_face():
     task = _CameraTask()
     stream = VideoStream(task, VideoOptions(port=port, overlay=False), start=True)
     try:
-        assert [due(0.0) for due in task.frame_demands] == [True]
+        assert [due(0.0) for due in task.left_frame_demands] == [True]
         info = stream.information()
         assert info.streaming and info.uri == str(port)
         assert (info.width_px, info.height_px) == (320, 240)
@@ -387,17 +387,17 @@ def test_frames_come_at_most_at_the_stream_rate_and_stop_with_the_stream():
         assert stream.taken == 10 and stream.skipped == 20
         assert stream.encoded == 10 and stream.errors == 0, stream.last_error
         # The camera renders for the stream only when it takes a frame: every third here.
-        (due,) = task.frame_demands
+        (due,) = task.left_frame_demands
         assert [due(f.time_s) for f in frames[:7]] == [False] * 7  # the last taken: 1.8 s
         assert due(2.0) and not due(1.9)
         stream.stop()
-        assert task.frame_demands == []
+        assert task.left_frame_demands == []
         assert not stream.information().streaming
         for frame in frames:
             stream.on_frame(frame, None)
         assert stream.taken == 10
         stream.start()
-        assert [due(0.0) for due in task.frame_demands] == [True]  # a frame at once
+        assert [due(0.0) for due in task.left_frame_demands] == [True]  # a frame at once
     finally:
         stream.close()
         sock.close()

@@ -107,3 +107,15 @@ def test_configurable_intrinsics_and_random_worlds():
     r = quat_to_rotation(quat_from_euler(0.0, 0.0, 0.0))
     assert np.allclose(r, np.eye(3))
     assert len({random_world(np.random.default_rng(s)).boxes for s in range(3)}) == 3
+
+
+def test_the_left_camera_alone_renders_the_pairs_left_image(camera):
+    pose = (np.array([0.0, 0.0, -1.5]), quat_from_euler(0.0, 0.0, 0.3))
+    pair = camera.render(*pose, noise=False)
+    left = camera.render(*pose, noise=False, left_only=True)
+    assert left.right is None and pair.right is not None
+    np.testing.assert_array_equal(left.left, pair.left)
+    np.testing.assert_array_equal(left.depth, pair.depth)
+    pose_face = _pose_facing(camera.world, 3.0)  # the face in view: the same box
+    box_left = camera.render(*pose_face, noise=False, left_only=True).target_box
+    np.testing.assert_array_equal(box_left, camera.render(*pose_face, noise=False).target_box)

@@ -18,8 +18,10 @@ is shared by perception and every listener.
   ``listener_errors`` and the frame goes on to the others.
 - Frames render while the approach is engaged, while ``frames_wanted`` (a set of names,
   e.g. ``"video"``) is not empty, or while one of ``frame_demands`` (``Callable[[float],
-  bool]``, called with the simulated time, s) says a frame is needed now. A video stream
-  adds its name to ``frames_wanted`` while it streams and removes it when it stops.
+  bool]``, called with the simulated time, s) says a frame is needed now. A viewer of the
+  left image alone (the video stream) puts its demand in ``left_frame_demands``: when
+  only such a demand is due, the left camera alone is rendered (the frame's ``right`` is
+  None), at half the cost.
 - ``last_frame`` is the latest frame rendered (None before the first).
 
 World and vehicle frames: the vehicle's local NED origin is the point on the floor below
@@ -142,6 +144,7 @@ class VisionTask:
         self.frames_wanted: set[str] = set()
         #: Asked with the simulated time (s) whether a frame is needed now.
         self.frame_demands: list[Callable[[float], bool]] = []
+        self.left_frame_demands: list[Callable[[float], bool]] = []
         self.last_frame: StereoFrame | None = None
         self.rendered = 0  # frames rendered
         self.listener_errors = 0
@@ -166,9 +169,12 @@ class VisionTask:
         return any(demand(now) for demand in self.frame_demands)
 
     def tick(self) -> None:
-        if not self.frames_needed():
-            return
-        frame = self._render()
+        stereo = self.frames_needed()
+        if not stereo:
+            now = self.vehicle.time_s
+            if not any(demand(now) for demand in self.left_frame_demands):
+                return
+        frame = self._render(left_only=not stereo)
         self.rendered += 1
         self.last_frame = frame
         engaged = self.vehicle.approach.approach
@@ -180,16 +186,16 @@ class VisionTask:
                 self.listener_errors += 1
                 self.last_listener_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
 
-    def _render(self) -> StereoFrame:
-        """The pair at the airframe's true pose now, pointed where the gimbal is (the
-        rig's fixed tilt on a vehicle without one)."""
+    def _render(self, left_only: bool = False) -> StereoFrame:
+        """The pair (or the left image alone) at the airframe's true pose now, pointed
+        where the gimbal is (the rig's fixed tilt on a vehicle without one)."""
         v = self.vehicle
         state = v.core.state
         truth = state.position[0] + self.offset
         gimbal = None if v.gimbal is None else v.gimbal.camera_angles()
         return self.camera.render(
             truth, state.quaternion[0].copy(), time_s=v.time_s, body_rates=state.rates[0].copy(),
-            gimbal_rad=gimbal,
+            gimbal_rad=gimbal, left_only=left_only,
         )  # fmt: skip
 
     def _perceive(self, engaged, frame: StereoFrame) -> OverlayInfo:

@@ -5,8 +5,9 @@ approach knows drawn on them, H.264 over RTP to the ground station (``rtp_stream
 the video-control side the MAVLink camera component answers from (``information``,
 ``start``, ``stop``: VIDEO_STREAM_INFORMATION / _STATUS, MAV_CMD_VIDEO_START_STREAMING /
 _STOP_STREAMING). While it streams it asks the camera task for a frame whenever one is
-due at the stream's rate (``frame_demands``), so the world renders at that rate (at most
-the camera's) even without an approach.
+due at the stream's rate (``left_frame_demands``: the left camera alone is rendered when
+nothing else needs the pair), so the world renders at that rate (at most the camera's)
+even without an approach.
 
 It streams from the start, as PX4's Gazebo SITL camera does (QGroundControl set to UDP
 video only listens on port 5600, asking for nothing); a stop command stops the frames and
@@ -77,7 +78,7 @@ class VideoStream:
     """The video stream of one vehicle's camera task (see the module docstring).
 
     ``vision`` is the ``VisionTask`` (its ``rig``, ``rate_hz``, ``frame_listeners`` and
-    ``frame_demands``); ``start`` False: stopped until ``start()``."""
+    ``left_frame_demands``); ``start`` False: stopped until ``start()``."""
 
     def __init__(
         self,
@@ -141,14 +142,14 @@ class VideoStream:
             self.streaming = True
             self._restart = True
             self._next_time_s = -math.inf
-            self.vision.frame_demands.append(self._frame_due)
+            self.vision.left_frame_demands.append(self._frame_due)
         return True
 
     def stop(self) -> None:
         """Stop streaming and rendering for it (a stopped stream stays stopped)."""
         self.streaming = False
-        if self._frame_due in self.vision.frame_demands:
-            self.vision.frame_demands.remove(self._frame_due)
+        if self._frame_due in self.vision.left_frame_demands:
+            self.vision.left_frame_demands.remove(self._frame_due)
         with self._cond:
             if self._pending is not None:
                 self.dropped += 1
