@@ -6,8 +6,8 @@
    per frame: the hand-over in the simulation's thread, the worker's drawing, encoding,
    packetising and sending (overlay on and off); times the camera task's rate, the wall
    seconds per simulated second; the bytes sent per simulated second. Beside it the
-   render of the pair, which the stream asks for at the camera's rate also outside an
-   approach (without video nothing renders until the approach).
+   render of the left camera alone, which the stream asks for at the camera's rate also
+   outside an approach (without video nothing renders until the approach), and of the pair.
 2. The approach's speed factor with and without video: the paper's scenario flown over
    MAVLink (``bench.approach_speed.flight``: a ``pida-sitl --world paper-room`` process
    asked to run as fast as it can), once with ``--video`` to a local port this process
@@ -82,7 +82,7 @@ def _frames(n: int):
     camera = StereoCamera(world, rig, seed=0)
     target = world.target_face_center
     start = np.asarray(world.drone_start, float)
-    frames, render_s = [], []
+    frames, render_s, pair_s = [], [], []
     for k in range(n):
         s = k / max(1, n - 1)
         pos = start * (1 - s) + (target + np.array([-2.5, 0.0, 0.5])) * s
@@ -92,9 +92,12 @@ def _frames(n: int):
             float,
         ).reshape(4)
         t0 = time.perf_counter()
-        frames.append(camera.render(pos, q, time_s=k / CAMERA_HZ))
+        frames.append(camera.render(pos, q, time_s=k / CAMERA_HZ, left_only=True))
         render_s.append(time.perf_counter() - t0)
-    return rig, frames, float(np.median(render_s[2:]))
+        t0 = time.perf_counter()
+        camera.render(pos, q, time_s=k / CAMERA_HZ)
+        pair_s.append(time.perf_counter() - t0)
+    return rig, frames, float(np.median(render_s[2:])), float(np.median(pair_s[2:]))
 
 
 def stream_cost(n: int = 150) -> dict:
@@ -102,8 +105,9 @@ def stream_cost(n: int = 150) -> dict:
     from autopilot.video.overlay import ApproachView
     from autopilot.video.video_task import VideoOptions, VideoStream
 
-    rig, frames, render_s = _frames(n)
-    out = {"render_ms": render_s * 1e3, "frames": n, "sim_s": n / CAMERA_HZ}
+    rig, frames, render_s, pair_s = _frames(n)
+    out = {"render_ms": render_s * 1e3, "pair_ms": pair_s * 1e3, "frames": n,
+           "sim_s": n / CAMERA_HZ}  # fmt: skip
     for overlay in (True, False):
         sink = _Sink()
         task = _CameraTask(rig, CAMERA_HZ)
@@ -162,9 +166,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name}: hand-over in the flight's thread, us per frame | "
               f"{c[f'{key}_handover_us']:.0f} |")  # fmt: skip
         print(f"| {name}: stream, kbit per simulated s | {c[f'{key}_kbit_per_s']:.0f} |")
-    print(f"| render of the pair (asked for by the stream outside an approach), ms per frame "
-          f"| {c['render_ms']:.1f} |")  # fmt: skip
+    print(f"| render of the left camera (what the stream asks for outside an approach), "
+          f"ms per frame | {c['render_ms']:.1f} |")  # fmt: skip
     print(f"| render, ms per simulated s | {per_s(c['render_ms']):.0f} |")
+    print(f"| render of the pair (perception, photos), ms per frame | {c['pair_ms']:.1f} |")
     errors = c["overlay_errors"] + c["plain_errors"]
     if args.no_flights:
         return 0 if errors == 0 else 1
