@@ -568,17 +568,21 @@ def test_mavsdk_classic_lists_the_camera_and_takes_a_photo(sitl_factory, tmp_pat
 
 
 @pytest.mark.slow
-def test_mavsdk_native_interval_capture_of_five(sitl_factory):
+def test_mavsdk_native_interval_capture_of_five_and_a_photo(sitl_factory):
+    """MAVSDK (native) lists the camera, an interval gives five photos, then one photo is
+    geotagged where telemetry puts the vehicle."""
     import threading
 
     from mavsdk_helpers import native_system, wait_for
 
     pytest.importorskip("mavsdk")
     from mavsdk.plugins.camera import Camera
+    from mavsdk.plugins.telemetry import Telemetry
 
     vehicle = sitl_factory(speed_factor=WORLD_SPEED_FACTOR, extra=WORLD)
     with native_system(vehicle.url) as system:
         camera = Camera(system)
+        telemetry = Telemetry(system)
         try:
             cams = wait_for(lambda: camera.camera_list().cameras, 30, "the camera listed")
             assert cams[0].component_id == CAMERA_COMPONENT_ID
@@ -596,8 +600,23 @@ def test_mavsdk_native_interval_capture_of_five(sitl_factory):
             camera.stop_photo_interval(CAMERA_COMPONENT_ID)
             with lock:
                 first_five = shots[:5]
+            # On the ground, standing still: the estimate where the photo was taken is
+            # where telemetry says the vehicle is.
+            wait_for(lambda: telemetry.health().is_global_position_ok, 30, "a position")
+            count = len(shots)
+            camera.take_photo(CAMERA_COMPONENT_ID)
+            wait_for(lambda: len(shots) > count, 30, "the photo")
+            with lock:
+                photo = shots[-1]
+            here = telemetry.position()
         finally:
             camera.destroy()
+    assert photo.is_success and _file_of(vehicle, photo.file_url).is_file()
+    p = photo.position
+    assert _horizontal_m(p.latitude_deg, p.longitude_deg, here.latitude_deg, here.longitude_deg) < (
+        GEOTAG_TOLERANCE_M
+    )
+    assert p.absolute_altitude_m == pytest.approx(here.absolute_altitude_m, abs=GEOTAG_TOLERANCE_M)
     assert [s.index for s in first_five] == [0, 1, 2, 3, 4]
     for s in first_five:
         assert s.is_success and _file_of(vehicle, s.file_url).is_file()
