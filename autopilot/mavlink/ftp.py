@@ -59,6 +59,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from autopilot.mavlink.link import LINK_RATE_BYTES_S, MAX_SENDS_PER_FLUSH, Address, UdpLink
+from autopilot.mavlink.rate_budget import RateBudget
 
 #: Bytes of FILE_TRANSFER_PROTOCOL.payload.
 PAYLOAD_LEN = 251
@@ -519,8 +520,7 @@ class FtpService:
         self.links = links
         self.clock = clock
         self.server = None if root is None else FtpServer(root, clock)
-        self._tokens = float(self.BURST * _FRAME_BYTES)
-        self._tokens_at = clock()
+        self._budget = RateBudget(self.RATE_BYTES_S, self.BURST * _FRAME_BYTES, clock)
 
     def handle(self, msg, addr: Address, link: UdpLink) -> None:
         """Answer one FILE_TRANSFER_PROTOCOL request from ``addr`` on ``link``."""
@@ -548,10 +548,8 @@ class FtpService:
 
     def pump(self) -> None:
         """Queue what the budget allows of the bursts in progress."""
-        now = self.clock()
-        cap = self.BURST * _FRAME_BYTES
-        self._tokens = min(self._tokens + (now - self._tokens_at) * self.RATE_BYTES_S, cap)
-        self._tokens_at = now
+        budget = self._budget
+        budget.refill()
         queued = 0
 
         def room(who: Requester) -> bool:
@@ -559,13 +557,13 @@ class FtpService:
             return (
                 link is not None
                 and queued < self.BURST
-                and self._tokens >= _FRAME_BYTES
+                and budget.available >= _FRAME_BYTES
                 and len(link.queue) < self.QUEUE_SHARE
             )
 
         for who, packet in self.server.burst(room):
             self._send(who, packet)
-            self._tokens -= _FRAME_BYTES
+            budget.spend(_FRAME_BYTES)
             queued += 1
 
     def _send(self, who: Requester, payload: Payload) -> None:

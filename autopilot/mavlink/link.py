@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.impairment import ImpairedChannel
 from autopilot.mavlink.link_options import Impairment
+from autopilot.mavlink.rate_budget import RateBudget
 from autopilot.mavlink.signing import SignedFrameParser, VehicleSigning
 from autopilot.mavlink.timeline import MavlinkTimeline
 
@@ -124,8 +125,8 @@ class UdpLink:
         #: What waits to be sent, first in first out: (message, addresses) or, for a
         #: message to every destination, (message, None).
         self.queue: deque[tuple[mavlink.MAVLink_message, list[Address] | None]] = deque()
-        self._budget_bytes = float(LINK_RATE_BYTES_S) / 10
-        self._budget_at = self.timeline.now()
+        #: The link's byte rate, at most a tenth of a second's worth at once.
+        self._budget = RateBudget(LINK_RATE_BYTES_S, LINK_RATE_BYTES_S / 10, self.timeline.now)
         self.packets_sent = 0
         self.packets_received = 0
         #: Datagrams dropped unread by the per-peer bound, and queued messages dropped.
@@ -289,16 +290,13 @@ class UdpLink:
         queue = self.queue
         if not queue:
             return
-        now = self.timeline.now()
-        cap = LINK_RATE_BYTES_S / 10  # at most a tenth of a second's worth at once
-        budget = min(self._budget_bytes + (now - self._budget_at) * LINK_RATE_BYTES_S, cap)
-        self._budget_at = now
+        budget = self._budget
+        budget.refill()
         sent = 0
-        while queue and budget > 0 and sent < MAX_SENDS_PER_FLUSH:
+        while queue and budget.available > 0 and sent < MAX_SENDS_PER_FLUSH:
             msg, addresses = queue.popleft()
-            budget -= self._send_now(msg, addresses)
+            budget.spend(self._send_now(msg, addresses))
             sent += 1
-        self._budget_bytes = budget
 
     def _send_now(self, msg: mavlink.MAVLink_message, addresses: list[Address] | None) -> int:
         """Pack and send ``msg``; the bytes sent."""

@@ -47,6 +47,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.link import LINK_RATE_BYTES_S, MAX_SENDS_PER_FLUSH, Address, UdpLink
+from autopilot.mavlink.rate_budget import RateBudget
 
 #: The logger's folder inside the instance root (PX4's ``PX4_STORAGEDIR "/log"``).
 LOG_FOLDER = "log"
@@ -167,8 +168,9 @@ class LogTransferService:
         #: The logs as last listed: what the ids of LOG_REQUEST_DATA refer to.
         self.logs: list[LogFile] | None = None
         self._transfers: OrderedDict[Hashable, _Transfer] = OrderedDict()
-        self._tokens = float(self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES)
-        self._tokens_at = clock()
+        self._budget = RateBudget(
+            self.RATE_BYTES_S, self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES, clock
+        )
 
     def handle(self, msg, addr: Address, link: UdpLink) -> None:
         """Take one LOG_* message from ``addr`` on ``link`` and send what it asks for (a
@@ -234,13 +236,10 @@ class LogTransferService:
 
     def pump(self) -> None:
         """Queue what the budget allows of each transfer in progress, in turn."""
-        now = self.clock()
-        cap = self.SAVED_BURSTS * self.BURST * _DATA_FRAME_BYTES
-        self._tokens = min(self._tokens + (now - self._tokens_at) * self.RATE_BYTES_S, cap)
-        self._tokens_at = now
+        self._budget.refill()
         transfers = self._transfers
         for requester, transfer in list(transfers.items()):
-            if self._tokens < _ENTRY_FRAME_BYTES:
+            if self._budget.available < _ENTRY_FRAME_BYTES:
                 break
             self._send_entries(transfer)
             self._send_data(transfer)
@@ -252,7 +251,7 @@ class LogTransferService:
     def _room(self, transfer: _Transfer, frame_bytes: int) -> int:
         """Messages of ``frame_bytes`` that may be queued for ``transfer`` now."""
         by_queue = self.QUEUE_SHARE - len(transfer.link.queue)
-        return max(min(by_queue, int(self._tokens // frame_bytes), self.BURST), 0)
+        return max(min(by_queue, int(self._budget.available // frame_bytes), self.BURST), 0)
 
     def _send_entries(self, transfer: _Transfer) -> None:
         logs = self.logs or []
@@ -268,7 +267,7 @@ class LogTransferService:
             else:
                 msg = mav.log_entry_encode(0, 0, 0, 0, 0)
             transfer.link.send(msg, transfer.addr)
-            self._tokens -= _ENTRY_FRAME_BYTES
+            self._budget.spend(_ENTRY_FRAME_BYTES)
 
     def _send_data(self, transfer: _Transfer) -> None:
         log = transfer.log
@@ -294,7 +293,7 @@ class LogTransferService:
                 transfer.log_id, transfer.offset + at, len(piece), piece.ljust(LOG_DATA_LEN, b"\0")
             )
             transfer.link.send(msg, transfer.addr)
-            self._tokens -= _DATA_FRAME_BYTES
+            self._budget.spend(_DATA_FRAME_BYTES)
         transfer.offset += len(data)
         if transfer.offset >= transfer.end or len(data) < n * LOG_DATA_LEN:
             transfer.log = None

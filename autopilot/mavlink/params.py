@@ -32,6 +32,7 @@ from collections.abc import Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.mavlink.rate_budget import RateBudget
 from autopilot.params.registry import ParamError, ParamRegistry, ParamType
 
 
@@ -104,8 +105,7 @@ class ParamService:
         #: Echoes of changes not yet written, by parameter name.
         self._unsaved: dict[str, Callable[[str], None]] = {}
         self._saved_at = -math.inf
-        self._list_tokens = float(self.LIST_BURST)
-        self._list_tokens_at = self.clock()
+        self._list_budget = RateBudget(self.LIST_RATE_HZ, float(self.LIST_BURST), self.clock)
         #: requester -> [reply function, next index] of each list transfer in progress.
         self._lists: OrderedDict[Hashable, list] = OrderedDict()
 
@@ -198,12 +198,8 @@ class ParamService:
         lists = self._lists
         if not lists:
             return
-        now = self.clock()
-        tokens = self._list_tokens + (now - self._list_tokens_at) * self.LIST_RATE_HZ
-        self._list_tokens = min(tokens, float(self.LIST_BURST))
-        self._list_tokens_at = now
-        budget = int(self._list_tokens)
-        self._list_tokens -= budget
+        budget = int(self._list_budget.refill())
+        self._list_budget.spend(budget)
         names = self.names
         while lists and budget > 0:
             requester, transfer = lists.popitem(last=False)
