@@ -8,6 +8,7 @@ import asyncio
 import time
 
 import pytest
+from mavlink_helpers import gcs_client
 from mavsdk_helpers import classic_system, native_system
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -15,8 +16,7 @@ from autopilot.params import px4_facts
 from autopilot.params.airframe import vehicle_registry
 from autopilot.params.definitions import default_registry
 from autopilot.params.registry import ParamError, ParamRegistry, ParamType
-from groundstation.mavlink_client import MavlinkClient, float_as_int, int_as_float
-from groundstation.sitl import instance_ports
+from groundstation.mavlink_client import float_as_int, int_as_float
 
 INT32, REAL32 = ParamType.INT32, ParamType.REAL32
 
@@ -162,9 +162,7 @@ def test_the_vehicle_registry_builds_quickly():
 @pytest.fixture
 def client(sitl_factory):
     vehicle = sitl_factory(speed_factor=1.0)
-    c = MavlinkClient(
-        f"udpout:127.0.0.1:{instance_ports(vehicle.instance)[1]}", vehicle.sysid, ids=(250, 190)
-    )
+    c = gcs_client(vehicle)
     c.vehicle = vehicle
     try:
         yield c

@@ -22,6 +22,7 @@ from autopilot.video.rtp_stream import (
     rtp_timestamp,
     split_annexb,
 )
+from groundstation.sitl import udp_port_free
 
 av = pytest.importorskip("av")
 
@@ -278,18 +279,9 @@ def _free_port_pair() -> int:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind(("127.0.0.1", 0))
             port = probe.getsockname()[1] & ~1
-        if port != 5600 and all(_udp_free(p) for p in (port, port + 1)):
+        if port != 5600 and all(udp_port_free(p) for p in (port, port + 1)):
             return port
     raise RuntimeError("no free UDP port pair")
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
 
 
 @pytest.mark.slow
@@ -324,7 +316,7 @@ def test_ffmpeg_decodes_the_stream_from_an_sdp_file_as_a_ground_station_would(tm
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     deadline = time.monotonic() + 10.0
-    while _udp_free(port) and time.monotonic() < deadline:  # until FFmpeg listens
+    while udp_port_free(port) and time.monotonic() < deadline:  # until FFmpeg listens
         time.sleep(0.02)
     task = _CameraTask()
     stream = VideoStream(task, VideoOptions(port=port, overlay=False))
